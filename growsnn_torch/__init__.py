@@ -1,0 +1,1 @@
+"""growsnn_torch: the constructive spiking network of Huemer, Elizondo & Gongora as tensor tables."""
