@@ -1,0 +1,55 @@
+"""The robot world of the paper's Sect. 6: a pybullet PeopleBot wandering in an office.
+
+Importing :mod:`sim` registers the Gymnasium id ``growsnn/PeoplebotWander-v0``. Knows nothing
+of the network; see docs/sim.md.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .env import PeoplebotWanderEnv, SensorFault, WanderConfig
+from .mapfile import Cairn, MapFile, MapFormatError, load_map, parse_map
+from .rewards import (
+    REWARDS,
+    RewardConfig,
+    RewardFunction,
+    RewardInput,
+    RewardOutput,
+    Run1Reward,
+    Run2Reward,
+    Run3Reward,
+    make_reward,
+)
+from .robot import DriveLimits
+from .worlds import Box, Segment, World, office_world, resolve_world
+
+ENV_ID = "growsnn/PeoplebotWander-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="sim.env:PeoplebotWanderEnv")
+
+__all__ = [
+    "ENV_ID",
+    "REWARDS",
+    "Box",
+    "Cairn",
+    "DriveLimits",
+    "MapFile",
+    "MapFormatError",
+    "PeoplebotWanderEnv",
+    "RewardConfig",
+    "RewardFunction",
+    "RewardInput",
+    "RewardOutput",
+    "Run1Reward",
+    "Run2Reward",
+    "Run3Reward",
+    "SensorFault",
+    "Segment",
+    "WanderConfig",
+    "World",
+    "load_map",
+    "make_reward",
+    "office_world",
+    "parse_map",
+    "resolve_world",
+]

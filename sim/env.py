@@ -1,0 +1,518 @@
+"""``growsnn/PeoplebotWander-v0``: a pybullet PeopleBot wandering in an office (paper Sect. 6).
+
+One ``step`` is one 100 ms control cycle of the robot: the wheel commands go through the
+PeopleBot's speed limits and acceleration ramps (:class:`sim.robot.VelocityRamp`, updated every
+physics substep), the wheels drive the robot through real wheel–floor contact, bumper contacts
+are polled after every substep (so no crash inside a cycle is missed), then one
+``rayTestBatch`` reads the six sonars and the configured reward is computed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+from gymnasium import spaces
+
+from . import robot as rb
+from .rewards import RewardConfig, RewardFunction, RewardInput, make_reward
+from .worlds import World, resolve_world
+
+__all__ = ["PeoplebotWanderEnv", "SensorFault", "WanderConfig"]
+
+#: A bumper counts as pressed when an obstacle is within this distance of it (switch travel).
+BUMPER_TRAVEL_M = 0.003
+#: Torque limit of each wheel motor (N·m): ~105 N at the rim, above the traction limit.
+WHEEL_TORQUE_NM = 10.0
+#: Physics steps with zero wheel speed after a reset, to let the robot settle on the floor.
+SETTLE_STEPS = 20
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """Sonar ``sonar`` (0..5, observation order) fails from control cycle ``from_cycle`` on.
+
+    ``dead``: no echo any more, reads the maximum range 5.0 m. ``stuck``: keeps the reading it
+    had at ``from_cycle`` (or ``value_m`` if given).
+    """
+
+    sonar: int
+    kind: Literal["dead", "stuck"]
+    from_cycle: int
+    value_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.sonar, int) and 0 <= self.sonar < len(rb.SONARS)):
+            raise ValueError(f"SensorFault.sonar={self.sonar!r}; expected an int in 0..5")
+        if self.kind not in ("dead", "stuck"):
+            raise ValueError(f"SensorFault.kind={self.kind!r}; expected 'dead' or 'stuck'")
+        if not (isinstance(self.from_cycle, int) and self.from_cycle >= 0):
+            raise ValueError(f"SensorFault.from_cycle={self.from_cycle!r}; expected an int >= 0")
+        if self.value_m is not None:
+            if self.kind != "stuck":
+                raise ValueError(f"SensorFault.value_m={self.value_m!r}; only for kind='stuck'")
+            if not (rb.SONAR_MIN_M <= self.value_m <= rb.SONAR_MAX_M):
+                raise ValueError(f"SensorFault.value_m={self.value_m!r}; expected in [0.1, 5.0]")
+
+
+@dataclass(frozen=True)
+class WanderConfig:
+    """Configuration of :class:`PeoplebotWanderEnv` (see docs/sim.md for each choice)."""
+
+    world: str = "office"
+    max_cycles: int = 20000
+    reward: str = "run3"
+    reward_config: RewardConfig = field(default_factory=RewardConfig)
+    sonar_noise_std_m: float = 0.0
+    faults: tuple[SensorFault, ...] = ()
+    physics_hz: int = 50
+    solver_iterations: int = 10
+    rays_per_sonar: int = 5
+    start_pose: tuple[float, float, float] | None = None
+    drive: rb.DriveLimits = field(default_factory=rb.DriveLimits)
+
+    #: Robot time per control cycle (s); fixed by MobileSim/ARIA's 100 ms cycle.
+    cycle_s = 0.1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.world, str) or not self.world:
+            raise ValueError(f"WanderConfig.world={self.world!r}; expected 'office' or a .map path")
+        if not (isinstance(self.max_cycles, int) and self.max_cycles >= 1):
+            raise ValueError(f"WanderConfig.max_cycles={self.max_cycles!r}; expected an int >= 1")
+        if self.reward not in ("run1", "run2", "run3"):
+            raise ValueError(f"WanderConfig.reward={self.reward!r}; expected run1, run2 or run3")
+        if not (math.isfinite(self.sonar_noise_std_m) and self.sonar_noise_std_m >= 0):
+            raise ValueError(
+                f"WanderConfig.sonar_noise_std_m={self.sonar_noise_std_m!r}; expected >= 0"
+            )
+        if not all(isinstance(f, SensorFault) for f in self.faults):
+            raise ValueError(f"WanderConfig.faults={self.faults!r}; expected SensorFault items")
+        if not (isinstance(self.physics_hz, int) and self.physics_hz >= 10):
+            raise ValueError(f"WanderConfig.physics_hz={self.physics_hz!r}; expected an int >= 10")
+        if self.physics_hz % 10:
+            raise ValueError(
+                f"WanderConfig.physics_hz={self.physics_hz}; expected a multiple of 10 "
+                "(whole substeps per 100 ms cycle)"
+            )
+        if not (isinstance(self.solver_iterations, int) and self.solver_iterations >= 1):
+            raise ValueError(
+                f"WanderConfig.solver_iterations={self.solver_iterations!r}; expected >= 1"
+            )
+        if not (isinstance(self.rays_per_sonar, int) and self.rays_per_sonar >= 1):
+            raise ValueError(f"WanderConfig.rays_per_sonar={self.rays_per_sonar!r}; expected >= 1")
+        if self.start_pose is not None and (
+            len(self.start_pose) != 3 or not all(math.isfinite(v) for v in self.start_pose)
+        ):
+            raise ValueError(
+                f"WanderConfig.start_pose={self.start_pose!r}; expected (x m, y m, yaw rad)"
+            )
+
+
+def _yaw(q: tuple[float, float, float, float]) -> float:
+    x, y, z, w = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def sonar_rays(rays_per_sonar: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ray start/end points (x, y, z) in the robot frame for the six sonars' 30° cones.
+
+    Rays are spread evenly over the cone, both edges included (one ray: the axis only); z is
+    the sonar plane's height above the floor. Returned as (n, 3) float64 arrays.
+    """
+    z = rb.SONAR_HEIGHT_M
+    half = math.radians(rb.SONAR_BEAM_DEG) / 2
+    offsets = (
+        [0.0]
+        if rays_per_sonar == 1
+        else [-half + 2 * half * i / (rays_per_sonar - 1) for i in range(rays_per_sonar)]
+    )
+    starts, ends = [], []
+    for x_mm, y_mm, h_deg in rb.SONARS:
+        x, y, h = x_mm / 1000, y_mm / 1000, math.radians(h_deg)
+        for o in offsets:
+            starts.append([x, y, z])
+            ends.append(
+                [x + rb.SONAR_MAX_M * math.cos(h + o), y + rb.SONAR_MAX_M * math.sin(h + o), z]
+            )
+    return np.array(starts, np.float64), np.array(ends, np.float64)
+
+
+#: The 12 triangles of a box whose 8 corners are indexed (ix, iy, iz) → 4·ix + 2·iy + iz.
+_BOX_FACES = (
+    (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+    (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
+)  # fmt: skip
+
+
+def world_boxes(world: World) -> np.ndarray:
+    """All walls and boxes as (n, 6) rows: centre x, y, half length, half width, yaw, height.
+
+    Each wall is extended by half its thickness at both ends so that corners close.
+    """
+    rows = []
+    t = world.wall_thickness
+    for s in world.walls:
+        yaw = math.atan2(s.y2 - s.y1, s.x2 - s.x1)
+        cx, cy = (s.x1 + s.x2) / 2, (s.y1 + s.y2) / 2
+        rows.append((cx, cy, s.length / 2 + t / 2, t / 2, yaw, world.wall_height))
+    for b in world.boxes:
+        rows.append((b.cx, b.cy, b.sx / 2, b.sy / 2, b.yaw, b.height))
+    return np.array(rows, np.float64).reshape(-1, 6)
+
+
+def build_static_world(client: int, world: World) -> list[int]:
+    """The floor plane and ONE static triangle-mesh body holding every wall and box.
+
+    A single concave mesh (Bullet's BVH triangle mesh) keeps the cost of a step and of a ray
+    independent of the number of wall segments (pybullet's compound shapes silently keep only
+    16 children, and hundreds of separate bodies make rays 3x slower). Returns the body ids.
+    """
+    floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
+    bodies = [p.createMultiBody(0, floor, physicsClientId=client)]
+    rows = world_boxes(world)
+    signs = np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)], np.float64)
+    verts: list[list[float]] = []
+    idx: list[int] = []
+    for cx, cy, hx, hy, yaw, h in rows:
+        c, s = math.cos(yaw), math.sin(yaw)
+        base = len(verts)
+        for dx, dy in signs * (hx, hy):
+            x, y = cx + c * dx - s * dy, cy + s * dx + c * dy
+            verts.append([x, y, 0.0])
+            verts.append([x, y, h])
+        idx.extend(base + i for f in _BOX_FACES for i in f)
+    shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts, indices=idx, physicsClientId=client)
+    bodies.append(p.createMultiBody(0, shape, physicsClientId=client))
+    return bodies
+
+
+class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
+    """The wandering task: observations are 6 sonar ranges (m), actions 2 wheel commands."""
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, config: WanderConfig | None = None, render_mode: str | None = None) -> None:
+        if config is None:
+            config = WanderConfig()
+        if not isinstance(config, WanderConfig):
+            raise ValueError(f"config={config!r}; expected a WanderConfig or None")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r}; expected None, 'rgb_array' or 'human'")
+        self.config = config
+        self.render_mode = render_mode
+        self.world: World = resolve_world(config.world)
+        self.observation_space = spaces.Box(0.0, rb.SONAR_MAX_M, (len(rb.SONARS),), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.reward_fn: RewardFunction = make_reward(config.reward, config.reward_config)
+        self.ramp = rb.VelocityRamp(config.drive)
+        self._substeps = config.physics_hz // 10
+        self._dt_sub = 1.0 / config.physics_hz
+        self._ray_from_local, self._ray_to_local = sonar_rays(config.rays_per_sonar)
+        self._ray_buf_from = np.full_like(self._ray_from_local, rb.SONAR_HEIGHT_M)
+        self._ray_buf_to = np.full_like(self._ray_to_local, rb.SONAR_HEIGHT_M)
+        self._urdf = str(resources.files("sim") / "peoplebot.urdf")
+        self._client = p.connect(p.GUI if render_mode == "human" else p.DIRECT)
+        self._renderer: Any = None
+        self._built = False
+        self._faults = tuple(sorted(config.faults, key=lambda f: f.from_cycle))
+        self._init_counters()
+
+    # ------------------------------------------------------------------ world construction
+    def _init_counters(self) -> None:
+        self.cycle = 0
+        self.crashes = 0
+        self.distance_m = 0.0
+        self._pressed_prev = False
+        self._stuck: dict[int, float] = {}
+        self._last_obs = np.full(len(rb.SONARS), rb.SONAR_MAX_M, np.float32)
+        self._pose = (0.0, 0.0, 0.0)
+
+    def _build(self) -> None:
+        c = self._client
+        cfg = self.config
+        p.resetSimulation(physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self._dt_sub,
+            numSubSteps=0,
+            numSolverIterations=cfg.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        self._static = build_static_world(c, self.world)
+        self._obstacles = self._static[1:]
+        x, y, yaw = cfg.start_pose if cfg.start_pose is not None else self.world.start_pose
+        self.robot = p.loadURDF(
+            self._urdf,
+            [x, y, rb.BASE_HEIGHT_M + 0.002],
+            p.getQuaternionFromEuler([0, 0, yaw]),
+            physicsClientId=c,
+        )
+        names = {
+            p.getJointInfo(self.robot, j, physicsClientId=c)[12].decode(): j
+            for j in range(p.getNumJoints(self.robot, physicsClientId=c))
+        }
+        self._wheels = [names["left_wheel"], names["right_wheel"]]
+        self._front = names["front_bumper"]
+        self._rear = names["rear_bumper"]
+        for w in self._wheels:
+            p.changeDynamics(self.robot, w, lateralFriction=1.0, physicsClientId=c)
+        # the chassis link's only collision shapes are the two caster spheres
+        p.changeDynamics(
+            self.robot,
+            -1,
+            lateralFriction=0.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            physicsClientId=c,
+        )
+        for link in (self._front, self._rear):
+            p.changeDynamics(
+                self.robot, link, lateralFriction=0.3, restitution=0.0, physicsClientId=c
+            )
+        # settle on the floor with the wheels held
+        for _ in range(SETTLE_STEPS):
+            self._set_wheels(0.0, 0.0)
+            p.stepSimulation(physicsClientId=c)
+        self._built = True
+
+    def _set_wheels(self, vl: float, vr: float) -> None:
+        r = rb.WHEEL_RADIUS_M
+        p.setJointMotorControlArray(
+            self.robot,
+            self._wheels,
+            p.VELOCITY_CONTROL,
+            targetVelocities=[vl / r, vr / r],
+            forces=[WHEEL_TORQUE_NM, WHEEL_TORQUE_NM],
+            physicsClientId=self._client,
+        )
+
+    def _bumpers(self) -> tuple[bool, bool]:
+        """(front, rear) pressed now: contacts of the bumper links with walls and boxes."""
+        front = rear = False
+        for body in self._obstacles:
+            for cp in p.getContactPoints(
+                bodyA=self.robot, bodyB=body, physicsClientId=self._client
+            ):
+                if cp[8] <= BUMPER_TRAVEL_M:
+                    if cp[3] == self._front:
+                        front = True
+                    elif cp[3] == self._rear:
+                        rear = True
+        return front, rear
+
+    def _read_pose(self) -> tuple[float, float, float]:
+        pos, orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
+        return (pos[0], pos[1], _yaw(orn))
+
+    # ------------------------------------------------------------------ sensing
+    def _sonar(self) -> np.ndarray:
+        x, y, yaw = self._pose
+        cs, sn = math.cos(yaw), math.sin(yaw)
+        lf, lt = self._ray_from_local, self._ray_to_local
+        fr = self._ray_buf_from
+        to = self._ray_buf_to
+        fr[:, 0] = x + cs * lf[:, 0] - sn * lf[:, 1]
+        fr[:, 1] = y + sn * lf[:, 0] + cs * lf[:, 1]
+        to[:, 0] = x + cs * lt[:, 0] - sn * lt[:, 1]
+        to[:, 1] = y + sn * lt[:, 0] + cs * lt[:, 1]
+        hits = p.rayTestBatch(fr.tolist(), to.tolist(), physicsClientId=self._client)
+        k = self.config.rays_per_sonar
+        out = np.empty(len(rb.SONARS), np.float64)
+        for s in range(len(rb.SONARS)):
+            best = 1.0
+            for h in hits[s * k : (s + 1) * k]:
+                if h[0] >= 0 and h[2] < best:
+                    best = h[2]
+            out[s] = best * rb.SONAR_MAX_M
+        if self.config.sonar_noise_std_m > 0:
+            noise = self.np_random.normal(0.0, self.config.sonar_noise_std_m, len(out))
+            echo = out < rb.SONAR_MAX_M
+            out[echo] += noise[echo]
+        np.clip(out, rb.SONAR_MIN_M, rb.SONAR_MAX_M, out=out)
+        for f in self._faults:
+            if self.cycle < f.from_cycle:
+                break
+            if f.kind == "dead":
+                out[f.sonar] = rb.SONAR_MAX_M
+            else:
+                if f.sonar not in self._stuck:
+                    self._stuck[f.sonar] = out[f.sonar] if f.value_m is None else f.value_m
+                out[f.sonar] = self._stuck[f.sonar]
+        return out.astype(np.float32)
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._build()
+        self.ramp.reset()
+        self.reward_fn.reset()
+        self._init_counters()
+        self._pose = self._read_pose()
+        obs = self._sonar()
+        self._last_obs = obs
+        info = self._info(False, False, False, 0.0, (0.0, 0.0), {})
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._built:
+            raise RuntimeError("step() before reset(); call reset(seed=...) first")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action={action!r}; expected 2 finite wheel commands in [-1, 1]")
+        left = min(max(float(a[0]), -1.0), 1.0)
+        right = min(max(float(a[1]), -1.0), 1.0)
+        v_t, w_t = self.ramp.targets(left, right)
+        c = self._client
+        front = rear = False
+        for _ in range(self._substeps):
+            vl, vr = self.ramp.step(v_t, w_t, self._dt_sub)
+            self._set_wheels(vl, vr)
+            p.stepSimulation(physicsClientId=c)
+            f, r = self._bumpers()
+            front = front or f
+            rear = rear or r
+        self.cycle += 1
+        x0, y0, yaw0 = self._pose
+        self._pose = x, y, yaw = self._read_pose()
+        dx, dy = x - x0, y - y0
+        dyaw = _wrap(yaw - yaw0)
+        mid = yaw0 + dyaw / 2
+        dt = self.config.cycle_s
+        v = (dx * math.cos(mid) + dy * math.sin(mid)) / dt
+        w = dyaw / dt
+        step_m = math.hypot(dx, dy)
+        self.distance_m += step_m
+        pressed = front or rear
+        crash = pressed and not self._pressed_prev
+        self._pressed_prev = pressed
+        self.crashes += int(crash)
+        js = p.getJointStates(self.robot, self._wheels, physicsClientId=c)
+        wheels = (js[0][1] * rb.WHEEL_RADIUS_M * 1000.0, js[1][1] * rb.WHEEL_RADIUS_M * 1000.0)
+        obs = self._sonar()
+        self._last_obs = obs
+        lim = self.config.drive
+        out = self.reward_fn(
+            RewardInput(
+                crash=crash,
+                bumper_front=front,
+                bumper_rear=rear,
+                v_norm=min(max(v / lim.max_lin_m_s, -1.0), 1.0),
+                w_norm=min(max(w / lim.max_rot_rad_s, -1.0), 1.0),
+                distance_step_m=step_m,
+                distance_total_m=self.distance_m,
+                cycle=self.cycle,
+                dt=dt,
+            )
+        )
+        info = self._info(front, rear, crash, v * 1000.0, wheels, out.terms)
+        truncated = self.cycle >= self.config.max_cycles
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(out.value), False, truncated, info
+
+    def _info(
+        self,
+        front: bool,
+        rear: bool,
+        crash: bool,
+        speed_mm_s: float,
+        wheels: tuple[float, float],
+        terms: dict[str, float],
+    ) -> dict[str, Any]:
+        return {
+            "bumper_front": front,
+            "bumper_rear": rear,
+            "crash": crash,
+            "crashes": self.crashes,
+            "speed_mm_s": speed_mm_s,
+            "wheel_speeds_mm_s": wheels,
+            "pose": self._pose,
+            "distance_m": self.distance_m,
+            "cycle": self.cycle,
+            "reward_terms": terms,
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            from .render import TopDownRenderer
+
+            self._renderer = TopDownRenderer(self.world)
+        return self._renderer.draw(self._pose, self._last_obs)
+
+    def close(self) -> None:
+        if self._client is not None and self._client >= 0:
+            try:
+                p.disconnect(physicsClientId=self._client)
+            except p.error:
+                pass
+            self._client = -1
+            self._built = False
+
+    # ------------------------------------------------------------------ exact resume
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue this episode exactly (see docs/sim.md).
+
+        ``"bullet"`` holds pybullet's serialized world (``saveBullet``) as bytes, so the dict
+        can be pickled and restored in another process into an env with the same config.
+        """
+        if not self._built:
+            raise RuntimeError("get_state() before reset()")
+        fd, path = tempfile.mkstemp(suffix=".bullet")
+        os.close(fd)
+        try:
+            p.saveBullet(path, physicsClientId=self._client)
+            with open(path, "rb") as fh:
+                blob = fh.read()
+        finally:
+            os.unlink(path)
+        return {
+            "bullet": blob,
+            "cycle": self.cycle,
+            "crashes": self.crashes,
+            "distance_m": self.distance_m,
+            "pressed_prev": self._pressed_prev,
+            "stuck": dict(self._stuck),
+            "last_obs": self._last_obs.copy(),
+            "pose": self._pose,
+            "ramp": (self.ramp.v, self.ramp.w),
+            "rng": self.np_random.bit_generator.state,
+            "reward": self.reward_fn.get_state(),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_state` returned (world must be the same config's)."""
+        if not self._built:
+            self.reset()
+        fd, path = tempfile.mkstemp(suffix=".bullet")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(state["bullet"])
+            p.restoreState(fileName=path, physicsClientId=self._client)
+        finally:
+            os.unlink(path)
+        self.cycle = int(state["cycle"])
+        self.crashes = int(state["crashes"])
+        self.distance_m = float(state["distance_m"])
+        self._pressed_prev = bool(state["pressed_prev"])
+        self._stuck = dict(state["stuck"])
+        self._last_obs = np.array(state["last_obs"], np.float32)
+        self._pose = tuple(state["pose"])
+        self.ramp.v, self.ramp.w = state["ramp"]
+        self.np_random.bit_generator.state = state["rng"]
+        self.reward_fn.set_state(state["reward"])

@@ -1,0 +1,251 @@
+"""Reward functions of Sect. 6 of the paper and the three variants of its Fig. 5.
+
+Each cycle the environment measures a :class:`RewardInput`; a :class:`RewardFunction` turns it
+into a :class:`RewardOutput` (value in [-1, 1] and its named terms). Formulas (all constants are
+fields of :class:`RewardConfig`; docs/sim.md has the same text):
+
+* crash (new bumper contact this cycle): value = -1, and a *recovery* window opens.
+* recovering: from a crash until no bumper is pressed AND (the robot has moved
+  ``recover_distance_m`` since the crash OR ``recover_max_cycles`` have passed).
+* a bumper held pressed (after the crash cycle), not recovering away from it:
+  value = ``pressed_value``.
+* forward (v > 0): ``v · g(d) · (1 - k(t)·|ω|)`` with g(d) = g0 + (1 - g0)·min(1, d / d_sat),
+  d = distance driven since the last crash (reward grows with distance travelled), and
+  k(t) = k_max·min(1, t / k_ramp_cycles) (linear forward movement rewarded more as time goes on).
+* backward (v < 0): while recovering ``+backward_recover_gain·|v|``, else
+  ``-backward_penalty·|v|``.
+* run2/run3 "activity reward": when the mean of the *base* reward (the run1 value, which does
+  not contain the activity term itself) over the last ``activity_window`` cycles is below
+  ``activity_threshold``, backward movement outside recovery earns ``+activity_gain·|v|``.
+* run3: no or small forward movement (0 <= v < ``slow_speed``, not recovering, no contact)
+  earns ``-slow_penalty``.
+
+v and ω are the measured linear and angular speeds normalised by 0.75 m/s and 1.74 rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import Any
+
+__all__ = [
+    "REWARDS",
+    "RewardConfig",
+    "RewardFunction",
+    "RewardInput",
+    "RewardOutput",
+    "Run1Reward",
+    "Run2Reward",
+    "Run3Reward",
+    "make_reward",
+]
+
+
+@dataclass(frozen=True)
+class RewardInput:
+    """What the environment measured during one control cycle."""
+
+    crash: bool
+    bumper_front: bool
+    bumper_rear: bool
+    v_norm: float  # linear speed / 0.75 m/s, forward positive, in [-1, 1]
+    w_norm: float  # angular speed / 1.74 rad/s, in [-1, 1]
+    distance_step_m: float
+    distance_total_m: float
+    cycle: int
+    dt: float
+
+
+@dataclass(frozen=True)
+class RewardOutput:
+    """The reward value (in [-1, 1]) and its named components."""
+
+    value: float
+    terms: dict[str, float]
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Constants of the reward formulas (see the module docstring and docs/sim.md)."""
+
+    crash_value: float = -1.0
+    pressed_value: float = -0.5
+    recover_distance_m: float = 0.15
+    recover_max_cycles: int = 30
+    distance_gain0: float = 0.5
+    distance_saturation_m: float = 10.0
+    circling_k_max: float = 1.0
+    circling_ramp_cycles: int = 5000
+    backward_penalty: float = 0.5
+    backward_recover_gain: float = 0.5
+    activity_window: int = 50
+    activity_threshold: float = 0.05
+    activity_gain: float = 0.3
+    slow_speed: float = 0.1
+    slow_penalty: float = 0.2
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not math.isfinite(v):
+                raise ValueError(f"RewardConfig.{f.name}={v!r}; expected a finite number")
+        for name in ("recover_max_cycles", "circling_ramp_cycles", "activity_window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RewardConfig.{name}={getattr(self, name)}; expected >= 1")
+        for name in ("distance_gain0", "circling_k_max"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"RewardConfig.{name}={getattr(self, name)}; expected in [0, 1]")
+
+
+class RewardFunction(ABC):
+    """A stateful per-cycle reward; ``reset()`` at the start of every episode."""
+
+    @abstractmethod
+    def reset(self) -> None: ...
+
+    @abstractmethod
+    def __call__(self, inp: RewardInput) -> RewardOutput: ...
+
+    def get_state(self) -> dict[str, Any]:
+        """Internal state, for exact resume (see ``PeoplebotWanderEnv.get_state``)."""
+        return {}
+
+    def set_state(self, state: dict[str, Any]) -> None:  # noqa: B027 - optional hook
+        """Restore what :meth:`get_state` returned (stateless rewards: nothing to do)."""
+
+
+def _clip(x: float) -> float:
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
+class Run1Reward(RewardFunction):
+    """Fig. 5 Run 1: only forward movement rewarded (standing still gives 0)."""
+
+    activity = False
+    punish_slow = False
+
+    def __init__(self, config: RewardConfig | None = None) -> None:
+        self.config = config or RewardConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.recovering = False
+        self.since_crash_cycles = 0
+        self.since_crash_m = 0.0
+        self.base_history: deque[float] = deque(maxlen=self.config.activity_window)
+        self.base_sum = 0.0
+
+    def get_state(self) -> dict[str, Any]:
+        return {
+            "recovering": self.recovering,
+            "since_crash_cycles": self.since_crash_cycles,
+            "since_crash_m": self.since_crash_m,
+            "base_history": list(self.base_history),
+            "base_sum": self.base_sum,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.recovering = bool(state["recovering"])
+        self.since_crash_cycles = int(state["since_crash_cycles"])
+        self.since_crash_m = float(state["since_crash_m"])
+        self.base_history = deque(state["base_history"], maxlen=self.config.activity_window)
+        self.base_sum = float(state["base_sum"])
+
+    def __call__(self, inp: RewardInput) -> RewardOutput:
+        c = self.config
+        pressed = inp.bumper_front or inp.bumper_rear
+        if inp.crash:
+            self.recovering = True
+            self.since_crash_cycles = 0
+            self.since_crash_m = 0.0
+        else:
+            self.since_crash_cycles += 1
+            self.since_crash_m += inp.distance_step_m
+            if (
+                self.recovering
+                and not pressed
+                and (
+                    self.since_crash_m >= c.recover_distance_m
+                    or self.since_crash_cycles >= c.recover_max_cycles
+                )
+            ):
+                self.recovering = False
+        v, w = inp.v_norm, inp.w_norm
+        gain = c.distance_gain0 + (1.0 - c.distance_gain0) * min(
+            1.0, self.since_crash_m / c.distance_saturation_m
+        )
+        k = c.circling_k_max * min(1.0, inp.cycle / c.circling_ramp_cycles)
+        forward = max(v, 0.0) * gain * max(0.0, 1.0 - k * abs(w))
+        backward = 0.0
+        if v < 0:
+            backward = c.backward_recover_gain * -v if self.recovering else -c.backward_penalty * -v
+        # moving away from the pressed side counts as recovery, otherwise a held bumper is bad
+        away = (inp.bumper_front and v < 0) or (inp.bumper_rear and v > 0)
+        held = pressed and not inp.crash and not away
+        if inp.crash:
+            base = c.crash_value
+        elif held:
+            base = c.pressed_value
+        else:
+            base = forward + backward
+        base = _clip(base)
+
+        activity_on = False
+        if len(self.base_history) == self.base_history.maxlen:
+            self.base_sum -= self.base_history[0]
+        self.base_history.append(base)
+        self.base_sum += base
+        mean = self.base_sum / len(self.base_history)
+        value = base
+        activity = slow = 0.0
+        if not inp.crash and not held and not self.recovering:
+            if self.activity and mean < c.activity_threshold:
+                activity_on = True
+                if v < 0:
+                    activity = c.activity_gain * -v
+                    value = activity  # replaces the backward punishment
+            if self.punish_slow and 0.0 <= v < c.slow_speed:
+                slow = -c.slow_penalty
+                value = slow
+        value = _clip(value)
+        terms = {
+            "crash": c.crash_value if inp.crash else 0.0,
+            "held": c.pressed_value if held else 0.0,
+            "forward": forward,
+            "backward": backward,
+            "activity": activity,
+            "slow": slow,
+            "distance_gain": gain,
+            "circling_k": k,
+            "recovering": float(self.recovering),
+            "activity_on": float(activity_on),
+            "base_mean": mean,
+        }
+        return RewardOutput(value, terms)
+
+
+class Run2Reward(Run1Reward):
+    """Fig. 5 Run 2: Run 1 plus the activity reward (backward rewarded after bad feedback)."""
+
+    activity = True
+
+
+class Run3Reward(Run2Reward):
+    """Fig. 5 Run 3 (the paper's main one): Run 2 plus punishing no or small forward movement."""
+
+    punish_slow = True
+
+
+REWARDS: dict[str, type[Run1Reward]] = {"run1": Run1Reward, "run2": Run2Reward, "run3": Run3Reward}
+
+
+def make_reward(name: str, config: RewardConfig | None = None) -> RewardFunction:
+    """The reward named ``name`` ("run1", "run2" or "run3")."""
+    try:
+        cls = REWARDS[name]
+    except KeyError:
+        raise ValueError(f"reward={name!r}; expected one of {sorted(REWARDS)}") from None
+    return cls(config)
