@@ -29,8 +29,13 @@ __all__ = ["PeoplebotWanderEnv", "SensorFault", "WanderConfig"]
 
 #: A bumper counts as pressed when an obstacle is within this distance of it (switch travel).
 BUMPER_TRAVEL_M = 0.003
-#: Torque limit of each wheel motor (N·m): ~105 N at the rim, above the traction limit.
-WHEEL_TORQUE_NM = 10.0
+#: Torque limit of each wheel motor (N·m): 26 N at the rim, ~4x what the 0.6 m/s² ramp needs
+#: for the 19 kg robot but below the wheels' traction, so against a wall the wheels stall
+#: instead of spinning on the floor (as a PeopleBot's do).
+WHEEL_TORQUE_NM = 2.5
+#: A wheel whose measured speed is this far (m/s) from the ramp's set-point is stalled; the
+#: ramp then restarts from the measured speeds (no 1.25 s of "braking" a blocked wheel).
+STALL_TOLERANCE_M_S = 0.1
 #: Physics steps with zero wheel speed after a reset, to let the robot settle on the floor.
 SETTLE_STEPS = 20
 
@@ -401,7 +406,9 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self._pressed_prev = pressed
         self.crashes += int(crash)
         js = p.getJointStates(self.robot, self._wheels, physicsClientId=c)
-        wheels = (js[0][1] * rb.WHEEL_RADIUS_M * 1000.0, js[1][1] * rb.WHEEL_RADIUS_M * 1000.0)
+        wl, wr = js[0][1] * rb.WHEEL_RADIUS_M, js[1][1] * rb.WHEEL_RADIUS_M
+        wheels = (wl * 1000.0, wr * 1000.0)
+        self._stall_reset(wl, wr)
         obs = self._sonar()
         self._last_obs = obs
         lim = self.config.drive
@@ -423,6 +430,16 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self.render()
         return obs, float(out.value), False, truncated, info
+
+    def _stall_reset(self, wl: float, wr: float) -> None:
+        """Restart the speed profile from the measured wheel speeds if a wheel is blocked."""
+        half = self.ramp.w * self.config.drive.track_m / 2
+        if (
+            abs(self.ramp.v - half - wl) > STALL_TOLERANCE_M_S
+            or abs(self.ramp.v + half - wr) > STALL_TOLERANCE_M_S
+        ):
+            self.ramp.v = (wl + wr) / 2
+            self.ramp.w = (wr - wl) / self.config.drive.track_m
 
     def _info(
         self,

@@ -153,15 +153,15 @@ def _cairn(rest: str, where: str, lineno: int) -> Cairn:
     return Cairn(toks[0], x, y, th, toks[4], toks[5], toks[6], extra, lineno)
 
 
-def _expected_count(header: list[tuple[str, str]], key: str, name: str) -> int | None:
-    for k, v in header:
+def _expected_count(header: list[tuple[str, str, int]], key: str, name: str) -> int | None:
+    for k, v, lineno in header:
         if k == key:
             try:
                 n = int(v.split()[0])
             except (ValueError, IndexError):
-                raise MapFormatError(f"{name}: header {key}: {v!r} is not an integer") from None
+                raise MapFormatError(f"{name}:{lineno}: {key}: {v!r} is not an integer") from None
             if n < 0:
-                raise MapFormatError(f"{name}: header {key}: {n} is negative")
+                raise MapFormatError(f"{name}:{lineno}: {key}: {n} is negative")
             return n
     return None
 
@@ -183,7 +183,7 @@ def parse_map(data: bytes | str, name: str = "<map>") -> MapFile:
     if not version.startswith("2D-Map"):
         raise MapFormatError(f"{name}:1: first line {raw[0][:40]!r}; expected '2D-Map...'")
 
-    header: list[tuple[str, str]] = []
+    header: list[tuple[str, str, int]] = []
     cairns: list[Cairn] = []
     lines: list[list[float]] = []
     points: list[list[float]] = []
@@ -209,7 +209,7 @@ def parse_map(data: bytes | str, name: str = "<map>") -> MapFile:
             if key == "Cairn":
                 cairns.append(_cairn(value, where, i))
             else:
-                header.append((key, value.strip()))
+                header.append((key, value.strip(), i))
 
     for key, got, what in (("NumLines", len(lines), "LINES"), ("NumPoints", len(points), "DATA")):
         want = _expected_count(header, key, name)
@@ -223,7 +223,7 @@ def parse_map(data: bytes | str, name: str = "<map>") -> MapFile:
     return MapFile(
         path=name,
         version=version,
-        header=tuple(header),
+        header=tuple((k, v) for k, v, _ in header),
         cairns=tuple(cairns),
         lines=np.asarray(lines, dtype=np.float64).reshape(-1, 4),
         points=np.asarray(points, dtype=np.float64).reshape(-1, 2),
