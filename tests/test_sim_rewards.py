@@ -1,0 +1,153 @@
+"""Reward formulas of Sect. 6 (run1/run2/run3) on constructed inputs."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim.rewards import RewardConfig, RewardInput, Run1Reward, Run2Reward, Run3Reward, make_reward
+
+
+def inp(
+    v: float = 0.0,
+    w: float = 0.0,
+    crash: bool = False,
+    front: bool = False,
+    rear: bool = False,
+    cycle: int = 100,
+    step: float | None = None,
+) -> RewardInput:
+    return RewardInput(
+        crash=crash,
+        bumper_front=front or crash,
+        bumper_rear=rear,
+        v_norm=v,
+        w_norm=w,
+        distance_step_m=abs(v) * 0.075 if step is None else step,
+        distance_total_m=0.0,
+        cycle=cycle,
+        dt=0.1,
+    )
+
+
+@pytest.mark.parametrize("name", ["run1", "run2", "run3"])
+def test_crash_is_minus_one_and_backing_out_is_rewarded(name: str) -> None:
+    r = make_reward(name)
+    assert r(inp(v=0.5, crash=True)).value == -1.0
+    held = r(inp(v=0.0, front=True))
+    assert held.value == RewardConfig().pressed_value and held.terms["held"] < 0
+    out = r(inp(v=-0.4, front=True))  # backing away from the pressed front bumper: recovery
+    assert out.value == pytest.approx(0.5 * 0.4) and out.terms["recovering"] == 1.0
+    out = r(inp(v=-0.4))  # bumper released, still within the recovery window
+    assert out.value > 0
+    for _ in range(10):  # keeps backing: after 0.15 m the window closes → punished again
+        out = r(inp(v=-0.4))
+    assert out.terms["recovering"] == 0.0
+
+
+def test_backward_outside_recovery_is_punished() -> None:
+    r = Run1Reward()
+    out = r(inp(v=-0.6))
+    assert out.value == pytest.approx(-0.5 * 0.6) and out.terms["backward"] < 0
+
+
+def test_run1_forward_only_and_standing_still_zero() -> None:
+    r = Run1Reward()
+    assert r(inp(v=0.0)).value == 0.0
+    assert r(inp(v=0.8, w=0.0, cycle=0)).value == pytest.approx(0.8 * 0.5, rel=0.01)
+
+
+def test_forward_reward_grows_with_distance_and_saturates() -> None:
+    r = Run1Reward()
+    first = r(inp(v=1.0, step=0.0)).value
+    for _ in range(50):
+        mid = r(inp(v=1.0, step=0.1)).value  # 5 m since the last crash
+    for _ in range(200):
+        late = r(inp(v=1.0, step=0.1)).value
+    assert first == pytest.approx(0.5) and mid == pytest.approx(0.75, abs=0.01)
+    assert late == 1.0
+    r(inp(v=1.0, crash=True))
+    for _ in range(31):
+        after = r(inp(v=1.0, step=0.0))
+    assert after.value == pytest.approx(0.5)  # distance since the crash restarts
+
+
+def test_circling_discouraged_more_as_time_goes_on() -> None:
+    early, late = Run1Reward(), Run1Reward()
+    e = early(inp(v=0.6, w=0.8, cycle=0)).value
+    m = late(inp(v=0.6, w=0.8, cycle=2500)).value
+    x = late(inp(v=0.6, w=0.8, cycle=10000)).value
+    straight = late(inp(v=0.6, w=0.0, cycle=10000)).value
+    assert e > m > x >= 0.0 and straight > x
+    assert x == pytest.approx(0.6 * 0.5 * (1 - 0.8), rel=0.05)
+
+
+def test_run2_activity_reward_after_sustained_bad_feedback() -> None:
+    r2, r1 = Run2Reward(), Run1Reward()
+    # good feedback: backward is punished as in run1
+    for _ in range(60):
+        r2(inp(v=0.8))
+    assert r2(inp(v=-0.5)).value < 0
+    # standing still for a while (mean base reward 0 < threshold) → backward rewarded
+    for _ in range(60):
+        assert r2(inp(v=0.0)).value == 0.0
+    out = r2(inp(v=-0.5))
+    assert out.value == pytest.approx(0.3 * 0.5) and out.terms["activity_on"] == 1.0
+    for _ in range(60):
+        r1(inp(v=0.0))
+    assert r1(inp(v=-0.5)).value < 0  # run1 has no activity reward
+
+
+def test_run3_punishes_no_or_small_forward_movement() -> None:
+    r3, r1 = Run3Reward(), Run1Reward()
+    assert r3(inp(v=0.0)).value == pytest.approx(-0.2)
+    assert r3(inp(v=0.05)).value == pytest.approx(-0.2)
+    assert r3(inp(v=0.0, w=1.0)).value == pytest.approx(-0.2)  # spinning on the spot
+    assert r3(inp(v=0.5)).value > 0
+    assert r1(inp(v=0.0)).value == 0.0
+
+
+def test_steady_forward_driving_gives_clear_positive_reward() -> None:
+    r = Run3Reward()
+    values = [r(inp(v=0.8, w=0.05, cycle=c, step=0.08)).value for c in range(3000)]
+    mean = sum(values) / len(values)
+    assert mean > 0.4  # paper: successful runs average 0.2-0.37 including crashes
+
+
+def test_state_round_trip_continues_identically() -> None:
+    a = Run3Reward()
+    seq = [inp(v=0.3), inp(v=0.6, crash=True), inp(v=-0.2, front=True), inp(v=-0.3)]
+    seq += [inp(v=0.0)] * 30 + [inp(v=-0.4)] * 5 + [inp(v=0.7, w=0.3)] * 10
+    for x in seq[:20]:
+        a(x)
+    b = Run3Reward()
+    b.set_state(a.get_state())
+    for x in seq[20:]:
+        assert a(x) == b(x)
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ValueError, match="activity_window=0"):
+        RewardConfig(activity_window=0)
+    with pytest.raises(ValueError, match="distance_gain0=1.5"):
+        RewardConfig(distance_gain0=1.5)
+    with pytest.raises(ValueError, match="reward='run4'"):
+        make_reward("run4")
+
+
+flt = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(["run1", "run2", "run3"]),
+    st.lists(st.tuples(flt, flt, st.booleans(), st.booleans(), st.booleans(),
+                       st.floats(0, 0.2), st.integers(0, 30000)), min_size=1, max_size=80),
+)  # fmt: skip
+def test_values_always_in_range(name: str, seq: list) -> None:
+    r = make_reward(name)
+    for v, w, crash, front, rear, step, cycle in seq:
+        out = r(inp(v=v, w=w, crash=crash, front=front, rear=rear, cycle=cycle, step=step))
+        assert -1.0 <= out.value <= 1.0
+        assert all(isinstance(t, float) for t in out.terms.values())
