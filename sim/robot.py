@@ -50,9 +50,9 @@ ALL_SONARS: tuple[tuple[float, float, float], ...] = (
     (-203, 119, 130),
     (-157, 136, 90),
 )
-#: The six used (observation order): front-left 50°, front 10°, front -10°, front-right -50°,
-#: then rear-right -150° and rear-left 150°. Four 30° cones cover the front from +65° to -65°
-#: (with a gap ±(25..35)°... closed by the cone rays), two cover the rear ±(135..165)°.
+#: The six used, in observation order: front-left 50°, front 10°, front -10°, front-right -50°,
+#: then rear-right -150° and rear-left 150°. The four 30° front cones cover -65°..+65° except
+#: two 10° gaps at ±(25..35)°; the two rear cones cover ±(135..165)° (see docs/sim.md).
 SONAR_INDICES: tuple[int, ...] = (1, 3, 4, 6, 10, 13)
 SONARS: tuple[tuple[float, float, float], ...] = tuple(ALL_SONARS[i] for i in SONAR_INDICES)
 
