@@ -181,3 +181,24 @@ def test_physics_floor_bench_function() -> None:
     r = mod.measure_sim_cycle(200)
     assert len(r["per_cycle_s"]) == 200 and r["physics_hz"] == 50
     assert 0 < r["median_ms"] < 20 and r["distance_m"] > 1.0
+
+
+@pytest.mark.slow
+def test_full_episode_stays_upright_inside_the_office() -> None:
+    env = PeoplebotWanderEnv()
+    env.reset(seed=0)
+    xmin, ymin, xmax, ymax = env.world.bounds
+    acts = actions(20000, seed=0)
+    truncs = []
+    for i, a in enumerate(acts):
+        _, r, term, trunc, info = env.step(a)
+        truncs.append(trunc)
+        assert -1.0 <= r <= 1.0 and not term
+        if i % 500 == 0:
+            x, y, _ = info["pose"]
+            assert xmin < x < xmax and ymin < y < ymax  # never escapes through a wall
+            z = sim.env.p.getBasePositionAndOrientation(env.robot, physicsClientId=env._client)
+            assert abs(z[0][2] - 0.15) < 0.01  # never tips over or sinks
+    assert truncs[-1] and not any(truncs[:-1])
+    assert info["cycle"] == 20000 and info["crashes"] > 0
+    env.close()
