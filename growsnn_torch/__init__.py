@@ -1,1 +1,27 @@
-"""growsnn_torch: the constructive spiking network of Huemer, Elizondo & Gongora as tensor tables."""
+"""growsnn_torch: the constructive spiking network of Huemer, Elizondo & Gongora."""
+
+from .checkpoint import CheckpointError, load, save
+from .coding import DifferenceRateDecoder, PairedRateEncoder
+from .config import ConfigError, NetworkConfig
+from .controller import ControllerConfig, SpikingController
+from .events import EventLog, GrowthEvent
+from .invariants import InvariantError, check_invariants
+from .network import Network, NetworkSummary
+
+__all__ = [
+    "CheckpointError",
+    "ConfigError",
+    "ControllerConfig",
+    "DifferenceRateDecoder",
+    "EventLog",
+    "GrowthEvent",
+    "InvariantError",
+    "Network",
+    "NetworkConfig",
+    "NetworkSummary",
+    "PairedRateEncoder",
+    "SpikingController",
+    "check_invariants",
+    "load",
+    "save",
+]

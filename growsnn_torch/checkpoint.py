@@ -1,0 +1,184 @@
+"""Checkpoints without pickle: table columns in safetensors, everything else as JSON metadata.
+
+A checkpoint restores a network bit-exactly (tables, counters, random generator, event log),
+so that a resumed run continues exactly as one that never stopped. The metadata carries a
+SHA-256 of the tensor payload: a truncated, corrupted or tampered file, or one from a newer
+format version, is refused with :class:`CheckpointError`. Loading never executes code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load as st_load
+from safetensors.torch import save as st_save
+
+from .config import ConfigError, from_dict, to_dict
+from .events import EventLog
+from .invariants import InvariantError, check_invariants
+from .network import Network
+from .tables import AxonTable, DendriteTable, NeuronTable, Table
+
+FORMAT = "growsnn-torch-network"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be trusted or read."""
+
+
+def _digest(tensors: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].contiguous()
+        h.update(name.encode())
+        h.update(str(t.dtype).encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def to_bytes(net: Network) -> bytes:
+    """Serialise ``net`` to the checkpoint format (safetensors bytes)."""
+    tensors: dict[str, torch.Tensor] = {}
+    for prefix, table in (
+        ("neurons", net.neurons),
+        ("dendrites", net.dendrites),
+        ("axons", net.axons),
+    ):
+        for name, col in table.columns().items():
+            tensors[f"{prefix}.{name}"] = col.clone()
+    tensors["generator_state"] = net.generator.get_state().clone()
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config": to_dict(net.config),
+        "cycle": net.cycle,
+        "next_class_axon_cycle": net.next_class_axon_cycle,
+        "ceiling_logged": net.ceiling_logged,
+        "next_uid": {
+            "neurons": net.neurons.next_uid,
+            "dendrites": net.dendrites.next_uid,
+            "axons": net.axons.next_uid,
+        },
+        "events": net.events.to_records(),
+        "sha256": _digest(tensors),
+    }
+    return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
+
+
+def save(net: Network, path: str | os.PathLike[str]) -> Path:
+    """Write a checkpoint atomically (a crash mid-write never leaves a half-written file)."""
+    path = Path(path)
+    data = to_bytes(net)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
+    """Rebuild a network from checkpoint bytes; refuses anything it cannot verify."""
+    try:
+        tensors = st_load(data)
+        header_len = int.from_bytes(data[:8], "little")
+        header = json.loads(data[8 : 8 + header_len])
+        meta = json.loads(header["__metadata__"]["growsnn"])
+    except (
+        SafetensorError,
+        ValueError,
+        KeyError,
+        TypeError,
+        json.JSONDecodeError,
+        OverflowError,
+    ) as exc:
+        raise CheckpointError(f"{source}: not a readable growsnn-torch checkpoint ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"{source}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    version = meta.get("format_version")
+    if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
+        raise CheckpointError(
+            f"{source}: format version {version!r}; this code reads versions 1..{FORMAT_VERSION}"
+        )
+    if meta.get("sha256") != _digest(tensors):
+        raise CheckpointError(f"{source}: checksum mismatch (corrupted or tampered checkpoint)")
+    try:
+        config = from_dict(meta["config"])
+        tables: list[Table] = []
+        for prefix, cls in (
+            ("neurons", NeuronTable),
+            ("dendrites", DendriteTable),
+            ("axons", AxonTable),
+        ):
+            tables.append(_table(cls, prefix, tensors, int(meta["next_uid"][prefix])))
+        gen = torch.Generator()
+        gen.set_state(tensors["generator_state"])
+        net = Network(config, tables[0], tables[1], tables[2], gen)  # type: ignore[arg-type]
+        net.cycle = int(meta["cycle"])
+        net.next_class_axon_cycle = int(meta["next_class_axon_cycle"])
+        net.ceiling_logged = bool(meta["ceiling_logged"])
+        net.events = EventLog.from_records(meta["events"])
+        check_invariants(net)
+    except (
+        ConfigError,
+        InvariantError,
+        KeyError,
+        TypeError,
+        ValueError,
+        RuntimeError,
+        IndexError,
+    ) as exc:
+        raise CheckpointError(f"{source}: inconsistent checkpoint ({exc})") from exc
+    return net
+
+
+def load(path: str | os.PathLike[str]) -> Network:
+    """Read a checkpoint written by :func:`save`."""
+    path = Path(path)
+    return from_bytes(path.read_bytes(), str(path))
+
+
+def _table(cls: type[Table], prefix: str, tensors: dict[str, torch.Tensor], next_uid: int) -> Table:
+    dtypes = cls.column_dtypes()
+    cols = {}
+    n = None
+    for name, dtype in dtypes.items():
+        key = f"{prefix}.{name}"
+        if key not in tensors:
+            raise KeyError(f"missing column {key}")
+        col = tensors[key]
+        if col.dtype != dtype or col.dim() != 1:
+            raise TypeError(
+                f"column {key} has dtype {col.dtype}/{col.dim()}-D, expected {dtype}/1-D"
+            )
+        if n is None:
+            n = col.numel()
+        elif col.numel() != n:
+            raise ValueError(f"column {key} has {col.numel()} rows, expected {n}")
+        cols[name] = col
+    assert n is not None
+    capacity = 16
+    while capacity < n:
+        capacity *= 2
+    table = cls(capacity=capacity)
+    for name, col in cols.items():
+        getattr(table, name)[:n] = col
+    table.n = n
+    table.next_uid = next_uid
+    return table
+
+
+__all__ = ["CheckpointError", "FORMAT_VERSION", "from_bytes", "load", "save", "to_bytes"]

@@ -1,0 +1,89 @@
+"""Input and output coding of Sect. 6: sensor values to input currents, spikes to motor commands.
+
+Knows nothing of a particular robot: a sensor is a number in ``[low, high]``; a motor is a
+command in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class PairedRateEncoder:
+    """Each sensor feeds two input neurons (Sect. 6): the current of the first grows with
+    the value, that of the second shrinks with it. Currents lie in [0, 1]; with input
+    neurons that integrate perfectly (δ = 1, θ = 1, Eq. 5) the firing rate equals the current.
+
+    ``saturation`` is the value at and above which the first neuron's current is 1 (sonar
+    readings far beyond the robot's reach carry little information for avoiding walls).
+    Input neuron ``2k`` is the "value grows" neuron of sensor ``k``, ``2k+1`` its partner.
+    """
+
+    num_sensors: int
+    low: float = 0.0
+    saturation: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.num_sensors < 1:
+            raise ValueError(f"num_sensors={self.num_sensors}: expected at least 1")
+        if not self.saturation > self.low:
+            raise ValueError(f"saturation={self.saturation}: expected a value above low={self.low}")
+
+    @property
+    def num_inputs(self) -> int:
+        return 2 * self.num_sensors
+
+    def encode(self, values: Tensor, out: Tensor | None = None) -> Tensor:
+        """Sensor values (shape ``[num_sensors]``) → input currents (shape ``[2 num_sensors]``)."""
+        if values.shape != (self.num_sensors,):
+            raise ValueError(
+                f"sensor values have shape {tuple(values.shape)}; expected ({self.num_sensors},)"
+            )
+        grows = ((values - self.low) / (self.saturation - self.low)).clamp(0.0, 1.0)
+        if out is None:
+            out = torch.empty(self.num_inputs, dtype=torch.float32)
+        out[0::2] = grows
+        out[1::2] = 1.0 - grows
+        return out
+
+
+@dataclass
+class DifferenceRateDecoder:
+    """Per motor, one output neuron drives it forward and one backward; the command follows
+    the difference of their recent firing rates (Sect. 6), scaled by ``gain`` into [-1, 1].
+
+    Rates are exponential moving averages of the spikes with factor ``rate_decay``.
+    ``pairs[m] = (forward_output, backward_output)`` for motor ``m``.
+    """
+
+    pairs: tuple[tuple[int, int], ...] = ((0, 1), (2, 3))
+    rate_decay: float = 0.8
+    gain: float = 1.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.rate_decay < 1.0:
+            raise ValueError(f"rate_decay={self.rate_decay}: expected a value in [0, 1)")
+        n = 1 + max(max(p) for p in self.pairs)
+        self._rate = torch.zeros(n, dtype=torch.float32)
+        self._fwd = torch.tensor([p[0] for p in self.pairs])
+        self._back = torch.tensor([p[1] for p in self.pairs])
+
+    def reset(self) -> None:
+        self._rate.zero_()
+
+    @property
+    def rates(self) -> Tensor:
+        return self._rate
+
+    def decode(self, output_spikes: Tensor) -> Tensor:
+        """Output spikes (0/1) → motor commands in [-1, 1], one per pair."""
+        self._rate.mul_(self.rate_decay).add_(output_spikes, alpha=1.0 - self.rate_decay)
+        diff = self._rate[self._fwd] - self._rate[self._back]
+        return (diff * self.gain).clamp_(-1.0, 1.0)
+
+
+__all__ = ["DifferenceRateDecoder", "PairedRateEncoder"]

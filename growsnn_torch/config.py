@@ -1,0 +1,209 @@
+"""Typed, validated parameters of the constructive network (paper symbols in comments).
+
+Every constant the paper leaves open is a field here with a documented default; see
+``docs/model.md`` for the mapping paper equation → code → config key → test.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration key or value that is unknown, mistyped or out of range."""
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Parameters of Sections 3–5 of the paper.
+
+    Field names are the config keys; the paper symbol is given in each comment.
+    """
+
+    # --- initial network (Sect. 6) -------------------------------------------------
+    n_inputs: int = 12
+    """Input neurons (2 per sonar in the paper)."""
+    n_outputs: int = 4
+    """Output neurons (2 per motor in the paper)."""
+    output_pairs: tuple[tuple[int, int], ...] = ((0, 1), (2, 3))
+    """Output neurons joined by local inhibition at start (each motor's forward/backward pair)."""
+
+    # --- neuron and dendrite dynamics (Eqs. 2–5) -----------------------------------
+    dendrite_threshold: float = 0.25
+    """θ_d of Eq. 3: low, so one presynaptic spike (or a few) activates a dendrite."""
+    dendrite_steepness: float = 20.0
+    """b of Eq. 3: abruptness of dendrite activation."""
+    neuron_threshold: float = 0.9
+    """θ_j of Eq. 5 for hidden and output neurons."""
+    potential_decay: float = 0.5
+    """δ of Eq. 5 for hidden and output neurons (decay towards the resting potential 0)."""
+    input_threshold: float = 1.0
+    """θ_j of Eq. 5 for input neurons, which integrate the external input current."""
+    input_decay: float = 1.0
+    """δ of Eq. 5 for input neurons; 1.0 makes the firing rate equal the input current."""
+
+    # --- recent activity φ (Sect. 4.2) ---------------------------------------------
+    activity_decay: float = 0.8
+    """Per-cycle decay of the recent-activity traces φ_j and φ_d (exponential moving average)."""
+    activity_pivot: float = 0.1
+    """Trace level mapped to φ_i = 0 for presynaptic neurons; below it φ_i ∈ [-1, 0)."""
+
+    # --- plasticity (Eqs. 7–9) -----------------------------------------------------
+    eta_a: float = 0.05
+    """η_a of Eqs. 7 and 9: learning factor of axon weights."""
+    eta_d: float = 0.05
+    """η_d of Eq. 8: learning factor of dendrite weights."""
+    prune_threshold: float = 0.05
+    """Axon weights below this are removed ("weaken and finally remove", Sect. 5)."""
+    dendrite_prune_threshold: float = 0.02
+    """Dendrite weights (after normalisation) below this are removed."""
+
+    # --- growth (Sect. 5, Eq. 10) --------------------------------------------------
+    reward_potential_decay: float = 0.99
+    """δ_R of Eq. 10."""
+    theta_R_positive: float = 4.0
+    """θ_R for positive reward potential (growth of a neuron joined by an excitatory axon)."""
+    theta_R_negative: float = 4.0
+    """θ_R for negative reward potential (growth of a neuron joined by an inhibitory axon)."""
+    young_cycles: int = 200
+    """Dendrites younger than this are ignored by growth ("not yet proved themselves")."""
+    dendrite_active_threshold: float = 0.3
+    """φ_d above which a dendrite counts as recently active when it is evaluated."""
+    new_connection_weight: float = 0.5
+    """Weight of the first axon of a neuron without input, and of the axon joining a new neuron."""
+    class_axon_weight: float = 0.3
+    """Weight of an axon added occasionally to an existing class (dendrite)."""
+    class_axon_rate: float = 0.005
+    """Probability per cycle that a new axon joins an existing class."""
+    inhibitory_weight: float = 0.5
+    """Initial weight of a learned (non-local) inhibitory axon."""
+    position_spread: float = 0.15
+    """Scale of the preference for predecessors with similar relative position."""
+
+    # --- local inhibition (Sect. 5 and 6) ------------------------------------------
+    local_inhibition: bool = True
+    """Create local inhibition at start and around every new neuron (off for Fig. 6, Run 1)."""
+    local_inhibition_weight: float = 0.5
+    """Fixed weight of local-inhibition axons (Eq. 9: they are not adapted)."""
+
+    # --- ceilings ------------------------------------------------------------------
+    max_neurons: int = 2000
+    """Size ceiling: growth stops (logged once) when reached; the run goes on."""
+    max_axons: int = 200_000
+    """Ceiling on live axons (excitatory and inhibitory)."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def replace(self, **changes: Any) -> NetworkConfig:
+        """A copy with some fields changed (validated; unknown keys are refused)."""
+        return from_dict({**to_dict(self), **changes})
+
+
+def to_dict(config: NetworkConfig) -> dict[str, Any]:
+    """The config as plain JSON-serialisable data (tuples become lists)."""
+    out: dict[str, Any] = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if f.name == "output_pairs":
+            value = [list(p) for p in value]
+        out[f.name] = value
+    return out
+
+
+def from_dict(data: dict[str, Any]) -> NetworkConfig:
+    """Build a config from plain data, refusing unknown keys and mistyped values."""
+    known = {f.name: f for f in fields(NetworkConfig)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"unknown network config key {unknown[0]!r}; expected one of {sorted(known)}"
+        )
+    values: dict[str, Any] = {}
+    for name, value in data.items():
+        default = getattr(NetworkConfig, name, None)
+        values[name] = _coerce(name, value, default)
+    return NetworkConfig(**values)
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    if name == "output_pairs":
+        try:
+            return tuple((int(a), int(b)) for a, b in value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{name}={value!r}: expected a list of [int, int] pairs") from exc
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}={value!r}: expected true or false")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{name}={value!r}: expected an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}={value!r}: expected a number")
+        return float(value)
+    return value
+
+
+_UNIT = (0.0, 1.0)
+_RANGES: dict[str, tuple[float, float]] = {
+    "dendrite_threshold": (0.0, math.inf),
+    "dendrite_steepness": (1e-6, math.inf),
+    "neuron_threshold": (1e-6, math.inf),
+    "potential_decay": _UNIT,
+    "input_threshold": (1e-6, math.inf),
+    "input_decay": _UNIT,
+    "activity_decay": (0.0, 0.999999),
+    "activity_pivot": (1e-6, 0.999999),
+    "eta_a": (0.0, 1.0),
+    "eta_d": (0.0, 1.0),
+    "prune_threshold": _UNIT,
+    "dendrite_prune_threshold": _UNIT,
+    "reward_potential_decay": _UNIT,
+    "theta_R_positive": (1e-6, math.inf),
+    "theta_R_negative": (1e-6, math.inf),
+    "dendrite_active_threshold": _UNIT,
+    "new_connection_weight": _UNIT,
+    "class_axon_weight": _UNIT,
+    "class_axon_rate": _UNIT,
+    "inhibitory_weight": _UNIT,
+    "position_spread": (1e-6, math.inf),
+    "local_inhibition_weight": _UNIT,
+}
+
+
+def _validate(c: NetworkConfig) -> None:
+    for name, (lo, hi) in _RANGES.items():
+        value = getattr(c, name)
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise ConfigError(f"{name}={value!r}: expected a number in [{lo}, {hi}]")
+        if not (lo <= value <= hi) or math.isnan(value):
+            raise ConfigError(f"{name}={value!r}: expected a value in [{lo}, {hi}]")
+    for name in ("n_inputs", "n_outputs", "young_cycles", "max_neurons", "max_axons"):
+        value = getattr(c, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError(f"{name}={value!r}: expected a non-negative integer")
+    if c.n_inputs < 1 or c.n_outputs < 1:
+        raise ConfigError(
+            f"n_inputs={c.n_inputs}, n_outputs={c.n_outputs}: expected at least one of each"
+        )
+    if c.max_neurons < c.n_inputs + c.n_outputs:
+        raise ConfigError(
+            f"max_neurons={c.max_neurons}: expected at least n_inputs + n_outputs "
+            f"= {c.n_inputs + c.n_outputs}"
+        )
+    for pair in c.output_pairs:
+        if len(pair) != 2 or not all(0 <= k < c.n_outputs for k in pair) or pair[0] == pair[1]:
+            raise ConfigError(
+                f"output_pairs entry {pair!r}: expected two different output indices "
+                f"in [0, {c.n_outputs})"
+            )
+
+
+__all__ = ["ConfigError", "NetworkConfig", "from_dict", "to_dict"]

@@ -1,0 +1,67 @@
+"""A controller with one call per control cycle: ``step(observation, reward) -> action``.
+
+Joins the paired rate encoder, the network and the difference decoder (Sect. 6). It takes
+numpy arrays, so it plugs into any Gymnasium loop, and knows nothing of the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .coding import DifferenceRateDecoder, PairedRateEncoder
+from .config import NetworkConfig
+from .network import Network
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Coding parameters of Sect. 6 (the network's own parameters are in NetworkConfig)."""
+
+    num_sensors: int = 6
+    sensor_low: float = 0.0
+    """Sensor value of a current 0 for the "value grows" neuron (sonar: metres)."""
+    sensor_saturation: float = 2.5
+    """Sensor value at which the "value grows" neuron's current reaches 1."""
+    rate_decay: float = 0.8
+    """EMA factor of the output firing rates that set the motor commands."""
+    motor_gain: float = 1.5
+    """Command = gain × (forward rate − backward rate), clipped to [-1, 1]."""
+
+
+class SpikingController:
+    """The paper's controller: a network grown from reward while it acts.
+
+    ``step(observation, reward)`` feeds the reward for the previous action and the new
+    observation, runs one network cycle, and returns the motor commands for this cycle.
+    """
+
+    def __init__(
+        self,
+        network_config: NetworkConfig | None = None,
+        controller_config: ControllerConfig | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.controller_config = controller_config or ControllerConfig()
+        cc = self.controller_config
+        nc = network_config or NetworkConfig(n_inputs=2 * cc.num_sensors)
+        if nc.n_inputs != 2 * cc.num_sensors:
+            raise ValueError(
+                f"n_inputs={nc.n_inputs}: expected 2 per sensor = {2 * cc.num_sensors}"
+            )
+        self.encoder = PairedRateEncoder(cc.num_sensors, cc.sensor_low, cc.sensor_saturation)
+        self.decoder = DifferenceRateDecoder(nc.output_pairs, cc.rate_decay, cc.motor_gain)
+        self.network = Network.initial(nc, seed=seed)
+        self._current = torch.empty(self.encoder.num_inputs, dtype=torch.float32)
+
+    def step(self, observation: np.ndarray, reward: float) -> np.ndarray:
+        """One control cycle. ``observation``: sensor values; ``reward`` in [-1, 1]."""
+        values = torch.from_numpy(np.asarray(observation, dtype=np.float32))
+        current = self.encoder.encode(values, out=self._current)
+        spikes = self.network.step(current, float(reward))
+        return self.decoder.decode(spikes).numpy().copy()
+
+
+__all__ = ["ControllerConfig", "SpikingController"]

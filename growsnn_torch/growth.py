@@ -1,0 +1,401 @@
+"""Growth and pruning (Sect. 5 of the paper): the rare structural changes of the network.
+
+These functions run only when a per-cycle tensor test in :meth:`Network.step` finds
+something to do (a weak connection, a reward potential over θ_R, the next occasional class
+axon), so they may walk rows in Python; each change is recorded in ``net.events``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+from .tables import HIDDEN, INPUT
+
+if TYPE_CHECKING:
+    from .network import Network
+
+
+# ---------------------------------------------------------------------- helpers
+def _uid_n(net: Network, row: int) -> int:
+    return int(net.neurons.uid[row])
+
+
+def _alive_neuron_rows(net: Network) -> Tensor:
+    return net.neurons.alive_rows()
+
+
+def _prefer_position(net: Network, candidates: Tensor, position: float) -> int:
+    """Sample a candidate row, preferring a similar relative position (Sect. 5)."""
+    pos = net.neurons.position[candidates]
+    weight = torch.exp(-(pos - position).abs() / net.config.position_spread)
+    pick = torch.multinomial(weight, 1, generator=net.generator)
+    return int(candidates[pick])
+
+
+def _at_ceiling(net: Network, new_neurons: int, new_axons: int) -> bool:
+    c = net.config
+    full = (
+        net.neurons.num_alive + new_neurons > c.max_neurons
+        or net.axons.num_alive + new_axons > c.max_axons
+    )
+    if full and not net.ceiling_logged:
+        net.ceiling_logged = True
+        net.events.record(
+            net.cycle,
+            "ceiling_reached",
+            f"max_neurons={c.max_neurons}, max_axons={c.max_axons}",
+            (),
+        )
+    return full
+
+
+def _add_dendrite(
+    net: Network, owner: int, weight: float, reason: str, combination: bool = False
+) -> int:
+    row = net.dendrites.add(owner=owner, weight=weight, born=net.cycle, combination=combination)
+    net.events.record(
+        net.cycle, "dendrite_created", reason, (int(net.dendrites.uid[row]), _uid_n(net, owner))
+    )
+    return row
+
+
+def _add_excitatory(
+    net: Network, src: int, dendrite: int, weight: float, reason: str, joins: bool = False
+) -> int:
+    owner = int(net.dendrites.owner[dendrite])
+    row = net.axons.add(
+        source=src,
+        target_neuron=owner,
+        target_dendrite=dendrite,
+        weight=weight,
+        inhibitory=False,
+        local=False,
+        born=net.cycle,
+        joins=joins,
+    )
+    net.events.record(
+        net.cycle,
+        "axon_created",
+        reason,
+        (int(net.axons.uid[row]), _uid_n(net, src), _uid_n(net, owner)),
+    )
+    return row
+
+
+def _renormalise(net: Network, owner: int) -> None:
+    d = net.dendrites
+    rows = torch.nonzero(d.alive[: d.n] & (d.owner[: d.n] == owner)).flatten()
+    if rows.numel() == 0:
+        return
+    total = d.weight[rows].sum()
+    if float(total) > 0:
+        d.weight[rows] = d.weight[rows] / total
+    else:
+        d.weight[rows] = 1.0 / rows.numel()
+
+
+def _predecessor_candidates(net: Network, row: int, previous_only: bool) -> Tensor:
+    """Live neurons in the layer before ``row``'s (or in all earlier layers)."""
+    nt = net.neurons
+    alive = nt.alive[: nt.n]
+    layer = nt.layer[: nt.n]
+    mine = int(layer[row])
+    earlier = alive & (layer < mine)
+    if previous_only and bool(earlier.any()):
+        prev = int(layer[earlier].max())
+        earlier = alive & (layer == prev)
+    return torch.nonzero(earlier).flatten()
+
+
+# ---------------------------------------------------------------------- growth rules
+def connect_inputless(net: Network) -> int:
+    """Sect. 5: a neuron with no input connects to a predecessor in the previous layer with a
+    similar relative position — one new excitatory axon on one new dendrite (a new class).
+
+    Returns the number of neurons connected.
+    """
+    nt, dt = net.neurons, net.dendrites
+    n = nt.n
+    has_input = torch.zeros(n, dtype=torch.bool)
+    owners = dt.owner[: dt.n][dt.alive[: dt.n]]
+    has_input[owners] = True
+    needy = torch.nonzero(nt.alive[:n] & (nt.kind[:n] != INPUT) & ~has_input).flatten()
+    done = 0
+    for row in needy.tolist():
+        candidates = _predecessor_candidates(net, row, previous_only=True)
+        if candidates.numel() == 0 or _at_ceiling(net, 0, 1):
+            continue
+        src = _prefer_position(net, candidates, float(nt.position[row]))
+        den = _add_dendrite(net, row, 1.0, "no_input")
+        _add_excitatory(net, src, den, net.config.new_connection_weight, "no_input")
+        done += 1
+    if done:
+        net._topology = None
+    return done
+
+
+def add_class_axon(net: Network) -> bool:
+    """Sect. 5: "other neurons can be added to the class by creating new axons occasionally".
+
+    Picks a random live class dendrite (not one that records a combination) and joins a new
+    excitatory axon from an earlier-layer neuron not yet in that class (preferring a similar
+    relative position). Returns whether an axon was added.
+    """
+    dt, at = net.dendrites, net.axons
+    dens = torch.nonzero(dt.alive[: dt.n] & ~dt.combination[: dt.n]).flatten()
+    if dens.numel() == 0 or _at_ceiling(net, 0, 1):
+        return False
+    pick = int(torch.randint(dens.numel(), (), generator=net.generator))
+    den = int(dens[pick])
+    owner = int(dt.owner[den])
+    candidates = _predecessor_candidates(net, owner, previous_only=False)
+    in_class = at.source[: at.n][at.alive[: at.n] & (at.target_dendrite[: at.n] == den)]
+    keep = ~torch.isin(candidates, in_class)
+    candidates = candidates[keep]
+    if candidates.numel() == 0:
+        return False
+    src = _prefer_position(net, candidates, float(net.neurons.position[owner]))
+    _add_excitatory(net, src, den, net.config.class_axon_weight, "class_axon")
+    net._topology = None
+    return True
+
+
+def _stored_combinations(net: Network) -> dict[frozenset[int], int]:
+    """Neurons that store an activation combination: every dendrite has exactly one axon.
+
+    Maps the set of source rows to the neuron row (Sect. 5: "if this combination is not yet
+    stored in an existing preceding neuron").
+    """
+    at, nt = net.axons, net.neurons
+    exc = torch.nonzero(at.alive[: at.n] & ~at.inhibitory[: at.n]).flatten()
+    per_dendrite: dict[int, list[int]] = {}
+    owner_of: dict[int, int] = {}
+    for d, s, o in zip(
+        at.target_dendrite[exc].tolist(),
+        at.source[exc].tolist(),
+        at.target_neuron[exc].tolist(),
+        strict=True,
+    ):
+        per_dendrite.setdefault(d, []).append(s)
+        owner_of[d] = o
+    per_neuron: dict[int, list[list[int]]] = {}
+    for d, sources in per_dendrite.items():
+        per_neuron.setdefault(owner_of[d], []).append(sources)
+    out: dict[frozenset[int], int] = {}
+    combination_dendrite = net.dendrites.combination
+    for neuron, dens in per_neuron.items():
+        if int(nt.kind[neuron]) != HIDDEN or any(len(s) != 1 for s in dens):
+            continue
+        own = net.dendrites.alive[: net.dendrites.n] & (
+            net.dendrites.owner[: net.dendrites.n] == neuron
+        )
+        if not bool(combination_dendrite[: net.dendrites.n][own].all()):
+            continue
+        out.setdefault(frozenset(s[0] for s in dens), neuron)
+    return out
+
+
+def _reduce(combo: frozenset[int], stored_by_neuron: dict[int, frozenset[int]]) -> frozenset[int]:
+    """Drop sources that are themselves combination neurons of a subset of ``combo``.
+
+    After a positive growth the new neuron feeds the evaluated dendrite next to the axons it
+    copied; without this the next evaluation would see "copies + new neuron" as a new
+    combination and grow a chain of ever larger copies. A neuron that stores a part of the
+    combination already represents that part, so the combination is the rest.
+    """
+    return frozenset(
+        s for s in combo if not (s in stored_by_neuron and stored_by_neuron[s] <= combo - {s})
+    )
+
+
+def grow_from_reward_potential(net: Network, row: int) -> int:
+    """Sect. 5 / Eq. 10: neuron ``row`` has |R_j| ≥ θ_R. Evaluate its recently active, not
+    young dendrites; store each influential axon combination in a (new) preceding neuron and
+    join it to ``row`` — by an excitatory axon into the evaluated dendrite when R_j > 0, by an
+    inhibitory axon when R_j < 0. R_j is reset to 0. Returns the number of new neurons.
+    """
+    c = net.config
+    nt, dt, at = net.neurons, net.dendrites, net.axons
+    positive = float(nt.reward_potential[row]) > 0
+    nt.reward_potential[row] = 0.0
+    dens = torch.nonzero(dt.alive[: dt.n] & (dt.owner[: dt.n] == row)).flatten()
+    active = dt.activity[dens] >= c.dendrite_active_threshold
+    mature = (net.cycle - dt.born[dens]) >= c.young_cycles
+    dens = dens[active & mature]
+    if dens.numel() == 0:
+        return 0
+    stored = _stored_combinations(net)
+    stored_by_neuron = {neuron: combo for combo, neuron in stored.items()}
+    created = 0
+    for den in dens.tolist():
+        # The class members of the dendrite; axons that join earlier combination neurons to
+        # it are its memory of what was already stored, not members.
+        ax = torch.nonzero(
+            at.alive[: at.n] & ~at.joins[: at.n] & (at.target_dendrite[: at.n] == den)
+        ).flatten()
+        src = at.source[ax]
+        influential = nt.activity[src] > c.activity_pivot
+        ax, src = ax[influential], src[influential]
+        combo = _reduce(frozenset(src.tolist()), stored_by_neuron)
+        keep = torch.tensor([s in combo for s in src.tolist()], dtype=torch.bool)
+        ax, src = ax[keep], src[keep]
+        # A single axon is only worth remembering after bad feedback (Sect. 5).
+        if src.numel() < (2 if positive else 1):
+            continue
+        existing = stored.get(combo)
+        if existing is not None and int(nt.layer[existing]) >= int(nt.layer[row]):
+            continue
+        if existing is None:
+            if _at_ceiling(net, 1, 2 * src.numel() + 1):
+                return created
+            existing = _create_combination_neuron(net, row, src, at.weight[ax])
+            stored[combo] = existing
+            stored_by_neuron[existing] = combo
+            created += 1
+        _join(net, existing, row, den if positive else -1)
+    net._topology = None
+    return created
+
+
+def _join(net: Network, src: int, dst: int, dendrite: int) -> None:
+    """Connect a combination neuron to the evaluated neuron unless already connected."""
+    at = net.axons
+    alive = at.alive[: at.n]
+    same = alive & (at.source[: at.n] == src) & (at.target_neuron[: at.n] == dst)
+    if dendrite >= 0:
+        if bool((same & (at.target_dendrite[: at.n] == dendrite)).any()):
+            return
+        _add_excitatory(
+            net, src, dendrite, net.config.new_connection_weight, "reward_positive", joins=True
+        )
+    else:
+        if bool((same & at.inhibitory[: at.n]).any()):
+            return
+        net._add_inhibitory(src, dst, local=False, reason="reward_negative")
+
+
+def _create_combination_neuron(
+    net: Network, evaluated: int, sources: Tensor, weights: Tensor
+) -> int:
+    """A new hidden neuron with one dendrite per source axon (copied), in the layer before
+    ``evaluated`` — or in a new layer created in front of it when a source lies in that layer
+    or that layer is the input layer (Fig. 3.b) — with local inhibition to and from its layer.
+    """
+    c = net.config
+    nt = net.neurons
+    mine = int(nt.layer[evaluated])
+    alive = nt.alive[: nt.n]
+    earlier = alive & (nt.layer[: nt.n] < mine)
+    previous = int(nt.layer[: nt.n][earlier].max())
+    src_layers = nt.layer[sources]
+    if previous == 0 or bool((src_layers == previous).any()):
+        shift = alive & (nt.layer[: nt.n] >= mine)
+        nt.layer[: nt.n][shift] += 1
+        target = mine
+        net.events.record(net.cycle, "layer_created", "source_in_previous_layer", (target,))
+    else:
+        target = previous
+    jitter = float(torch.randn((), generator=net.generator)) * 0.02
+    position = min(1.0, max(0.0, float(nt.position[evaluated]) + jitter))
+    row = nt.add(
+        layer=target,
+        kind=HIDDEN,
+        threshold=c.neuron_threshold,
+        decay=c.potential_decay,
+        position=position,
+        born=net.cycle,
+    )
+    net.events.record(
+        net.cycle, "neuron_created", "reward_potential", (_uid_n(net, row), _uid_n(net, evaluated))
+    )
+    k = sources.numel()
+    for s, w in zip(sources.tolist(), weights.tolist(), strict=True):
+        den = _add_dendrite(net, row, 1.0 / k, "combination", combination=True)
+        _add_excitatory(net, s, den, float(w), "combination")
+    if c.local_inhibition:
+        peers = torch.nonzero(nt.alive[: nt.n] & (nt.layer[: nt.n] == target)).flatten()
+        for peer in peers.tolist():
+            if peer == row:
+                continue
+            net._add_inhibitory(row, peer, local=True, reason="local_inhibition")
+            net._add_inhibitory(peer, row, local=True, reason="local_inhibition")
+    return row
+
+
+# ---------------------------------------------------------------------- pruning
+def prune(net: Network) -> None:
+    """Sect. 5: remove connections that learning weakened below the thresholds, then what
+    they leave useless (dendrites without axons, hidden neurons without any output), so that
+    no index dangles. Neurons left without input reconnect in ``connect_inputless``."""
+    c = net.config
+    nt, dt, at = net.neurons, net.dendrites, net.axons
+    a_alive = at.alive[: at.n]
+    weak = a_alive & ~at.local[: at.n] & (at.weight[: at.n] < c.prune_threshold)
+    _remove_axons(net, torch.nonzero(weak).flatten(), "weak_weight")
+    weak_d = dt.alive[: dt.n] & (dt.weight[: dt.n] < c.dendrite_prune_threshold)
+    _remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
+    while True:
+        # dendrites that lost all axons
+        d_alive = dt.alive[: dt.n]
+        fed = torch.zeros(dt.n, dtype=torch.bool)
+        exc = at.alive[: at.n] & ~at.inhibitory[: at.n]
+        fed[at.target_dendrite[: at.n][exc]] = True
+        empty = torch.nonzero(d_alive & ~fed).flatten()
+        _remove_dendrites(net, empty, "no_axons")
+        # hidden neurons whose every outgoing (non-local) axon is gone
+        live = at.alive[: at.n] & ~at.local[: at.n]
+        has_out = torch.zeros(nt.n, dtype=torch.bool)
+        has_out[at.source[: at.n][live]] = True
+        useless = torch.nonzero(nt.alive[: nt.n] & (nt.kind[: nt.n] == HIDDEN) & ~has_out).flatten()
+        if useless.numel() == 0:
+            break
+        _remove_neurons(net, useless, "no_output")
+    net._topology = None
+
+
+def _remove_axons(net: Network, rows: Tensor, reason: str) -> None:
+    at = net.axons
+    if rows.numel() == 0:
+        return
+    for r, s, t in zip(
+        rows.tolist(), at.source[rows].tolist(), at.target_neuron[rows].tolist(), strict=True
+    ):
+        net.events.record(
+            net.cycle, "axon_removed", reason, (int(at.uid[r]), _uid_n(net, s), _uid_n(net, t))
+        )
+    at.kill(rows)
+
+
+def _remove_dendrites(net: Network, rows: Tensor, reason: str) -> None:
+    dt, at = net.dendrites, net.axons
+    if rows.numel() == 0:
+        return
+    owners = sorted(set(dt.owner[rows].tolist()))
+    for r, o in zip(rows.tolist(), dt.owner[rows].tolist(), strict=True):
+        net.events.record(net.cycle, "dendrite_removed", reason, (int(dt.uid[r]), _uid_n(net, o)))
+    dt.kill(rows)
+    into = at.alive[: at.n] & torch.isin(at.target_dendrite[: at.n], rows)
+    _remove_axons(net, torch.nonzero(into).flatten(), "dendrite_removed")
+    for o in owners:
+        _renormalise(net, o)
+
+
+def _remove_neurons(net: Network, rows: Tensor, reason: str) -> None:
+    nt, dt, at = net.neurons, net.dendrites, net.axons
+    for r in rows.tolist():
+        net.events.record(net.cycle, "neuron_removed", reason, (_uid_n(net, r),))
+    nt.kill(rows)
+    touching = at.alive[: at.n] & (
+        torch.isin(at.source[: at.n], rows) | torch.isin(at.target_neuron[: at.n], rows)
+    )
+    _remove_axons(net, torch.nonzero(touching).flatten(), "neuron_removed")
+    dens = torch.nonzero(dt.alive[: dt.n] & torch.isin(dt.owner[: dt.n], rows)).flatten()
+    for r, o in zip(dens.tolist(), dt.owner[dens].tolist(), strict=True):
+        net.events.record(net.cycle, "dendrite_removed", reason, (int(dt.uid[r]), _uid_n(net, o)))
+    dt.kill(dens)
+
+
+__all__ = ["add_class_axon", "connect_inputless", "grow_from_reward_potential", "prune"]

@@ -1,0 +1,249 @@
+"""Growable columnar tables: one 1-D torch tensor per attribute, no Python object per row.
+
+A table holds ``n`` rows in tensors of ``capacity`` entries; appending beyond capacity
+doubles it (amortised O(1) per row). Each row carries a stable ``uid`` that never changes
+and is never reused; rows themselves may move when :meth:`Table.compact` drops dead rows,
+which returns the old-row → new-row map so that referencing tables can be remapped and no
+index dangles. Rows ``[n, capacity)`` are spare.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import torch
+from torch import Tensor
+
+_MIN_CAPACITY = 16
+
+
+@dataclass
+class Table:
+    """Base of the neuron, dendrite and axon tables (see the subclasses for columns)."""
+
+    capacity: int = _MIN_CAPACITY
+    n: int = 0
+    next_uid: int = 0
+    uid: Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.int64))
+    alive: Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.bool))
+
+    def __post_init__(self) -> None:
+        if self.uid.numel() == 0:
+            for name, dtype in self.column_dtypes().items():
+                setattr(self, name, torch.zeros(self.capacity, dtype=dtype))
+
+    @classmethod
+    def column_dtypes(cls) -> dict[str, torch.dtype]:
+        """Name → dtype of every per-row column, in declaration order."""
+        out: dict[str, torch.dtype] = {"uid": torch.int64, "alive": torch.bool}
+        for f in fields(cls):
+            if f.name in ("capacity", "n", "next_uid", "uid", "alive"):
+                continue
+            out[f.name] = _COLUMN_DTYPES[f.name]
+        return out
+
+    def columns(self) -> dict[str, Tensor]:
+        """The live part (rows ``[0, n)``) of every column, as views."""
+        return {name: getattr(self, name)[: self.n] for name in self.column_dtypes()}
+
+    @property
+    def num_alive(self) -> int:
+        return int(self.alive[: self.n].sum())
+
+    def alive_rows(self) -> Tensor:
+        """Row indices of the live rows, ascending."""
+        return torch.nonzero(self.alive[: self.n]).flatten()
+
+    def _reserve(self, extra: int) -> None:
+        needed = self.n + extra
+        if needed <= self.capacity:
+            return
+        new_capacity = self.capacity
+        while new_capacity < needed:
+            new_capacity *= 2
+        for name, dtype in self.column_dtypes().items():
+            old = getattr(self, name)
+            grown = torch.zeros(new_capacity, dtype=dtype)
+            grown[: self.n] = old[: self.n]
+            setattr(self, name, grown)
+        self.capacity = new_capacity
+
+    def _new_rows(self, count: int) -> Tensor:
+        """Append ``count`` zero-initialised live rows; returns their row indices."""
+        self._reserve(count)
+        rows = torch.arange(self.n, self.n + count, dtype=torch.int64)
+        for name in self.column_dtypes():
+            getattr(self, name)[rows] = 0
+        self.uid[rows] = torch.arange(self.next_uid, self.next_uid + count, dtype=torch.int64)
+        self.alive[rows] = True
+        self.n += count
+        self.next_uid += count
+        return rows
+
+    def kill(self, rows: Tensor) -> None:
+        """Mark rows dead (they stay until :meth:`compact`)."""
+        self.alive[rows] = False
+
+    def compact(self) -> Tensor:
+        """Drop dead rows; returns ``old_row → new_row`` (``-1`` for dropped rows)."""
+        keep = self.alive[: self.n]
+        mapping = torch.full((self.n,), -1, dtype=torch.int64)
+        kept = torch.nonzero(keep).flatten()
+        mapping[kept] = torch.arange(kept.numel(), dtype=torch.int64)
+        for name in self.column_dtypes():
+            col = getattr(self, name)
+            col[: kept.numel()] = col[kept].clone()
+            col[kept.numel() : self.n] = 0
+        self.n = kept.numel()
+        return mapping
+
+    def rows_of_uids(self, uids: Tensor) -> Tensor:
+        """Row index of each uid (``-1`` if it is not a live row)."""
+        live = self.alive_rows()
+        table_uids = self.uid[live]
+        order = torch.argsort(table_uids)
+        sorted_uids = table_uids[order]
+        pos = torch.searchsorted(sorted_uids, uids).clamp(max=max(sorted_uids.numel() - 1, 0))
+        found = sorted_uids.numel() > 0
+        out = torch.full_like(uids, -1)
+        if found:
+            hit = sorted_uids[pos] == uids
+            out[hit] = live[order[pos[hit]]]
+        return out
+
+
+# Column dtypes of all tables (one place, so that checkpoints and tables agree).
+_COLUMN_DTYPES: dict[str, torch.dtype] = {
+    # neurons
+    "layer": torch.int64,
+    "kind": torch.int8,
+    "potential": torch.float32,
+    "threshold": torch.float32,
+    "decay": torch.float32,
+    "spike": torch.float32,
+    "activity": torch.float32,
+    "reward": torch.float32,
+    "reward_potential": torch.float32,
+    "position": torch.float32,
+    "born": torch.int64,
+    # dendrites
+    "owner": torch.int64,
+    "weight": torch.float32,
+    "output": torch.float32,
+    # axons
+    "source": torch.int64,
+    "target_dendrite": torch.int64,
+    "target_neuron": torch.int64,
+    "inhibitory": torch.bool,
+    "local": torch.bool,
+    "combination": torch.bool,
+    "joins": torch.bool,
+}
+
+INPUT, HIDDEN, OUTPUT = 0, 1, 2
+"""Values of the neuron ``kind`` column."""
+
+
+@dataclass
+class NeuronTable(Table):
+    """Neurons: layer, potential P_j, threshold θ_j, decay δ, spike, recent activity φ_j,
+    reward ρ_j, reward potential R_j, relative position in the layer, birth cycle."""
+
+    layer: Tensor = field(default_factory=lambda: torch.empty(0))
+    kind: Tensor = field(default_factory=lambda: torch.empty(0))
+    potential: Tensor = field(default_factory=lambda: torch.empty(0))
+    threshold: Tensor = field(default_factory=lambda: torch.empty(0))
+    decay: Tensor = field(default_factory=lambda: torch.empty(0))
+    spike: Tensor = field(default_factory=lambda: torch.empty(0))
+    activity: Tensor = field(default_factory=lambda: torch.empty(0))
+    reward: Tensor = field(default_factory=lambda: torch.empty(0))
+    reward_potential: Tensor = field(default_factory=lambda: torch.empty(0))
+    position: Tensor = field(default_factory=lambda: torch.empty(0))
+    born: Tensor = field(default_factory=lambda: torch.empty(0))
+
+    def add(
+        self,
+        *,
+        layer: int,
+        kind: int,
+        threshold: float,
+        decay: float,
+        position: float,
+        born: int,
+    ) -> int:
+        """Append one neuron at rest; returns its row."""
+        row = int(self._new_rows(1)[0])
+        self.layer[row] = layer
+        self.kind[row] = kind
+        self.threshold[row] = threshold
+        self.decay[row] = decay
+        self.position[row] = position
+        self.born[row] = born
+        return row
+
+
+@dataclass
+class DendriteTable(Table):
+    """Dendrites: owner neuron row, weight w_d, last output O_d, recent activity φ_d, birth,
+    and whether the dendrite records a combination (Sect. 5: "each of the new axons is
+    connected to its own dendrite to record the combination")."""
+
+    owner: Tensor = field(default_factory=lambda: torch.empty(0))
+    weight: Tensor = field(default_factory=lambda: torch.empty(0))
+    output: Tensor = field(default_factory=lambda: torch.empty(0))
+    activity: Tensor = field(default_factory=lambda: torch.empty(0))
+    born: Tensor = field(default_factory=lambda: torch.empty(0))
+    combination: Tensor = field(default_factory=lambda: torch.empty(0))
+
+    def add(self, *, owner: int, weight: float, born: int, combination: bool = False) -> int:
+        """Append one dendrite on neuron row ``owner``; returns its row. ``combination``
+        marks a dendrite that records one source of a stored activation combination."""
+        row = int(self._new_rows(1)[0])
+        self.owner[row] = owner
+        self.weight[row] = weight
+        self.born[row] = born
+        self.combination[row] = combination
+        return row
+
+
+@dataclass
+class AxonTable(Table):
+    """Axons: source neuron row, target dendrite row (-1 for inhibitory axons), target
+    neuron row, weight w_a, sign, local-inhibition flag, birth cycle, joining flag."""
+
+    source: Tensor = field(default_factory=lambda: torch.empty(0))
+    target_dendrite: Tensor = field(default_factory=lambda: torch.empty(0))
+    target_neuron: Tensor = field(default_factory=lambda: torch.empty(0))
+    weight: Tensor = field(default_factory=lambda: torch.empty(0))
+    inhibitory: Tensor = field(default_factory=lambda: torch.empty(0))
+    local: Tensor = field(default_factory=lambda: torch.empty(0))
+    born: Tensor = field(default_factory=lambda: torch.empty(0))
+    joins: Tensor = field(default_factory=lambda: torch.empty(0))
+
+    def add(
+        self,
+        *,
+        source: int,
+        target_neuron: int,
+        target_dendrite: int,
+        weight: float,
+        inhibitory: bool,
+        local: bool,
+        born: int,
+        joins: bool = False,
+    ) -> int:
+        """Append one axon; ``target_dendrite`` is -1 for an inhibitory axon. ``joins`` marks
+        the axon that joins a new combination neuron to the dendrite it was grown from."""
+        row = int(self._new_rows(1)[0])
+        self.source[row] = source
+        self.target_neuron[row] = target_neuron
+        self.target_dendrite[row] = target_dendrite
+        self.weight[row] = weight
+        self.inhibitory[row] = inhibitory
+        self.local[row] = local
+        self.born[row] = born
+        self.joins[row] = joins
+        return row
+
+
+__all__ = ["AxonTable", "DendriteTable", "HIDDEN", "INPUT", "NeuronTable", "OUTPUT", "Table"]
