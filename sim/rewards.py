@@ -14,9 +14,12 @@ fields of :class:`RewardConfig`; docs/sim.md has the same text):
   k(t) = k_max·min(1, t / k_ramp_cycles) (linear forward movement rewarded more as time goes on).
 * backward (v < 0): while recovering ``+backward_recover_gain·|v|``, else
   ``-backward_penalty·|v|``.
-* run2/run3 "activity reward": when the mean of the *base* reward (the run1 value, which does
-  not contain the activity term itself) over the last ``activity_window`` cycles is below
-  ``activity_threshold``, backward movement outside recovery earns ``+activity_gain·|v|``.
+* run2/run3 "activity reward": when the mean reward value over the last ``activity_window``
+  cycles is below ``activity_threshold`` ("bad feedback for a while"), an activity burst of
+  ``activity_duration`` cycles starts, during which backward movement outside recovery earns
+  ``+activity_gain·|v|``; after a burst, ``activity_cooldown`` cycles pass before the next one.
+  (A burst, not a permanent switch: rewarding backing whenever the mean was low taught the
+  robot to spin backwards for good, since backing kept the forward-based mean low.)
 * run3: no or small forward movement (0 <= v < ``slow_speed``, not recovering, no contact)
   earns ``-slow_penalty``.
 
@@ -82,7 +85,9 @@ class RewardConfig:
     backward_penalty: float = 0.5
     backward_recover_gain: float = 0.5
     activity_window: int = 50
-    activity_threshold: float = 0.05
+    activity_threshold: float = -0.05
+    activity_duration: int = 30
+    activity_cooldown: int = 100
     activity_gain: float = 0.3
     slow_speed: float = 0.1
     slow_penalty: float = 0.2
@@ -92,7 +97,12 @@ class RewardConfig:
             v = getattr(self, f.name)
             if not math.isfinite(v):
                 raise ValueError(f"RewardConfig.{f.name}={v!r}; expected a finite number")
-        for name in ("recover_max_cycles", "circling_ramp_cycles", "activity_window"):
+        for name in (
+            "recover_max_cycles",
+            "circling_ramp_cycles",
+            "activity_window",
+            "activity_duration",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"RewardConfig.{name}={getattr(self, name)}; expected >= 1")
         for name in ("distance_gain0", "circling_k_max"):
@@ -135,24 +145,30 @@ class Run1Reward(RewardFunction):
         self.recovering = False
         self.since_crash_cycles = 0
         self.since_crash_m = 0.0
-        self.base_history: deque[float] = deque(maxlen=self.config.activity_window)
-        self.base_sum = 0.0
+        self.history: deque[float] = deque(maxlen=self.config.activity_window)
+        self.history_sum = 0.0
+        self.activity_left = 0
+        self.cooldown_left = 0
 
     def get_state(self) -> dict[str, Any]:
         return {
             "recovering": self.recovering,
             "since_crash_cycles": self.since_crash_cycles,
             "since_crash_m": self.since_crash_m,
-            "base_history": list(self.base_history),
-            "base_sum": self.base_sum,
+            "history": list(self.history),
+            "history_sum": self.history_sum,
+            "activity_left": self.activity_left,
+            "cooldown_left": self.cooldown_left,
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.recovering = bool(state["recovering"])
         self.since_crash_cycles = int(state["since_crash_cycles"])
         self.since_crash_m = float(state["since_crash_m"])
-        self.base_history = deque(state["base_history"], maxlen=self.config.activity_window)
-        self.base_sum = float(state["base_sum"])
+        self.history = deque(state["history"], maxlen=self.config.activity_window)
+        self.history_sum = float(state["history_sum"])
+        self.activity_left = int(state["activity_left"])
+        self.cooldown_left = int(state["cooldown_left"])
 
     def __call__(self, inp: RewardInput) -> RewardOutput:
         c = self.config
@@ -193,24 +209,37 @@ class Run1Reward(RewardFunction):
             base = forward + backward
         base = _clip(base)
 
-        activity_on = False
-        if len(self.base_history) == self.base_history.maxlen:
-            self.base_sum -= self.base_history[0]
-        self.base_history.append(base)
-        self.base_sum += base
-        mean = self.base_sum / len(self.base_history)
+        full = len(self.history) == self.history.maxlen
+        mean = self.history_sum / len(self.history) if self.history else 0.0
+        if (
+            self.activity
+            and self.activity_left == 0
+            and self.cooldown_left == 0
+            and full
+            and mean < c.activity_threshold
+        ):
+            self.activity_left = c.activity_duration
+        activity_on = self.activity_left > 0
         value = base
         activity = slow = 0.0
         if not inp.crash and not held and not self.recovering:
-            if self.activity and mean < c.activity_threshold:
-                activity_on = True
-                if v < 0:
-                    activity = c.activity_gain * -v
-                    value = activity  # replaces the backward punishment
+            if activity_on and v < 0:
+                activity = c.activity_gain * -v
+                value = activity  # replaces the backward punishment
             if self.punish_slow and 0.0 <= v < c.slow_speed:
                 slow = -c.slow_penalty
                 value = slow
         value = _clip(value)
+        if self.activity_left > 0:
+            self.activity_left -= 1
+            if self.activity_left == 0:
+                self.cooldown_left = c.activity_cooldown
+        elif self.cooldown_left > 0:
+            self.cooldown_left -= 1
+        if full:
+            self.history_sum -= self.history[0]
+        self.history.append(value)
+        self.history_sum += value
         terms = {
             "crash": c.crash_value if inp.crash else 0.0,
             "held": c.pressed_value if held else 0.0,
@@ -222,7 +251,7 @@ class Run1Reward(RewardFunction):
             "circling_k": k,
             "recovering": float(self.recovering),
             "activity_on": float(activity_on),
-            "base_mean": mean,
+            "mean_reward": mean,
         }
         return RewardOutput(value, terms)
 

@@ -84,19 +84,27 @@ def test_circling_discouraged_more_as_time_goes_on() -> None:
 
 
 def test_run2_activity_reward_after_sustained_bad_feedback() -> None:
-    r2, r1 = Run2Reward(), Run1Reward()
+    c = RewardConfig()
+    r2, r1 = Run2Reward(c), Run1Reward(c)
     # good feedback: backward is punished as in run1
     for _ in range(60):
         r2(inp(v=0.8))
     assert r2(inp(v=-0.5)).value < 0
-    # standing still for a while (mean base reward 0 < threshold) → backward rewarded
-    for _ in range(60):
-        assert r2(inp(v=0.0)).value == 0.0
-    out = r2(inp(v=-0.5))
-    assert out.value == pytest.approx(0.3 * 0.5) and out.terms["activity_on"] == 1.0
-    for _ in range(60):
-        r1(inp(v=0.0))
-    assert r1(inp(v=-0.5)).value < 0  # run1 has no activity reward
+    # backing for a while is bad feedback: once the window's mean drops below the threshold
+    # a burst starts in which backing is rewarded ...
+    values = [r2(inp(v=-0.5)) for _ in range(c.activity_window + 5)]
+    bursts = [k for k, out in enumerate(values) if out.terms["activity_on"] == 1.0]
+    assert bursts, "no activity burst after sustained bad feedback"
+    first = bursts[0]
+    assert values[first].value == pytest.approx(c.activity_gain * 0.5)
+    assert all(out.value < 0 for out in values[:first])
+    # ... for activity_duration cycles, then a cooldown in which backing is punished again
+    rest = [r2(inp(v=-0.5)) for _ in range(c.activity_duration + 10)]
+    on = sum(out.terms["activity_on"] == 1.0 for out in values[first:] + rest)
+    assert on == c.activity_duration
+    assert rest[-1].value < 0 and rest[-1].terms["activity_on"] == 0.0
+    for _ in range(120):
+        assert r1(inp(v=-0.5)).value < 0  # run1 has no activity reward
 
 
 def test_run3_punishes_no_or_small_forward_movement() -> None:
