@@ -54,6 +54,21 @@ def integrate_and_fire(
     return p.masked_fill(fired, 0.0), fired.to(p.dtype)
 
 
+def integrate_and_fire_input(
+    potential: Tensor, current: Tensor, decay: Tensor, threshold: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Eq. 5 for input neurons, which turn a sensor current into spikes: ``P ← δ P + I``, fire
+    when ``P ≥ θ``, then subtract θ instead of resetting to rest. The overshoot is kept, so
+    with δ = 1 and currents in [0, θ] the firing rate is exactly ``current / θ`` (resetting to
+    rest would give the staircase ``1 / ceil(θ / current)``: 0.9 → 1/2, 0.3 → 1/4). The
+    remainder is capped below θ, so a current above θ fires every cycle without P growing.
+    """
+    p = potential * decay + current
+    fired = p >= threshold
+    p = torch.where(fired, torch.minimum(p - threshold, threshold * 0.999999), p)
+    return p, fired.to(p.dtype)
+
+
 def trace(activity: Tensor, value: Tensor, decay: float) -> Tensor:
     """Recent activity φ as an exponential moving average, kept in [0, 1] for inputs in [0, 1]."""
     return activity * decay + value * (1.0 - decay)
@@ -130,6 +145,7 @@ __all__ = [
     "excitatory_axon_change",
     "inhibitory_axon_change",
     "integrate_and_fire",
+    "integrate_and_fire_input",
     "neuron_input",
     "normalise_per_owner",
     "presynaptic_activity",

@@ -181,7 +181,7 @@ class Network:
         nt, dt, at = self.neurons, self.dendrites, self.axons
         spike, potential = nt.spike, nt.potential
         ins = self.input_rows
-        potential[ins], spike[ins] = eq.integrate_and_fire(
+        potential[ins], spike[ins] = eq.integrate_and_fire_input(
             potential[ins], input_current, nt.decay[ins], nt.threshold[ins]
         )
         for li in self._topo().layers:

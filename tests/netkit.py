@@ -1,0 +1,76 @@
+"""Helpers shared by the network-library tests: small configs and hand-built wiring.
+
+Wiring goes through the same growth helpers the library uses, so every hand-built network
+is one the library itself could have produced (and ``check_invariants`` holds).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from growsnn_torch import Network, NetworkConfig
+from growsnn_torch.growth import (
+    _add_dendrite,
+    _add_excitatory,
+    _create_combination_neuron,
+    _renormalise,
+)
+
+
+def small_config(**changes) -> NetworkConfig:
+    """Two inputs, two outputs joined by local inhibition, no occasional class axons."""
+    base = {"n_inputs": 2, "n_outputs": 2, "output_pairs": ((0, 1),), "class_axon_rate": 0.0}
+    return NetworkConfig(**(base | changes))
+
+
+def small_net(seed: int = 0, **changes) -> Network:
+    return Network.initial(small_config(**changes), seed=seed)
+
+
+def wire(net: Network, src: int, dst: int, weight: float = 0.5, dendrite: int | None = None):
+    """An excitatory axon ``src → dst`` into ``dendrite`` (a new one if None); dendrite
+    weights of ``dst`` renormalised. Returns ``(dendrite_row, axon_row)``."""
+    if dendrite is None:
+        dendrite = _add_dendrite(net, dst, 1.0, "test")
+        _renormalise(net, dst)
+    axon = _add_excitatory(net, src, dendrite, weight, "test")
+    net._topology = None
+    return dendrite, axon
+
+
+def combination_neuron(net: Network, evaluated: int, sources: list[int], weight: float = 0.5):
+    """A hidden neuron storing ``sources`` (one dendrite each), placed as growth places it."""
+    src = torch.tensor(sources, dtype=torch.int64)
+    row = _create_combination_neuron(net, evaluated, src, torch.full((len(sources),), weight))
+    net._topology = None
+    return row
+
+
+def dendrites_of(net: Network, neuron: int) -> list[int]:
+    d = net.dendrites
+    rows = d.alive_rows()
+    return rows[d.owner[rows] == neuron].tolist()
+
+
+def axons_into(net: Network, dendrite: int) -> list[int]:
+    a = net.axons
+    rows = a.alive_rows()
+    return rows[a.target_dendrite[rows] == dendrite].tolist()
+
+
+def axons_between(net: Network, src: int, dst: int, inhibitory: bool | None = None) -> list[int]:
+    a = net.axons
+    rows = a.alive_rows()
+    sel = (a.source[rows] == src) & (a.target_neuron[rows] == dst)
+    if inhibitory is not None:
+        sel &= a.inhibitory[rows] == inhibitory
+    return rows[sel].tolist()
+
+
+def run(net: Network, current, reward: float, cycles: int) -> torch.Tensor:
+    """Step ``cycles`` times with a fixed input and reward; returns the output spike counts."""
+    x = torch.as_tensor(current, dtype=torch.float32)
+    count = torch.zeros(net.config.n_outputs)
+    for _ in range(cycles):
+        count += net.step(x, reward)
+    return count
