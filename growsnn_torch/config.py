@@ -198,8 +198,16 @@ def _validate(c: NetworkConfig) -> None:
             f"max_neurons={c.max_neurons}: expected at least n_inputs + n_outputs "
             f"= {c.n_inputs + c.n_outputs}"
         )
+    if not isinstance(c.local_inhibition, bool):
+        raise ConfigError(f"local_inhibition={c.local_inhibition!r}: expected true or false")
     for pair in c.output_pairs:
-        if len(pair) != 2 or not all(0 <= k < c.n_outputs for k in pair) or pair[0] == pair[1]:
+        if (
+            not isinstance(pair, tuple | list)
+            or len(pair) != 2
+            or not all(isinstance(k, int) and not isinstance(k, bool) for k in pair)
+            or not all(0 <= k < c.n_outputs for k in pair)
+            or pair[0] == pair[1]
+        ):
             raise ConfigError(
                 f"output_pairs entry {pair!r}: expected two different output indices "
                 f"in [0, {c.n_outputs})"

@@ -300,7 +300,8 @@ class Network:
         if p >= 1.0:
             return 1
         u = float(torch.rand((), generator=self.generator))
-        return 1 + int(math.log(max(u, 1e-300)) / math.log1p(-p))
+        # a tiny rate makes the ratio overflow: cap at "never" like p = 0
+        return 1 + int(min(math.log(max(u, 1e-300)) / math.log1p(-p), 2.0**62))
 
     def _add_inhibitory(self, src: int, dst: int, *, local: bool, reason: str) -> int:
         c = self.config

@@ -1,0 +1,678 @@
+"""The network of Sects. 3-6: initial topology, one cycle, pruning, growth, ceilings,
+invariants under random use, determinism, and refusal of bad input and bad configuration."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from netkit import (
+    axons_between,
+    axons_into,
+    combination_neuron,
+    dendrites_of,
+    run,
+    small_net,
+    wire,
+)
+
+from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants
+from growsnn_torch.config import from_dict, to_dict
+from growsnn_torch.tables import HIDDEN, INPUT, OUTPUT
+
+# ---------------------------------------------------------------------- initial network
+
+
+def test_initial_network_of_sect6() -> None:
+    net = Network.initial(NetworkConfig(), seed=0)
+    nt = net.neurons
+    assert nt.kind[:12].eq(INPUT).all() and nt.layer[:12].eq(0).all()
+    assert nt.kind[12:16].eq(OUTPUT).all() and nt.layer[12:16].eq(1).all()
+    s = net.summary()
+    assert (s.neurons, s.hidden_neurons, s.layers) == (16, 0, 2)
+    assert (s.excitatory_axons, s.excitatory_dendrites) == (0, 0)
+    assert (s.inhibitory_axons, s.local_inhibitory_axons) == (4, 4)
+    # the four axons are each motor's forward/backward pair inhibiting each other
+    pairs = sorted(
+        (int(net.axons.source[r]), int(net.axons.target_neuron[r]))
+        for r in net.axons.alive_rows().tolist()
+    )
+    assert pairs == [(12, 13), (13, 12), (14, 15), (15, 14)]
+    assert net.events.count("axon_created", "initial_local_inhibition") == 4
+    check_invariants(net)
+
+
+def test_initial_network_without_local_inhibition_has_no_axon() -> None:
+    net = Network.initial(NetworkConfig(local_inhibition=False), seed=0)
+    assert net.summary().inhibitory_axons == 0 and net.axons.num_alive == 0
+
+
+def test_first_step_connects_each_output_to_one_input_by_one_axon_on_one_dendrite() -> None:
+    net = Network.initial(NetworkConfig(), seed=3)
+    net.step(torch.zeros(12), 0.0)
+    c = net.config
+    for out in range(12, 16):
+        (den,) = dendrites_of(net, out)
+        (ax,) = axons_into(net, den)
+        assert int(net.axons.source[ax]) < 12
+        assert float(net.axons.weight[ax]) == c.new_connection_weight
+        assert float(net.dendrites.weight[den]) == 1.0
+    assert net.events.count("axon_created", "no_input") == 4
+    assert net.events.count("dendrite_created", "no_input") == 4
+    assert net.summary().excitatory_axons == 4
+
+
+def test_first_connection_prefers_a_predecessor_with_similar_relative_position() -> None:
+    """Over 300 seeds: the nearest input is the most frequent choice of each output, the
+    mean position gap is far below a uniform choice's, and the choice is still random."""
+    gaps = []
+    picks = {out: [] for out in range(12, 16)}
+    for seed in range(300):
+        net = Network.initial(NetworkConfig(), seed=seed)
+        net.step(torch.zeros(12), 0.0)
+        for out in range(12, 16):
+            (ax,) = axons_into(net, dendrites_of(net, out)[0])
+            src = int(net.axons.source[ax])
+            picks[out].append(src)
+            gaps.append(abs(float(net.neurons.position[src] - net.neurons.position[out])))
+    uniform_gap = {
+        out: sum(abs(k / 11 - (out - 12) / 3) for k in range(12)) / 12 for out in range(12, 16)
+    }
+    assert sum(gaps) / len(gaps) < 0.5 * min(uniform_gap.values())
+    for out, chosen in picks.items():
+        pos = (out - 12) / 3
+        near = [k for k in range(12) if abs(k / 11 - pos) <= 0.1]
+        share = sum(chosen.count(k) for k in near) / len(chosen)
+        assert share > 2 * len(near) / 12, (out, share)  # uniform choice: len(near) / 12
+        assert max(set(chosen), key=chosen.count) in near
+        assert len(set(chosen)) >= 3  # a preference, not a fixed wiring
+
+
+# ---------------------------------------------------------------------- one cycle
+def test_a_spike_at_an_input_reaches_an_output_in_the_same_cycle_through_two_hidden_layers():
+    net = small_net()
+    wire(net, 1, 3)
+    h1 = combination_neuron(net, 2, [0])  # Fig. 3.b: a new layer in front of the outputs
+    h2 = combination_neuron(net, 2, [h1])  # its source lies in layer 1: another new layer
+    wire(net, h2, 2)  # output 0 hears input 0 only through h1 and h2
+    layer = net.neurons.layer
+    assert (int(layer[h1]), int(layer[h2]), int(layer[2]), int(layer[3])) == (1, 2, 3, 3)
+    check_invariants(net)
+    spikes = net.step(torch.tensor([1.0, 0.0]), 0.0)  # first cycle: input 0 fires
+    assert float(net.neurons.spike[0]) == 1.0
+    assert float(net.neurons.spike[h1]) == 1.0 and float(net.neurons.spike[h2]) == 1.0
+    assert spikes.tolist() == [1.0, 0.0]
+
+
+def test_cycle_processes_layers_in_feed_forward_order() -> None:
+    net = small_net()
+    wire(net, 1, 3)
+    h1 = combination_neuron(net, 2, [0])
+    h2 = combination_neuron(net, 2, [h1])
+    wire(net, h2, 2)
+    net.step(torch.zeros(2), 0.0)
+    order = [int(net.neurons.layer[li.neurons[0]]) for li in net._topo().layers]
+    assert order == sorted(order) == [1, 2, 3]
+    for li in net._topo().layers:  # every excitatory source lies in an earlier layer
+        here = int(net.neurons.layer[li.neurons[0]])
+        assert (net.neurons.layer[li.exc_source] < here).all()
+
+
+def test_step_returns_the_output_spikes_and_refuses_bad_input() -> None:
+    net = small_net()
+    with pytest.raises(ValueError, match=r"input_current has shape \(3,\); expected \(2,\)"):
+        net.step(torch.zeros(3), 0.0)
+    with pytest.raises(ValueError, match=r"input_current has shape \(1, 2\)"):
+        net.step(torch.zeros(1, 2), 0.0)
+    for bad in (1.5, -1.01, math.nan, math.inf):
+        with pytest.raises(ValueError, match=r"reward=.*expected a value in \[-1, 1\]"):
+            net.step(torch.zeros(2), bad)
+    assert net.cycle == 0  # nothing ran
+    assert net.step(torch.zeros(2), 1.0).shape == (2,)
+    assert net.step(torch.zeros(2), -1.0).shape == (2,)
+
+
+# ---------------------------------------------------------------------- weights, pruning
+def test_weights_stay_in_unit_interval_under_saturating_reward() -> None:
+    net = small_net(eta_a=0.5, eta_d=0.5)
+    den, _ = wire(net, 0, 2)
+    wire(net, 1, 2, dendrite=den, weight=0.9)
+    wire(net, 1, 2)
+    wire(net, 1, 3)
+    run(net, [1.0, 1.0], 1.0, 200)
+    w = net.axons.weight[net.axons.alive_rows()]
+    assert float(w.max()) == 1.0 and bool((w >= 0).all())
+    check_invariants(net)
+
+
+def test_learning_weakens_an_axon_that_does_not_fit_its_class_until_it_is_removed() -> None:
+    """Sect. 5: "an axon that does not fit into the class will be weakened" — input 1 stays
+    silent (φ_i < 0) while its class fires under good feedback, so Eq. 7 weakens its axon
+    every cycle until pruning removes it and logs (cycle, kind, reason, uids)."""
+    net = small_net()
+    den, fits = wire(net, 0, 2, weight=0.6)
+    _, misfit = wire(net, 1, 2, weight=0.3, dendrite=den)
+    wire(net, 1, 3)
+    uids = (int(net.axons.uid[misfit]), int(net.neurons.uid[1]), int(net.neurons.uid[2]))
+    weights = []
+    for _ in range(100):
+        net.step(torch.tensor([1.0, 0.0]), 1.0)
+        if net.events.count("axon_removed"):
+            break
+        weights.append(float(net.axons.weight[misfit]))
+    assert len(weights) >= 3 and weights == sorted(weights, reverse=True)
+    assert weights[-1] >= net.config.prune_threshold
+    (removed,) = [e for e in net.events if e.kind == "axon_removed"]
+    assert (removed.cycle, removed.reason, removed.uids) == (net.cycle - 1, "weak_weight", uids)
+    assert axons_into(net, den) == [fits] and float(net.axons.weight[fits]) > 0.6
+    assert net.events.count("dendrite_removed") == 0
+    check_invariants(net)
+
+
+def test_an_axon_into_a_silent_neuron_is_not_weakened_further() -> None:
+    """Eq. 7 has φ_j as a factor: bad feedback weakens the only axon of output 0 until the
+    output stops firing, and then leaves it alone (it is not pruned by learning)."""
+    net = small_net()
+    _, ax = wire(net, 0, 2)
+    wire(net, 1, 3)
+    run(net, [1.0, 0.0], -1.0, 200)
+    w = float(net.axons.weight[ax])
+    assert net.config.prune_threshold < w < 0.5
+    assert float(net.neurons.activity[2]) < 0.01
+    run(net, [1.0, 0.0], -1.0, 50)
+    assert float(net.axons.weight[ax]) == pytest.approx(w, abs=1e-4)
+
+
+def test_pruning_the_last_axon_removes_its_dendrite_and_the_output_reconnects() -> None:
+    net = small_net()
+    den, ax = wire(net, 0, 2)
+    wire(net, 1, 3)
+    net.step(torch.zeros(2), 0.0)
+    uids = (int(net.axons.uid[ax]), int(net.neurons.uid[0]), int(net.neurons.uid[2]))
+    den_uid = int(net.dendrites.uid[den])
+    net.axons.weight[ax] = 0.5 * net.config.prune_threshold
+    net.step(torch.zeros(2), 0.0)
+    removed = [(e.reason, e.uids) for e in net.events if e.kind == "axon_removed"]
+    assert removed == [("weak_weight", uids)]
+    gone = [(e.reason, e.uids) for e in net.events if e.kind == "dendrite_removed"]
+    assert gone == [("no_axons", (den_uid, uids[2]))]
+    # the output had no input left, so it connected to a predecessor again (Sect. 5)
+    (new,) = [e for e in net.events if e.reason == "no_input" and e.kind == "axon_created"]
+    assert new.cycle == 1 and new.uids[2] == uids[2]
+    assert len(dendrites_of(net, 2)) == 1
+    check_invariants(net)
+
+
+def test_pruning_a_joining_axon_removes_the_hidden_neuron_left_without_output() -> None:
+    net = small_net(young_cycles=0)
+    den = _two_input_class(net)
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    (h,) = _hidden(net)
+    h_uid = int(net.neurons.uid[h])
+    (join,) = axons_between(net, h, 2, inhibitory=False)
+    assert axons_into(net, den).count(join) == 1
+    net.axons.weight[join] = 0.0
+    net.step(torch.ones(2), 0.0)
+    assert [e.uids for e in net.events if e.kind == "neuron_removed"] == [(h_uid,)]
+    assert net.events.count("dendrite_removed", "no_output") == 2
+    assert net.events.count("axon_removed", "neuron_removed") == 2  # its two input axons
+    assert _hidden(net) == [] and net.summary().hidden_neurons == 0
+    check_invariants(net)
+
+
+# ---------------------------------------------------------------------- growth (Sect. 5)
+def _two_input_class(net: Network) -> int:
+    """Output 0's dendrite holds axons from both inputs; output 1 hears input 1."""
+    den, _ = wire(net, 0, 2, weight=0.6)
+    wire(net, 1, 2, weight=0.4, dendrite=den)
+    wire(net, 1, 3)
+    return den
+
+
+def _drive(net: Network, current=(1.0, 1.0), cycles: int = 20) -> None:
+    """Make the inputs and the evaluated dendrite recently active, without learning."""
+    run(net, list(current), 0.0, cycles)
+
+
+def _source_weight(net: Network, axon: int) -> tuple[int, float]:
+    return int(net.axons.source[axon]), round(float(net.axons.weight[axon]), 6)
+
+
+def _sources(net: Network, neuron: int) -> list[int]:
+    """Presynaptic neuron rows of all excitatory axons into ``neuron``, sorted."""
+    return sorted(
+        int(net.axons.source[a]) for d in dendrites_of(net, neuron) for a in axons_into(net, d)
+    )
+
+
+def _hidden(net: Network) -> list[int]:
+    rows = net.neurons.alive_rows()
+    return rows[net.neurons.kind[rows] == HIDDEN].tolist()
+
+
+def test_positive_reward_potential_stores_the_combination_in_a_new_neuron() -> None:
+    net = small_net(young_cycles=0)
+    den = _two_input_class(net)
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0  # ≥ θ_R+ = 4 after one decay step
+    net.step(torch.ones(2), 0.0)
+    (h,) = _hidden(net)
+    nt, dt, at = net.neurons, net.dendrites, net.axons
+    assert float(nt.reward_potential[2]) == 0.0  # reset after the evaluation
+    # one dendrite per influential axon, each with a copy of that axon
+    dens = dendrites_of(net, h)
+    assert len(dens) == 2 and bool(dt.combination[dens].all())
+    assert dt.weight[dens].tolist() == [0.5, 0.5]
+    copies = sorted(
+        (int(at.source[a]), round(float(at.weight[a]), 6)) for d in dens for a in axons_into(net, d)
+    )
+    originals = sorted(
+        (int(at.source[a]), round(float(at.weight[a]), 6))
+        for a in axons_into(net, den)
+        if not at.joins[a]
+    )
+    assert copies == originals and [s for s, _ in copies] == [0, 1]
+    # joined to the evaluated dendrite by a new excitatory axon
+    (join,) = axons_between(net, h, 2)
+    assert int(at.target_dendrite[join]) == den and bool(at.joins[join])
+    assert float(at.weight[join]) == net.config.new_connection_weight
+    # the sources lie in the input layer, so a new layer is created in front of the outputs
+    assert int(nt.layer[h]) == 1 and nt.layer[2:4].tolist() == [2, 2]
+    assert net.events.count("layer_created") == 1
+    assert abs(float(nt.position[h]) - float(nt.position[2])) < 0.1
+    (created,) = [e for e in net.events if e.kind == "neuron_created"]
+    assert created.uids == (int(nt.uid[h]), int(nt.uid[2]))
+    check_invariants(net)
+
+
+def test_negative_reward_potential_joins_the_new_neuron_by_an_inhibitory_axon() -> None:
+    net = small_net(young_cycles=0)
+    den, _ = wire(net, 0, 2)  # a single axon is worth remembering after bad feedback
+    wire(net, 1, 3)
+    _drive(net, (1.0, 0.0))
+    net.neurons.reward_potential[2] = -10.0
+    net.step(torch.tensor([1.0, 0.0]), 0.0)
+    (h,) = _hidden(net)
+    (d,) = dendrites_of(net, h)
+    (copy,) = axons_into(net, d)
+    assert int(net.axons.source[copy]) == 0
+    (inh,) = axons_between(net, h, 2)
+    at = net.axons
+    assert bool(at.inhibitory[inh]) and not bool(at.local[inh])
+    assert float(at.weight[inh]) == net.config.inhibitory_weight
+    assert all(int(at.source[a]) != h for a in axons_into(net, den))  # no join into the dendrite
+    assert net.summary().learned_inhibitory_axons == 1
+    check_invariants(net)
+
+
+def test_positive_reward_needs_at_least_two_influential_axons() -> None:
+    net = small_net(young_cycles=0)
+    _two_input_class(net)
+    _drive(net, (1.0, 0.0))  # input 1 silent: only one influential axon
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.tensor([1.0, 0.0]), 0.0)
+    assert _hidden(net) == [] and net.events.count("neuron_created") == 0
+    assert float(net.neurons.reward_potential[2]) == 0.0
+
+
+def test_below_threshold_reward_potential_grows_nothing() -> None:
+    net = small_net(young_cycles=0)
+    _two_input_class(net)
+    _drive(net)
+    net.neurons.reward_potential[2] = 3.9  # θ_R+ = 4
+    net.neurons.reward_potential[3] = -3.9
+    net.step(torch.ones(2), 0.0)
+    assert _hidden(net) == []
+
+
+def test_young_and_inactive_dendrites_are_ignored() -> None:
+    net = small_net(young_cycles=1000)
+    _two_input_class(net)
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    assert _hidden(net) == []  # the dendrite is 21 cycles old
+    net = small_net(young_cycles=0)
+    _two_input_class(net)
+    _drive(net, (0.0, 0.0))  # mature, but not recently active
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.zeros(2), 0.0)
+    assert _hidden(net) == []
+
+
+def test_new_neuron_goes_into_the_existing_previous_layer_with_local_inhibition() -> None:
+    """Fig. 3.a: no source lies in the previous (hidden) layer, so no new layer; the new
+    neuron gets local inhibition to and from each neuron already in that layer."""
+    net = small_net(young_cycles=0)
+    wire(net, 0, 3)
+    h = combination_neuron(net, 3, [0])
+    wire(net, h, 3, dendrite=dendrites_of(net, 3)[0])
+    den, _ = wire(net, 0, 2)
+    wire(net, 1, 2, dendrite=den)
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    (n,) = [r for r in _hidden(net) if r != h]
+    assert int(net.neurons.layer[n]) == int(net.neurons.layer[h]) == 1
+    assert net.events.count("layer_created") == 1  # only the one made for h
+    for a, b in ((n, h), (h, n)):
+        (ax,) = axons_between(net, a, b)
+        assert bool(net.axons.local[ax]) and bool(net.axons.inhibitory[ax])
+        assert float(net.axons.weight[ax]) == net.config.local_inhibition_weight
+    check_invariants(net)
+
+
+def test_new_layer_in_front_when_a_source_lies_in_the_previous_layer() -> None:
+    """Fig. 3.b: the evaluated dendrite hears input 0 and hidden h (layer 1), so the new
+    neuron cannot go into layer 1; a new layer 2 is created in front of the outputs."""
+    net = small_net(young_cycles=0)
+    den, _ = wire(net, 0, 3)
+    h = combination_neuron(net, 3, [1])
+    wire(net, h, 3, dendrite=den)
+    wire(net, 1, 2)
+    _drive(net)
+    net.neurons.reward_potential[3] = 10.0
+    net.step(torch.ones(2), 0.0)
+    (n,) = [r for r in _hidden(net) if r != h]
+    layer = net.neurons.layer
+    assert (int(layer[h]), int(layer[n]), int(layer[3])) == (1, 2, 3)
+    assert net.events.count("layer_created") == 2
+    assert sorted(
+        int(net.axons.source[a]) for d in dendrites_of(net, n) for a in axons_into(net, d)
+    ) == [0, h]
+    assert axons_between(net, n, h) == [] and axons_between(net, h, n)  # h feeds n, no local
+    check_invariants(net)
+
+
+def test_without_local_inhibition_new_neurons_get_none() -> None:
+    net = small_net(young_cycles=0, local_inhibition=False)
+    wire(net, 0, 3)
+    h = combination_neuron(net, 3, [0])
+    den, _ = wire(net, 0, 2)
+    wire(net, 1, 2, dendrite=den)
+    wire(net, h, 3, dendrite=dendrites_of(net, 3)[0])
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    assert len(_hidden(net)) == 2 and net.summary().local_inhibitory_axons == 0
+
+
+def test_a_combination_already_stored_grows_no_new_neuron_and_is_connected_once() -> None:
+    net = small_net(young_cycles=0)
+    den2 = _two_input_class(net)
+    den3 = dendrites_of(net, 3)[0]
+    wire(net, 0, 3, dendrite=den3)  # output 1's class holds the same two inputs
+    _drive(net)
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    (h,) = _hidden(net)
+    axons = net.axons.num_alive
+    # the same evaluation again: stored, already connected -> nothing changes
+    net.neurons.reward_potential[2] = 10.0
+    net.step(torch.ones(2), 0.0)
+    assert _hidden(net) == [h] and net.axons.num_alive == axons
+    # output 1 evaluates the same combination: connect the stored neuron, grow none
+    net.neurons.reward_potential[3] = 10.0
+    net.step(torch.ones(2), 0.0)
+    assert _hidden(net) == [h] and net.events.count("neuron_created") == 1
+    (join,) = axons_between(net, h, 3)
+    assert int(net.axons.target_dendrite[join]) == den3 and bool(net.axons.joins[join])
+    assert len(axons_between(net, h, 2)) == 1 and den2 != den3
+    check_invariants(net)
+
+
+def test_repeated_positive_growth_does_not_chain_copies_of_copies() -> None:
+    """The joining axon feeds the evaluated dendrite next to the axons it copied; evaluating
+    again must not store "copies + new neuron" as another combination (see docs/model.md)."""
+    net = small_net(young_cycles=0, eta_a=0.0, eta_d=0.0)
+    _two_input_class(net)
+    _drive(net)
+    for _ in range(20):
+        net.neurons.reward_potential[2] = 10.0
+        net.step(torch.ones(2), 0.0)
+    assert len(_hidden(net)) == 1 and net.summary().layers == 3
+
+
+def test_size_ceiling_stops_growth_logs_once_and_the_run_goes_on() -> None:
+    net = small_net(young_cycles=0, max_neurons=4)
+    _two_input_class(net)
+    _drive(net)
+    for _ in range(3):
+        net.neurons.reward_potential[2] = 10.0
+        net.step(torch.ones(2), 0.0)
+    assert _hidden(net) == []
+    (ceiling,) = [e for e in net.events if e.kind == "ceiling_reached"]
+    assert "max_neurons=4" in ceiling.reason
+    run(net, [1.0, 0.5], 0.3, 100)
+    assert net.cycle == 123 and net.events.count("ceiling_reached") == 1
+    check_invariants(net)
+
+
+def test_occasional_class_axons_join_existing_classes_only() -> None:
+    net = Network.initial(NetworkConfig(class_axon_rate=0.2, young_cycles=0), seed=5)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(300):
+        net.step(torch.rand(12, generator=gen), 0.0)
+    at, dt = net.axons, net.dendrites
+    added = [e for e in net.events if e.reason == "class_axon"]
+    assert len(added) >= 10
+    for e in added:
+        row = int(at.rows_of_uids(torch.tensor([e.uids[0]])))
+        if row < 0:
+            continue  # pruned since
+        den = int(at.target_dendrite[row])
+        assert not bool(dt.combination[den])
+        sources = [int(at.source[a]) for a in axons_into(net, den)]
+        assert len(sources) == len(set(sources))  # never a second axon from the same neuron
+    check_invariants(net)
+
+
+# ---------------------------------------------------------------------- properties
+_GROWTHY = st.fixed_dictionaries(
+    {
+        "n_inputs": st.integers(2, 6),
+        "n_outputs": st.integers(2, 4),
+        "theta_R_positive": st.floats(0.3, 3.0),
+        "theta_R_negative": st.floats(0.3, 3.0),
+        "young_cycles": st.integers(0, 40),
+        "class_axon_rate": st.floats(0.0, 0.2),
+        "eta_a": st.floats(0.0, 0.3),
+        "eta_d": st.floats(0.0, 0.3),
+        "prune_threshold": st.floats(0.0, 0.2),
+        "dendrite_prune_threshold": st.floats(0.0, 0.1),
+        "dendrite_active_threshold": st.floats(0.0, 0.5),
+        "local_inhibition": st.booleans(),
+        "extra_neurons": st.integers(0, 30),
+    }
+)
+
+
+def _live_uids(table) -> set[int]:
+    return set(table.uid[table.alive_rows()].tolist())
+
+
+def _logged(net: Network, created: str, removed: str, initial: set[int]) -> set[int]:
+    live = set(initial)
+    for e in net.events:
+        if e.kind == created:
+            live.add(e.uids[0])
+        elif e.kind == removed:
+            live.discard(e.uids[0])
+    return live
+
+
+def _random_run(net: Network, seed: int, cycles: int, check) -> None:
+    """Held random input patterns (some inputs silent) and a reward that follows the
+    outputs; ``check(net)`` every 25 cycles and at the end."""
+    gen = torch.Generator().manual_seed(seed)
+    n = net.config.n_inputs
+    reward = 0.0
+    for t in range(cycles):
+        if t % 37 == 0:
+            reward = float(torch.rand((), generator=gen)) * 2 - 1
+            pattern = torch.rand(n, generator=gen) * (torch.rand(n, generator=gen) < 0.6)
+        spikes = net.step(pattern, reward)
+        assert bool(((spikes == 0) | (spikes == 1)).all())
+        reward = max(-1.0, min(1.0, 0.7 * reward + 0.3 * float(spikes[0] - spikes[1])))
+        if t % 25 == 0 or t == cycles - 1:
+            check(net)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(params=_GROWTHY, seed=st.integers(0, 2**31 - 1), data=st.data())
+def test_random_inputs_and_rewards_keep_every_invariant(params, seed, data) -> None:
+    params["output_pairs"] = ((0, 1),)
+    params["max_neurons"] = params["n_inputs"] + params["n_outputs"] + params.pop("extra_neurons")
+    net = Network.initial(NetworkConfig(**params), seed=seed)
+    seen = [_live_uids(net.neurons)]
+
+    def check(net: Network) -> None:
+        check_invariants(net)
+        now = _live_uids(net.neurons)
+        created = {e.uids[0] for e in net.events if e.kind == "neuron_created"}
+        removed = {e.uids[0] for e in net.events if e.kind == "neuron_removed"}
+        assert now - seen[0] <= created  # new ids are logged ones
+        assert seen[0] - now <= removed  # existing ids survive unless logged as removed
+        seen[0] = now
+
+    _random_run(net, seed, data.draw(st.integers(100, 300), label="cycles"), check)
+    for table in (net.neurons, net.dendrites, net.axons):
+        assert table.n <= table.capacity
+        for name in table.column_dtypes():
+            assert getattr(table, name).numel() == table.capacity, name
+        for name, col in table.columns().items():
+            if col.is_floating_point():
+                assert bool(torch.isfinite(col).all()), name
+    # the event log accounts for every live row
+    initial = set(range(params["n_inputs"] + params["n_outputs"]))
+    assert _live_uids(net.neurons) == _logged(net, "neuron_created", "neuron_removed", initial)
+    assert _live_uids(net.dendrites) == _logged(net, "dendrite_created", "dendrite_removed", set())
+    assert _live_uids(net.axons) == _logged(net, "axon_created", "axon_removed", set())
+    event(f"grew={net.events.count('neuron_created') > 0}")
+    event(f"pruned={net.events.count('axon_removed', 'weak_weight') > 0}")
+    event(f"ceiling={net.events.count('ceiling_reached') > 0}")
+    s = net.summary()
+    assert s.neurons == net.neurons.num_alive and s.excitatory_dendrites == net.dendrites.num_alive
+    assert s.excitatory_axons + s.inhibitory_axons == net.axons.num_alive
+
+
+def test_the_property_inputs_do_grow_prune_and_reach_the_ceiling() -> None:
+    """Guard for the property test above: its inputs and parameter range exercise growth,
+    pruning and the ceiling (so its invariants are checked on networks that changed)."""
+    cfg = NetworkConfig(
+        n_inputs=4,
+        n_outputs=2,
+        output_pairs=((0, 1),),
+        theta_R_positive=0.5,
+        theta_R_negative=0.5,
+        young_cycles=5,
+        class_axon_rate=0.1,
+        eta_a=0.2,
+        eta_d=0.2,
+        prune_threshold=0.1,
+        max_neurons=10,
+    )
+    net = Network.initial(cfg, seed=3)
+    _random_run(net, 3, 300, check_invariants)
+    assert net.events.count("neuron_created") >= 5
+    assert net.events.count("neuron_removed") >= 3
+    assert net.events.count("axon_removed", "weak_weight") >= 5
+    assert net.events.count("ceiling_reached") == 1
+
+
+# ---------------------------------------------------------------------- determinism
+def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500):
+    cfg = NetworkConfig(
+        theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, class_axon_rate=0.05
+    )
+    net = Network.initial(cfg, seed=seed)
+    gen = torch.Generator().manual_seed(input_seed)
+    spikes, reward = [], 0.0
+    for _ in range(cycles):
+        s = net.step(torch.rand(12, generator=gen), reward).clone()
+        spikes.append(s)
+        reward = float((s[0] + s[2] - s[1] - s[3]).clamp(-1, 1)) * 0.5
+    return torch.stack(spikes), net
+
+
+def test_same_seed_gives_identical_spikes_tables_and_events() -> None:
+    s1, n1 = _trajectory(11)
+    s2, n2 = _trajectory(11)
+    assert torch.equal(s1, s2)
+    for name in ("neurons", "dendrites", "axons"):
+        c1, c2 = getattr(n1, name).columns(), getattr(n2, name).columns()
+        assert c1.keys() == c2.keys()
+        for col in c1:
+            assert torch.equal(c1[col], c2[col]), (name, col)
+    assert n1.events.to_records() == n2.events.to_records()
+    assert len(n1.events) > 20 and n1.events.count("neuron_created") >= 1
+
+
+def test_different_seeds_give_different_networks() -> None:
+    s1, n1 = _trajectory(11)
+    s2, n2 = _trajectory(12)
+    assert not torch.equal(s1, s2)
+    assert n1.events.to_records() != n2.events.to_records()
+
+
+# ---------------------------------------------------------------------- configuration
+def test_config_round_trips_through_plain_data() -> None:
+    cfg = NetworkConfig(eta_a=0.1, output_pairs=((1, 0), (2, 3)), local_inhibition=False)
+    assert from_dict(to_dict(cfg)) == cfg
+    assert cfg.replace(eta_d=0.2).eta_d == 0.2 and cfg.replace(eta_d=0.2).eta_a == 0.1
+    assert from_dict({"n_inputs": 12.0}).n_inputs == 12  # JSON numbers
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"eta": 0.1}, r"unknown network config key 'eta'"),
+        ({"eta_a": "0.1"}, r"eta_a='0.1': expected a number"),
+        ({"n_inputs": 2.5}, r"n_inputs=2.5: expected an integer"),
+        ({"n_inputs": True}, r"n_inputs=True: expected an integer"),
+        ({"local_inhibition": 1}, r"local_inhibition=1: expected true or false"),
+        ({"output_pairs": [[0]]}, r"output_pairs=.*expected a list of \[int, int\] pairs"),
+        ({"output_pairs": "01"}, r"output_pairs=.*expected a list of \[int, int\] pairs"),
+        ({"eta_a": -0.1}, r"eta_a=-0.1: expected a value in \[0.0, 1.0\]"),
+        ({"potential_decay": 1.5}, r"potential_decay=1.5: expected a value in"),
+        ({"theta_R_positive": 0.0}, r"theta_R_positive=0.0: expected a value in"),
+        ({"dendrite_steepness": math.nan}, r"dendrite_steepness=nan"),
+        ({"young_cycles": -1}, r"young_cycles=-1: expected a non-negative integer"),
+        ({"max_neurons": 10}, r"max_neurons=10: expected at least n_inputs \+ n_outputs = 16"),
+        ({"n_outputs": 0}, r"n_outputs=0: expected at least one of each"),
+        ({"output_pairs": [[0, 4]]}, r"output_pairs entry \(0, 4\): expected two different"),
+        ({"output_pairs": [[1, 1]]}, r"output_pairs entry \(1, 1\)"),
+        ({"n_outputs": 2}, r"output_pairs entry \(2, 3\)"),  # default pairs need 4 outputs
+    ],
+)
+def test_config_refuses_bad_keys_and_values_with_a_one_line_message(data, message) -> None:
+    with pytest.raises(ConfigError, match=message) as info:
+        from_dict(data)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("eta_a", "0.1"),
+        ("n_inputs", 2.5),
+        ("local_inhibition", "yes"),
+        ("output_pairs", ((0, 1.5),)),
+        ("output_pairs", ((0,),)),
+        ("max_axons", -5),
+    ],
+)
+def test_config_constructor_refuses_mistyped_values_naming_the_field(field, value) -> None:
+    with pytest.raises(ConfigError, match=field if field != "output_pairs" else "output_pairs"):
+        NetworkConfig(**{field: value})
+
+
+def test_config_is_frozen() -> None:
+    cfg = NetworkConfig()
+    with pytest.raises(AttributeError):
+        cfg.eta_a = 0.2  # type: ignore[misc]
