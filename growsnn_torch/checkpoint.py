@@ -2,8 +2,9 @@
 
 A checkpoint restores a network bit-exactly (tables, counters, random generator, event log),
 so that a resumed run continues exactly as one that never stopped. The metadata carries a
-SHA-256 of the tensor payload: a truncated, corrupted or tampered file, or one from a newer
-format version, is refused with :class:`CheckpointError`. Loading never executes code.
+SHA-256 of the tensor payload and of the rest of the metadata: a truncated, corrupted or
+tampered file, or one from a newer format version, is refused with :class:`CheckpointError`.
+Loading never executes code.
 """
 
 from __future__ import annotations
@@ -33,8 +34,12 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be trusted or read."""
 
 
-def _digest(tensors: dict[str, torch.Tensor]) -> str:
+def _digest(tensors: dict[str, torch.Tensor], meta: dict) -> str:
+    """SHA-256 of the metadata (all but its own ``sha256`` entry, as canonical JSON) and of
+    every tensor's name, dtype, shape and bytes: any change to either is detected."""
     h = hashlib.sha256()
+    unsigned = {k: v for k, v in meta.items() if k != "sha256"}
+    h.update(json.dumps(unsigned, sort_keys=True, separators=(",", ":")).encode())
     for name in sorted(tensors):
         t = tensors[name].contiguous()
         h.update(name.encode())
@@ -68,8 +73,8 @@ def to_bytes(net: Network) -> bytes:
             "axons": net.axons.next_uid,
         },
         "events": net.events.to_records(),
-        "sha256": _digest(tensors),
     }
+    meta["sha256"] = _digest(tensors, meta)
     return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
 
 
@@ -106,14 +111,16 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
         OverflowError,
     ) as exc:
         raise CheckpointError(f"{source}: not a readable growsnn-torch checkpoint ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{source}: metadata is not a JSON object")
+    if meta.get("format") != FORMAT:
         raise CheckpointError(f"{source}: format {meta.get('format')!r}, expected {FORMAT!r}")
     version = meta.get("format_version")
     if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
         raise CheckpointError(
             f"{source}: format version {version!r}; this code reads versions 1..{FORMAT_VERSION}"
         )
-    if meta.get("sha256") != _digest(tensors):
+    if meta.get("sha256") != _digest(tensors, meta):
         raise CheckpointError(f"{source}: checksum mismatch (corrupted or tampered checkpoint)")
     try:
         config = from_dict(meta["config"])

@@ -1,0 +1,289 @@
+"""Checkpoints: bit-exact round trip and resume, atomic save, refusal of anything untrusted."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from pathlib import Path
+
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from safetensors.torch import load as st_load
+from safetensors.torch import save as st_save
+
+from growsnn_torch import CheckpointError, Network, NetworkConfig, check_invariants, load, save
+from growsnn_torch import checkpoint as ck
+
+GROWTHY = NetworkConfig(
+    theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, class_axon_rate=0.05
+)
+
+
+def _drive(net: Network, cycles: int, seed: int) -> torch.Tensor:
+    """Random held inputs and a reward that follows the outputs; returns all output spikes."""
+    gen = torch.Generator().manual_seed(seed)
+    out, reward = [], 0.0
+    for t in range(cycles):
+        if t % 25 == 0:
+            x = torch.rand(net.config.n_inputs, generator=gen)
+        s = net.step(x, reward).clone()
+        out.append(s)
+        reward = float((s[0] + s[2] - s[1] - s[3]).clamp(-1, 1)) * 0.5
+    return torch.stack(out)
+
+
+@pytest.fixture(scope="module")
+def grown() -> bytes:
+    """Checkpoint bytes of a network that grew, pruned and has a non-trivial event log."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=1)
+    assert net.summary().hidden_neurons >= 1 and net.events.count("axon_removed") >= 1
+    return ck.to_bytes(net)
+
+
+def _parts(data: bytes) -> tuple[dict[str, torch.Tensor], dict]:
+    n = int.from_bytes(data[:8], "little")
+    meta = json.loads(json.loads(data[8 : 8 + n])["__metadata__"]["growsnn"])
+    return st_load(data), meta
+
+
+def _rebuild(tensors: dict[str, torch.Tensor], meta: dict, resign: bool) -> bytes:
+    if resign:
+        meta = {**meta, "sha256": ck._digest(tensors, meta)}
+    return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
+
+
+def _payload_start(data: bytes) -> int:
+    return 8 + int.from_bytes(data[:8], "little")
+
+
+# ---------------------------------------------------------------------- round trip
+def test_round_trip_is_bit_exact(grown: bytes, tmp_path: Path) -> None:
+    net = ck.from_bytes(grown)
+    check_invariants(net)
+    assert ck.to_bytes(net) == grown
+    path = save(net, tmp_path / "net.safetensors")
+    assert path.read_bytes() == grown
+    assert ck.to_bytes(load(path)) == grown
+
+
+def test_resume_continues_exactly_as_a_run_that_never_stopped(tmp_path: Path) -> None:
+    never_stopped = Network.initial(GROWTHY, seed=4)
+    _drive(never_stopped, 400, seed=1)
+    path = save(never_stopped, tmp_path / "net.safetensors")
+    resumed = load(path)
+    a = _drive(never_stopped, 500, seed=2)
+    b = _drive(resumed, 500, seed=2)
+    assert torch.equal(a, b)
+    assert ck.to_bytes(never_stopped) == ck.to_bytes(resumed)
+    grew = [e for e in never_stopped.events if e.cycle >= 400]
+    assert len(grew) > 0  # the 500 resumed cycles changed the structure too
+
+
+def test_restored_state_is_complete(grown: bytes) -> None:
+    net = ck.from_bytes(grown)
+    tensors, meta = _parts(grown)
+    assert net.cycle == meta["cycle"] == 400
+    assert net.events.to_records() == meta["events"]
+    assert torch.equal(net.generator.get_state(), tensors["generator_state"])
+    for name in ("neurons", "dendrites", "axons"):
+        table = getattr(net, name)
+        assert table.next_uid == meta["next_uid"][name]
+        for col, value in table.columns().items():
+            assert torch.equal(value, tensors[f"{name}.{col}"])
+
+
+# ---------------------------------------------------------------------- atomic save
+def test_save_writes_a_temp_file_in_the_same_folder_then_replaces(
+    grown: bytes, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target = tmp_path / "net.safetensors"
+    calls = []
+    real_replace = os.replace
+
+    def spy(src, dst):
+        calls.append((Path(src), Path(dst), Path(src).read_bytes()))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(ck.os, "replace", spy)
+    save(ck.from_bytes(grown), target)
+    ((src, dst, content),) = calls
+    assert dst == target and src.parent == tmp_path and src != target
+    assert content == grown and not src.exists()
+
+
+def test_a_crash_mid_write_leaves_the_old_checkpoint_and_no_temp_file(
+    grown: bytes, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target = tmp_path / "net.safetensors"
+    target.write_bytes(b"old checkpoint")
+
+    def crash(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(ck.os, "fsync", crash)
+    with pytest.raises(OSError, match="disk full"):
+        save(ck.from_bytes(grown), target)
+    assert target.read_bytes() == b"old checkpoint"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["net.safetensors"]
+
+
+# ---------------------------------------------------------------------- refusals
+@pytest.mark.parametrize("keep", [0, 4, 8, 100, -1, -1000])
+def test_a_truncated_file_is_refused(grown: bytes, keep: int) -> None:
+    with pytest.raises(CheckpointError, match="<bytes>"):
+        ck.from_bytes(grown[:keep])
+
+
+def test_a_flipped_byte_in_the_tensor_payload_is_refused(grown: bytes) -> None:
+    start = _payload_start(grown)
+    for offset in (start, (start + len(grown)) // 2, len(grown) - 1):
+        bad = bytearray(grown)
+        bad[offset] ^= 0x01
+        with pytest.raises(CheckpointError, match="checksum mismatch"):
+            ck.from_bytes(bytes(bad))
+
+
+@pytest.mark.parametrize(
+    "tamper",
+    [
+        lambda m: m.update(cycle=m["cycle"] + 1),
+        lambda m: m["config"].update(eta_a=0.9),
+        lambda m: m["events"].pop(),
+        lambda m: m.update(next_class_axon_cycle=0),
+        lambda m: m["next_uid"].update(neurons=0),
+    ],
+    ids=["cycle", "config", "events", "class-axon-clock", "next-uid"],
+)
+def test_tampered_metadata_is_refused_by_the_checksum(grown: bytes, tamper) -> None:
+    tensors, meta = _parts(grown)
+    tamper(meta)
+    with pytest.raises(CheckpointError, match="checksum mismatch"):
+        ck.from_bytes(_rebuild(tensors, meta, resign=False))
+
+
+def test_a_newer_format_version_is_refused(grown: bytes, tmp_path: Path) -> None:
+    tensors, meta = _parts(grown)
+    meta["format_version"] = ck.FORMAT_VERSION + 1
+    path = tmp_path / "future.safetensors"
+    path.write_bytes(_rebuild(tensors, meta, resign=True))
+    with pytest.raises(CheckpointError, match=r"future\.safetensors: format version 2"):
+        load(path)
+
+
+def test_a_foreign_safetensors_file_is_refused(grown: bytes) -> None:
+    plain = st_save({"weight": torch.zeros(3)})
+    with pytest.raises(CheckpointError, match="not a readable growsnn-torch checkpoint"):
+        ck.from_bytes(plain)
+    tensors, meta = _parts(grown)
+    meta["format"] = "someone-elses-network"
+    with pytest.raises(CheckpointError, match="format 'someone-elses-network'"):
+        ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    not_an_object = st_save({"w": torch.zeros(1)}, metadata={"growsnn": "[1, 2]"})
+    with pytest.raises(CheckpointError, match="metadata is not a JSON object"):
+        ck.from_bytes(not_an_object)
+
+
+def test_a_signed_but_inconsistent_checkpoint_is_refused(grown: bytes) -> None:
+    """A checksum only proves integrity; the tables are still checked for dangling ids."""
+    tensors, meta = _parts(grown)
+    tensors["axons.source"] = tensors["axons.source"].clone().fill_(10_000)
+    with pytest.raises(CheckpointError, match="inconsistent checkpoint"):
+        ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    tensors, meta = _parts(grown)
+    del tensors["dendrites.weight"]
+    with pytest.raises(CheckpointError, match="missing column dendrites.weight"):
+        ck.from_bytes(_rebuild(tensors, meta, resign=True))
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"", b"not a checkpoint at all", b"\x00" * 64, b"\xff" * 64, b"PK\x03\x04" + b"\x00" * 40],
+)
+def test_a_non_safetensors_file_is_refused(content: bytes, tmp_path: Path) -> None:
+    path = tmp_path / "junk.safetensors"
+    path.write_bytes(content)
+    with pytest.raises(CheckpointError, match="junk.safetensors"):
+        load(path)
+
+
+class _Exploit:
+    """Unpickling this would run ``open(marker, 'w')``: proof that code executed."""
+
+    def __init__(self, marker: str) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_pickle_is_refused_without_executing_any_code(tmp_path: Path) -> None:
+    marker = tmp_path / "code-ran"
+    payload = pickle.dumps({"network": _Exploit(str(marker))})
+    # sanity: unpickling really would create the marker
+    pickle.loads(payload).get("network").close()
+    assert marker.exists()
+    marker.unlink()
+    path = tmp_path / "net.pt"
+    path.write_bytes(payload)
+    with pytest.raises(CheckpointError):
+        load(path)
+    torch_file = tmp_path / "torch.pt"
+    torch.save({"network": _Exploit(str(marker))}, torch_file)
+    marker.unlink(missing_ok=True)
+    with pytest.raises(CheckpointError):
+        load(torch_file)
+    assert not marker.exists()
+
+
+# ---------------------------------------------------------------------- fuzzing
+@pytest.fixture(scope="module")
+def small() -> bytes:
+    net = Network.initial(
+        NetworkConfig(
+            n_inputs=2, n_outputs=2, output_pairs=((0, 1),), theta_R_positive=1.0, young_cycles=5
+        ),
+        seed=2,
+    )
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(150):
+        net.step(torch.rand(2, generator=gen), 0.5)
+    return ck.to_bytes(net)
+
+
+_MUTATION = st.one_of(
+    st.tuples(st.just("set"), st.integers(0, 10**9), st.integers(0, 255)),
+    st.tuples(st.just("xor"), st.integers(0, 10**9), st.integers(1, 255)),
+    st.tuples(st.just("cut"), st.integers(0, 10**9), st.just(0)),
+    st.tuples(st.just("insert"), st.integers(0, 10**9), st.integers(0, 255)),
+)
+
+
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(mutations=st.lists(_MUTATION, min_size=1, max_size=6), header_only=st.booleans())
+def test_random_byte_mutations_load_cleanly_or_raise_checkpoint_error(
+    small: bytes, mutations, header_only: bool
+) -> None:
+    data = bytearray(small)
+    span = _payload_start(small) if header_only else len(small)
+    for op, where, value in mutations:
+        pos = where % max(min(span, len(data)), 1)
+        if op == "set" and data:
+            data[pos] = value
+        elif op == "xor" and data:
+            data[pos] ^= value
+        elif op == "cut":
+            del data[pos:]
+        else:
+            data.insert(pos, value)
+    try:
+        net = ck.from_bytes(bytes(data))
+    except CheckpointError:
+        return
+    check_invariants(net)  # whatever loads is a valid network
+    net.step(torch.zeros(2), 0.0)
