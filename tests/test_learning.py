@@ -1,0 +1,205 @@
+"""Learning, not just motion: on small tasks with fixed seeds the reward after learning is
+clearly higher than before, starting from no connections, and the network grew. The same
+verdict applied to control runs whose reward carries no information must fail, which shows
+the verdict can fail at all.
+
+Task 1 (crossed, 2 inputs / 2 outputs): stimulus k ∈ {0, 1} is held for 50 cycles (input k
+gets current 0.9); the reward is the rate of the output that should respond (output 1 - k)
+minus the other's, with rates as EMAs (0.8) of the spikes. The initial wiring prefers a
+similar relative position (input k → output k), which is exactly wrong, so the network has
+to unlearn it and grow the crossed connections.
+
+Task 2 (default size, 12 inputs / 4 outputs, SpikingController with the paired encoder and
+difference decoder of Sect. 6): an obstacle on the left (sonars 0-2 near) asks for motor
+commands (+1, -1), one on the right for (-1, +1); reward = mean(command · target).
+"""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from growsnn_torch import Network, NetworkConfig, SpikingController, check_invariants
+
+EARLY = 300  # cycles of the "before learning" window
+SWITCH = 50  # cycles a stimulus is held
+GROWTH_REASONS = ("no_input", "class_axon", "combination", "reward_positive")
+"""Reasons of the excitatory axons that growth creates (events.py, growth.py)."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Mean task reward before (first EARLY cycles) and after (last quarter) learning."""
+
+    early: float
+    late: float
+    start_connections: int
+    end_connections: int
+    axons_grown: int  # excitatory axons created by growth rules
+    axons_pruned: int
+    neurons_created: int
+    hidden_at_end: int
+
+
+def _outcome(task_reward: list[float], net: Network, start_connections: int) -> Outcome:
+    check_invariants(net)
+    ev = net.events
+    quarter = len(task_reward) // 4
+    return Outcome(
+        early=statistics.mean(task_reward[:EARLY]),
+        late=statistics.mean(task_reward[-quarter:]),
+        start_connections=start_connections,
+        end_connections=net.summary().excitatory_axons,
+        axons_grown=sum(ev.count("axon_created", why) for why in GROWTH_REASONS),
+        axons_pruned=ev.count("axon_removed", "weak_weight"),
+        neurons_created=ev.count("neuron_created"),
+        hidden_at_end=net.summary().hidden_neurons,
+    )
+
+
+def _feedback(mode: str, true_reward: float, shuffled_reward: float) -> float:
+    """What the network is told: the task reward, nothing, or an uninformative reward."""
+    return {"real": true_reward, "zero": 0.0, "shuffled": shuffled_reward}[mode]
+
+
+def crossed_task(seed: int, cycles: int, mode: str = "real") -> Outcome:
+    cfg = NetworkConfig(n_inputs=2, n_outputs=2, output_pairs=((0, 1),))
+    net = Network.initial(cfg, seed=seed)
+    start = net.summary().excitatory_axons
+    g = torch.Generator().manual_seed(seed + 100)
+    rate = torch.zeros(2)
+    told = 0.0
+    task_reward = []
+    for t in range(cycles):
+        if t % SWITCH == 0:
+            stim = int(torch.randint(2, (), generator=g))
+            fake = int(torch.randint(2, (), generator=g))  # a "good" output unrelated to stim
+        x = torch.zeros(2)
+        x[stim] = 0.9
+        s = net.step(x, told)
+        rate = 0.8 * rate + 0.2 * s
+        good = 1 - stim
+        r = float((rate[good] - rate[1 - good]).clamp(-1, 1))
+        task_reward.append(r)
+        told = _feedback(mode, r, float((rate[fake] - rate[1 - fake]).clamp(-1, 1)))
+    return _outcome(task_reward, net, start)
+
+
+def obstacle_task(seed: int, cycles: int, mode: str = "real") -> Outcome:
+    ctl = SpikingController(seed=seed)
+    start = ctl.network.summary().excitatory_axons
+    rng = np.random.default_rng(seed + 100)
+    turn = (np.array([1.0, -1.0]), np.array([-1.0, 1.0]))
+    told = 0.0
+    task_reward = []
+    for t in range(cycles):
+        if t % SWITCH == 0:
+            side = int(rng.integers(2))
+            fake = int(rng.integers(2))
+            obs = np.full(6, 2.5)
+            obs[[0, 1, 2] if side == 0 else [3, 4, 5]] = 0.3
+        action = ctl.step(obs, told)
+        r = float(np.clip((action * turn[side]).mean(), -1, 1))
+        task_reward.append(r)
+        told = _feedback(mode, r, float(np.clip((action * turn[fake]).mean(), -1, 1)))
+    return _outcome(task_reward, ctl.network, start)
+
+
+def verdict(runs: list[Outcome], margin: float, level: float) -> list[str]:
+    """The criteria of "it learned"; returns the ones that failed (empty: it learned)."""
+    failed = []
+    gain = statistics.mean(o.late for o in runs) - statistics.mean(o.early for o in runs)
+    if gain < margin:
+        failed.append(f"gain: mean reward rose by {gain:.3f} < {margin}")
+    improved = sum(o.late > o.early + 0.05 for o in runs)
+    if improved < len(runs) - 1:
+        failed.append(f"seeds: only {improved} of {len(runs)} seeds improved")
+    late = statistics.mean(o.late for o in runs)
+    if late < level:
+        failed.append(f"level: mean reward after learning {late:.3f} < {level}")
+    return failed
+
+
+# ---------------------------------------------------------------------- task 1
+CROSSED_SEEDS = range(6)
+CROSSED_CYCLES = 2000
+
+
+@pytest.fixture(scope="module")
+def crossed() -> dict[str, list[Outcome]]:
+    return {
+        mode: [crossed_task(s, CROSSED_CYCLES, mode) for s in CROSSED_SEEDS]
+        for mode in ("real", "zero", "shuffled")
+    }
+
+
+def _crossed_verdict(runs: list[Outcome]) -> list[str]:
+    return verdict(runs, margin=0.3, level=0.5)
+
+
+def test_crossed_task_reward_is_clearly_higher_after_learning(crossed) -> None:
+    runs = crossed["real"]
+    assert _crossed_verdict(runs) == [], runs
+    assert min(o.late for o in runs) > 0.5  # the right output dominates in every seed
+
+
+def test_crossed_task_network_grew_from_no_connections(crossed) -> None:
+    for o in crossed["real"]:
+        assert o.start_connections == 0 and o.end_connections >= 2, o
+        assert o.axons_grown >= 5 and o.axons_pruned >= 2, o  # grew, weakened and removed
+
+
+def test_crossed_task_control_with_reward_fixed_at_zero_does_not_learn(crossed) -> None:
+    failed = _crossed_verdict(crossed["zero"])
+    assert any(f.startswith("gain") for f in failed), failed
+    assert any(f.startswith("level") for f in failed), failed
+    # with no reward nothing is learned: the initial (wrong) wiring stays
+    assert all(o.late < -0.5 for o in crossed["zero"]), crossed["zero"]
+
+
+def test_crossed_task_control_with_uninformative_reward_does_not_learn(crossed) -> None:
+    """A reward for a random output, unrelated to the stimulus: noise unlearns the wrong
+    initial wiring (so the mean rises towards 0) but learns nothing about the task."""
+    failed = _crossed_verdict(crossed["shuffled"])
+    assert any(f.startswith("level") for f in failed), failed
+    real = statistics.mean(o.late for o in crossed["real"])
+    shuffled = statistics.mean(o.late for o in crossed["shuffled"])
+    assert real - shuffled > 0.5, (real, shuffled)
+
+
+# ---------------------------------------------------------------------- task 2
+OBSTACLE_SEEDS = range(4)
+OBSTACLE_CYCLES = 3000
+
+
+@pytest.fixture(scope="module")
+def obstacle() -> dict[str, list[Outcome]]:
+    return {
+        mode: [obstacle_task(s, OBSTACLE_CYCLES, mode) for s in OBSTACLE_SEEDS]
+        for mode in ("real", "zero")
+    }
+
+
+def _obstacle_verdict(runs: list[Outcome]) -> list[str]:
+    return verdict(runs, margin=0.25, level=0.35)
+
+
+def test_default_size_network_learns_the_obstacle_side_with_the_paired_encoder(obstacle) -> None:
+    assert _obstacle_verdict(obstacle["real"]) == [], obstacle["real"]
+
+
+def test_default_size_network_grew_hidden_neurons(obstacle) -> None:
+    for o in obstacle["real"]:
+        assert o.start_connections == 0 and o.end_connections >= 4, o
+        assert o.neurons_created >= 3 and o.hidden_at_end >= 1, o
+
+
+def test_default_size_control_with_reward_fixed_at_zero_does_not_learn(obstacle) -> None:
+    failed = _obstacle_verdict(obstacle["zero"])
+    assert any(f.startswith("gain") for f in failed), failed
+    assert any(f.startswith("level") for f in failed), failed
+    assert all(o.neurons_created == 0 for o in obstacle["zero"])  # no reward, no growth
