@@ -129,12 +129,13 @@ CROSSED_SEEDS = range(6)
 CROSSED_CYCLES = 2000
 
 
+def _runs(task, seeds, cycles: int, modes: tuple[str, ...]) -> dict[str, list[Outcome]]:
+    return {mode: [task(s, cycles, mode) for s in seeds] for mode in modes}
+
+
 @pytest.fixture(scope="module")
 def crossed() -> dict[str, list[Outcome]]:
-    return {
-        mode: [crossed_task(s, CROSSED_CYCLES, mode) for s in CROSSED_SEEDS]
-        for mode in ("real", "zero", "shuffled")
-    }
+    return _runs(crossed_task, CROSSED_SEEDS, CROSSED_CYCLES, ("real", "zero", "shuffled"))
 
 
 def _crossed_verdict(runs: list[Outcome]) -> list[str]:
@@ -178,10 +179,7 @@ OBSTACLE_CYCLES = 3000
 
 @pytest.fixture(scope="module")
 def obstacle() -> dict[str, list[Outcome]]:
-    return {
-        mode: [obstacle_task(s, OBSTACLE_CYCLES, mode) for s in OBSTACLE_SEEDS]
-        for mode in ("real", "zero")
-    }
+    return _runs(obstacle_task, OBSTACLE_SEEDS, OBSTACLE_CYCLES, ("real", "zero"))
 
 
 def _obstacle_verdict(runs: list[Outcome]) -> list[str]:
