@@ -67,6 +67,7 @@ def to_bytes(net: Network) -> bytes:
         "cycle": net.cycle,
         "next_class_axon_cycle": net.next_class_axon_cycle,
         "ceiling_logged": net.ceiling_logged,
+        "reward_baseline": net.reward_baseline,
         "next_uid": {
             "neurons": net.neurons.next_uid,
             "dendrites": net.dendrites.next_uid,
@@ -137,6 +138,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
         net.cycle = int(meta["cycle"])
         net.next_class_axon_cycle = int(meta["next_class_axon_cycle"])
         net.ceiling_logged = bool(meta["ceiling_logged"])
+        net.reward_baseline = float(meta["reward_baseline"])
         net.events = EventLog.from_records(meta["events"])
         check_invariants(net)
     except (

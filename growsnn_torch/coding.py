@@ -26,12 +26,18 @@ class PairedRateEncoder:
     num_sensors: int
     low: float = 0.0
     saturation: float = 5.0
+    near_range: float | None = None
+    """If set, the second neuron's current is ``(near_range - value) / (near_range - low)``
+    clipped to [0, 1] — it fires only for values below ``near_range`` — instead of the
+    complement of the first neuron's."""
 
     def __post_init__(self) -> None:
         if self.num_sensors < 1:
             raise ValueError(f"num_sensors={self.num_sensors}: expected at least 1")
         if not self.saturation > self.low:
             raise ValueError(f"saturation={self.saturation}: expected a value above low={self.low}")
+        if self.near_range is not None and not self.near_range > self.low:
+            raise ValueError(f"near_range={self.near_range}: expected a value above low={self.low}")
 
     @property
     def num_inputs(self) -> int:
@@ -47,7 +53,10 @@ class PairedRateEncoder:
         if out is None:
             out = torch.empty(self.num_inputs, dtype=torch.float32)
         out[0::2] = grows
-        out[1::2] = 1.0 - grows
+        if self.near_range is None:
+            out[1::2] = 1.0 - grows
+        else:
+            out[1::2] = ((self.near_range - values) / (self.near_range - self.low)).clamp(0.0, 1.0)
         return out
 
 

@@ -39,6 +39,9 @@ class NetworkConfig:
     """θ_j of Eq. 5 for hidden and output neurons."""
     potential_decay: float = 0.5
     """δ of Eq. 5 for hidden and output neurons (decay towards the resting potential 0)."""
+    neuron_noise_std: float = 0.0
+    """Deviation (off at 0): std of a Gaussian noise current added to I_j of hidden and output
+    neurons each cycle (seeded generator) — spontaneous activity that explores actions."""
     input_threshold: float = 1.0
     """θ_j of Eq. 5 for input neurons, which integrate the external input current."""
     input_decay: float = 1.0
@@ -59,6 +62,12 @@ class NetworkConfig:
     """Axon weights below this are removed ("weaken and finally remove", Sect. 5)."""
     dendrite_prune_threshold: float = 0.02
     """Dendrite weights (after normalisation) below this are removed."""
+
+    reward_baseline_decay: float = 0.0
+    """Deviation (off at 0): learn from the reward minus its running mean (EMA with this factor),
+    clipped to [-1, 1], instead of the raw reward. A covariance form of Eqs. 7–9."""
+    baseline_for_growth: bool = False
+    """Whether the reward potential (Eq. 10) also uses the baseline-corrected reward."""
 
     # --- growth (Sect. 5, Eq. 10) --------------------------------------------------
     reward_potential_decay: float = 0.99
@@ -159,6 +168,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "potential_decay": _UNIT,
     "input_threshold": (1e-6, math.inf),
     "input_decay": _UNIT,
+    "neuron_noise_std": (0.0, 10.0),
     "activity_decay": (0.0, 0.999999),
     "activity_pivot": (1e-6, 0.999999),
     "eta_a": (0.0, 1.0),
@@ -166,6 +176,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "prune_threshold": _UNIT,
     "dendrite_prune_threshold": _UNIT,
     "reward_potential_decay": _UNIT,
+    "reward_baseline_decay": (0.0, 0.999999),
     "theta_R_positive": (1e-6, math.inf),
     "theta_R_negative": (1e-6, math.inf),
     "dendrite_active_threshold": _UNIT,

@@ -25,6 +25,8 @@ class ControllerConfig:
     """Sensor value of a current 0 for the "value grows" neuron (sonar: metres)."""
     sensor_saturation: float = 2.5
     """Sensor value at which the "value grows" neuron's current reaches 1."""
+    sensor_near_range: float | None = None
+    """If set, the "value shrinks" neuron fires only below this value (see PairedRateEncoder)."""
     rate_decay: float = 0.8
     """EMA factor of the output firing rates that set the motor commands."""
     motor_gain: float = 1.5
@@ -51,7 +53,9 @@ class SpikingController:
             raise ValueError(
                 f"n_inputs={nc.n_inputs}: expected 2 per sensor = {2 * cc.num_sensors}"
             )
-        self.encoder = PairedRateEncoder(cc.num_sensors, cc.sensor_low, cc.sensor_saturation)
+        self.encoder = PairedRateEncoder(
+            cc.num_sensors, cc.sensor_low, cc.sensor_saturation, cc.sensor_near_range
+        )
         self.decoder = DifferenceRateDecoder(nc.output_pairs, cc.rate_decay, cc.motor_gain)
         self.network = Network.initial(nc, seed=seed)
         self._current = torch.empty(self.encoder.num_inputs, dtype=torch.float32)

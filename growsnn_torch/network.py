@@ -63,6 +63,7 @@ class Topology:
     dendrites: Tensor
     dendrite_owner: Tensor
     non_input_neurons: Tensor
+    reward_gain: Tensor  # ρ_i / global reward for every neuron row (Eq. 6 is linear)
     owner_count: int  # neuron rows spanned (for normalisation buffers)
 
 
@@ -96,6 +97,7 @@ class Network:
     events: EventLog = field(default_factory=EventLog)
     next_class_axon_cycle: int = 0
     ceiling_logged: bool = False
+    reward_baseline: float = 0.0
     _topology: Topology | None = None
 
     # ------------------------------------------------------------------ building
@@ -184,6 +186,9 @@ class Network:
         potential[ins], spike[ins] = eq.integrate_and_fire_input(
             potential[ins], input_current, nt.decay[ins], nt.threshold[ins]
         )
+        noise = None
+        if c.neuron_noise_std > 0.0:
+            noise = torch.randn(nt.n, generator=self.generator).mul_(c.neuron_noise_std)
         for li in self._topo().layers:
             i_d = eq.dendrite_input(
                 spike[li.exc_source],
@@ -202,6 +207,8 @@ class Network:
                 li.inh_target_local,
                 li.neurons.numel(),
             )
+            if noise is not None:
+                i_j += noise[li.neurons]
             p, s = eq.integrate_and_fire(
                 potential[li.neurons], i_j, nt.decay[li.neurons], nt.threshold[li.neurons]
             )
@@ -215,18 +222,19 @@ class Network:
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
         topo = self._topo()
+        learning_reward = reward
+        if c.reward_baseline_decay > 0.0:
+            learning_reward = min(1.0, max(-1.0, reward - self.reward_baseline))
+            d = c.reward_baseline_decay
+            self.reward_baseline = d * self.reward_baseline + (1.0 - d) * reward
+        # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once.
         rho = nt.reward
-        rho[: nt.n] = 0.0
-        rho[self.output_rows] = reward
-        # Eq. 6, from the layer before the outputs back to the input layer.
-        for edges in topo.reward_layers:
-            value, _ = eq.backpropagate_reward(
-                rho[edges.edge_post],
-                edges.edge_sign,
-                edges.edge_source_local,
-                edges.sources.numel(),
-            )
-            rho[edges.sources] = value
+        torch.mul(topo.reward_gain, learning_reward, out=rho[: nt.n])
+        growth_reward = (
+            reward
+            if c.reward_baseline_decay > 0.0 and not c.baseline_for_growth
+            else learning_reward
+        )
         act = nt.activity
         phi_pre = eq.presynaptic_activity(act[: nt.n], c.activity_pivot)
         # Eq. 7: excitatory axons.
@@ -252,8 +260,27 @@ class Network:
         # Eq. 10: reward potential.
         rows = topo.non_input_neurons
         nt.reward_potential[rows] = eq.reward_potential(
-            nt.reward_potential[rows], c.reward_potential_decay, act[rows], rho[rows]
+            nt.reward_potential[rows],
+            c.reward_potential_decay,
+            act[rows],
+            topo.reward_gain[rows] * growth_reward,
         )
+
+    def _reward_gain(self, reward_layers: list[RewardEdges]) -> Tensor:
+        """Eq. 6 with a global reward of 1: outputs take it, every other neuron averages its
+        successors' (minus for inhibitory connections), from the layer before the outputs back
+        to the input layer. Eq. 6 is linear, so each cycle's ρ is this gain times the reward."""
+        gain = torch.zeros(self.neurons.n, dtype=torch.float32)
+        gain[self.output_rows] = 1.0
+        for edges in reward_layers:
+            value, _ = eq.backpropagate_reward(
+                gain[edges.edge_post],
+                edges.edge_sign,
+                edges.edge_source_local,
+                edges.sources.numel(),
+            )
+            gain[edges.sources] = value
+        return gain
 
     # ------------------------------------------------------------------ structure
     def _structural_checks(self) -> None:
@@ -401,6 +428,7 @@ class Network:
             dendrites=den_rows_all,
             dendrite_owner=den_owner_all.clone(),
             non_input_neurons=non_input,
+            reward_gain=self._reward_gain(reward_layers),
             owner_count=n,
         )
 
