@@ -1,0 +1,110 @@
+"""reproduce.config: full resolved JSON, strict loading, hashing, KEY=VALUE overrides."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from growsnn_torch import ControllerConfig, NetworkConfig
+from reproduce.config import ConfigError, ExperimentConfig, flatten, parse_assignment
+from sim import SensorFault
+
+
+def test_to_dict_resolves_every_field_of_every_section():
+    d = ExperimentConfig().to_dict()
+    json.dumps(d, allow_nan=False)  # plain JSON
+    assert set(d["network"]) == set(NetworkConfig.__dataclass_fields__)
+    assert set(d["coding"]) == set(ControllerConfig.__dataclass_fields__)
+    for key in ("reward_config", "drive"):
+        assert d[key] and all(not isinstance(v, dict) for v in d[key].values())
+    for key in ("cycles", "controller", "world", "reward", "sonar_noise_std_m", "faults"):
+        assert key in d
+    assert d["cycles"] == 20000 and d["controller"] == "growsnn" and d["reward"] == "run3"
+    assert d["record_every"] == 1
+
+
+def test_round_trip_and_hash():
+    c = ExperimentConfig(cycles=300, faults=(SensorFault(1, "dead", 100),), start_pose=(1, 2, 0))
+    back = ExperimentConfig.from_dict(json.loads(json.dumps(c.to_dict())))
+    assert back == c
+    assert back.config_hash() == c.config_hash()
+    assert len(c.config_hash()) == 64
+    assert c.replace(cycles=301).config_hash() != c.config_hash()
+    assert ExperimentConfig.from_dict({}) == ExperimentConfig()
+
+
+@pytest.mark.parametrize(
+    "data, key",
+    [
+        ({"nope": 1}, "nope"),
+        ({"network": {"eta": 0.1}}, "network.eta"),
+        ({"coding": {"gain": 1.0}}, "coding.gain"),
+        ({"reward_config": {"x": 1}}, "reward_config.x"),
+        ({"faults": [{"sonar": 1, "kind": "dead", "from_cycle": 3, "when": 2}]}, "faults.when"),
+    ],
+)
+def test_from_dict_refuses_unknown_keys_in_one_line(data, key):
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig.from_dict(data)
+    text = str(err.value)
+    assert "\n" not in text and repr(key) in text
+
+
+def test_overrides_set_nested_keys_with_json_values():
+    c = ExperimentConfig().with_overrides(
+        [
+            "network.eta_a=0.02",
+            "coding.motor_gain=1.0",
+            "network.local_inhibition=false",
+            "cycles=500",
+            "coding.sensor_near_range=null",
+            'faults=[{"sonar": 2, "kind": "stuck", "from_cycle": 50}]',
+            "controller=braitenberg",
+            "reward_config.slow_penalty=0.1",
+        ]
+    )
+    assert c.network.eta_a == 0.02 and c.coding.motor_gain == 1.0
+    assert c.network.local_inhibition is False and c.cycles == 500
+    assert c.faults == (SensorFault(2, "stuck", 50),) and c.controller == "braitenberg"
+    assert c.reward_config.slow_penalty == 0.1
+    assert parse_assignment("world = x.map") == ("world", "x.map")
+    assert parse_assignment("network.local_inhibition=False") == ("network.local_inhibition", False)
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("network.eta_a=5", "network.eta_a"),
+        ("network.eta_a=fast", "network.eta_a"),
+        ("network.nope=1", "network.nope"),
+        ("coding.rate_decay=1.5", "coding.rate_decay"),
+        ("coding.num_sensors=4", "coding.num_sensors"),
+        ("drive.lin_accel=-1", "drive.lin_accel"),
+        ("reward_config.activity_window=0", "reward_config.activity_window"),
+        ("cycles=0", "cycles"),
+        ("cycles=1.5", "cycles"),
+        ("record_every=0", "record_every"),
+        ("controller=human", "controller"),
+        ("reward=run4", "reward"),
+        ("world=office.txt", "world"),
+        ("physics_hz=55", "physics_hz"),
+        ("network=3", "network"),
+        ("cycles.x=3", "cycles.x"),
+        ("bogus=1", "bogus"),
+        ("cycles", "KEY=VALUE"),
+        ('faults=[{"sonar": 9, "kind": "dead", "from_cycle": 1}]', "sonar"),
+        ("network.n_inputs=10", "n_inputs"),
+    ],
+)
+def test_bad_overrides_raise_one_line_naming_the_key(text, needle):
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig().with_overrides([text])
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_flatten_gives_dotted_keys():
+    flat = flatten(ExperimentConfig().to_dict())
+    assert flat["network.eta_a"] == NetworkConfig().eta_a
+    assert "coding.motor_gain" in flat and "drive.track_m" in flat
+    assert flat["faults"] == []

@@ -1,0 +1,166 @@
+"""reproduce.runner and reproduce.baselines: the closed loop, its records, Table 1 values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from growsnn_torch import SpikingController
+from reproduce.baselines import BraitenbergController, RandomController
+from reproduce.config import ExperimentConfig
+from reproduce.runner import (
+    SIZE_COLUMNS,
+    TABLE1_ROWS,
+    Reporter,
+    replay,
+    run_one,
+    table1_values,
+)
+from sim import PeoplebotWanderEnv
+
+CYCLES = 300
+
+
+@pytest.fixture(scope="module")
+def grown():
+    return run_one(ExperimentConfig(cycles=CYCLES), seed=3)
+
+
+def test_records_are_filled_for_every_cycle(grown):
+    rec = grown.records
+    assert len(rec) == CYCLES
+    c = rec.cycle
+    assert np.all(np.isfinite(c["reward"])) and np.all(np.abs(c["reward"]) <= 1.0)
+    assert np.all(np.abs(c["action_left"]) <= 1.0) and np.all(np.abs(c["action_right"]) <= 1.0)
+    assert np.abs(c["speed_mm_s"]).max() > 0.0  # it moved
+    # the pose changes continuously from the start pose
+    steps = np.hypot(*np.diff(rec.poses()[:, :2], axis=0).T)
+    assert steps.max() < 0.1
+    assert rec.size["size_cycle"].tolist() == list(range(1, CYCLES + 1))
+    assert rec.size["neurons"].min() >= 16
+
+
+def test_table1_values_have_the_nine_rows_and_match_the_records(grown):
+    t = grown.table1
+    assert [k for k in t if k != "extra"] == list(TABLE1_ROWS)
+    c = grown.records.cycle
+    assert t["total_reward"] == pytest.approx(c["reward"].sum())
+    assert t["average_reward"] == pytest.approx(c["reward"].mean())
+    assert t["average_speed"] == pytest.approx(np.abs(c["speed_mm_s"]).mean())
+    assert t["crashes"] == int(c["crash"].sum())
+    s = grown.network.summary()
+    assert t["neurons"] == s.neurons and t["inhibitory_axons"] == s.inhibitory_axons
+    e = t["extra"]
+    assert e["inhibitory_axons_local"] + e["inhibitory_axons_learned"] == t["inhibitory_axons"]
+    for key in ("reward_first_quarter", "reward_last_quarter", "crashes_per_1000_first_quarter"):
+        assert np.isfinite(e[key])
+    assert e["reward_improved"] == (e["reward_last_quarter"] > e["reward_first_quarter"])
+    # the last size sample is the final network
+    for col, value in zip(SIZE_COLUMNS[1:], (s.neurons, s.excitatory_axons), strict=False):
+        assert grown.records.size[col][-1] == value
+
+
+def test_same_seed_same_run_and_the_loop_is_the_plain_gym_loop(grown):
+    again = run_one(ExperimentConfig(cycles=CYCLES), seed=3)
+    assert again.table1 == grown.table1
+    for k, v in grown.records.cycle.items():
+        assert np.array_equal(v, again.records.cycle[k]), k
+    # a hand-written Gymnasium loop with the same seed gives the same rewards and sizes
+    config = ExperimentConfig(cycles=CYCLES)
+    env = PeoplebotWanderEnv(config.wander_config())
+    ctrl = SpikingController(config.network, config.coding, seed=3)
+    obs, _ = env.reset(seed=3)
+    reward, rewards, neurons = 0.0, [], []
+    for _ in range(CYCLES):
+        obs, reward, *_ = env.step(ctrl.step(obs, reward))
+        rewards.append(reward)
+        neurons.append(ctrl.network.summary().neurons)  # summary every cycle
+    env.close()
+    assert np.array_equal(np.array(rewards), grown.records.cycle["reward"])
+    assert np.array_equal(np.array(neurons), grown.records.size["neurons"])
+    assert run_one(ExperimentConfig(cycles=CYCLES), seed=4).table1 != grown.table1
+
+
+def test_record_every_thins_the_size_samples_only():
+    r = run_one(ExperimentConfig(cycles=100, record_every=30, controller="braitenberg"), 0)
+    assert r.records.size["size_cycle"].tolist() == [30, 60, 90]
+    assert len(r.records) == 100
+
+
+class Recorder(Reporter):
+    def __init__(self):
+        self.calls = []
+
+    def on_run_start(self, config, seed):
+        self.calls.append(("start", seed))
+
+    def on_cycle_block(self, records, start, end):
+        assert np.all(records.cycle["x"][start:end] != 0.0)  # the block is filled in
+        self.calls.append(("block", start, end))
+
+    def on_run_end(self, result):
+        self.calls.append(("end", result.seed))
+
+
+def test_reporters_are_called_per_block_and_replay_repeats_them():
+    live = Recorder()
+    result = run_one(
+        ExperimentConfig(cycles=250, controller="braitenberg"), 1, reporters=[live], block=100
+    )
+    expected = [("start", 1), ("block", 0, 100), ("block", 100, 200), ("block", 200, 250)]
+    assert live.calls == expected + [("end", 1)]
+    again = Recorder()
+    replay(result, [again], block=100)
+    assert again.calls == live.calls
+
+
+def test_braitenberg_wanders_without_crashing():
+    r = run_one(ExperimentConfig(cycles=1500, controller="braitenberg"), 0)
+    assert r.network is None and r.events == []
+    assert r.table1["neurons"] is None and r.table1["extra"]["inhibitory_axons_local"] is None
+    assert r.table1["crashes"] == 0
+    assert r.table1["average_speed"] > 250.0
+    assert r.table1["average_reward"] > 0.2
+
+
+def test_random_controller_holds_commands_and_moves():
+    ctrl = RandomController(seed=5, hold_cycles=4)
+    obs = np.full(6, 2.0, dtype=np.float32)
+    actions = [ctrl.step(obs, 0.0) for _ in range(12)]
+    assert all(np.array_equal(actions[0], a) for a in actions[:4])
+    assert not np.array_equal(actions[3], actions[4])
+    assert all(np.all(np.abs(a) <= 1.0) for a in actions)
+    assert np.array_equal(RandomController(seed=5, hold_cycles=4).step(obs, 0.0), actions[0])
+    r = run_one(ExperimentConfig(cycles=200, controller="random"), 0)
+    assert r.table1["average_speed"] > 20.0
+
+
+def test_braitenberg_turns_away_from_the_nearer_side():
+    b = BraitenbergController()
+    free = np.full(6, 5.0, dtype=np.float32)
+    assert np.allclose(b.step(free, 0.0), [1.0, 1.0])
+    left_wall = free.copy()
+    left_wall[0] = 0.8  # something at the front-left: turn right (left wheel faster)
+    act = b.step(left_wall, 0.0)
+    assert act[0] > act[1]
+    blocked = free.copy()
+    blocked[1] = blocked[2] = 0.3
+    assert np.allclose(np.abs(b.step(blocked, 0.0)), [0.5, 0.5])
+
+
+def test_table1_values_without_network_and_quarters():
+    r = run_one(ExperimentConfig(cycles=40, controller="braitenberg"), 0)
+    t = table1_values(r.records, None)
+    assert t["excitatory_axons"] is None
+    q = 10
+    assert t["extra"]["reward_first_quarter"] == pytest.approx(r.records.cycle["reward"][:q].mean())
+    assert t["extra"]["reward_last_quarter"] == pytest.approx(r.records.cycle["reward"][-q:].mean())
+
+
+def test_loop_overhead_is_small():
+    """The loop's own cost (stub env and controller) is a few µs per cycle: under 5% of the
+    cheapest real cycle (~0.3 ms of simulator)."""
+    from reproduce.overhead import loop_cost
+
+    cost = min(loop_cost(20_000)["overhead_us_per_cycle"] for _ in range(3))
+    assert cost < 15.0
