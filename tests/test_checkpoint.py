@@ -70,8 +70,15 @@ def test_round_trip_is_bit_exact(grown: bytes, tmp_path: Path) -> None:
     assert ck.to_bytes(load(path)) == grown
 
 
-def test_resume_continues_exactly_as_a_run_that_never_stopped(tmp_path: Path) -> None:
-    never_stopped = Network.initial(GROWTHY, seed=4)
+@pytest.mark.parametrize(
+    "config",
+    [GROWTHY, GROWTHY.replace(reward_baseline_decay=0.95, neuron_noise_std=0.1)],
+    ids=["default-deviations-off", "baseline-and-noise"],
+)
+def test_resume_continues_exactly_as_a_run_that_never_stopped(
+    config: NetworkConfig, tmp_path: Path
+) -> None:
+    never_stopped = Network.initial(config, seed=4)
     _drive(never_stopped, 400, seed=1)
     path = save(never_stopped, tmp_path / "net.safetensors")
     resumed = load(path)

@@ -472,6 +472,49 @@ def test_occasional_class_axons_join_existing_classes_only() -> None:
     check_invariants(net)
 
 
+# ---------------------------------------------------------------------- optional deviations
+@pytest.mark.parametrize("for_growth", [False, True])
+def test_reward_baseline_learns_from_reward_minus_its_running_mean(for_growth: bool) -> None:
+    """reward_baseline_decay = d: Eqs. 7-9 see r - b with b ← d b + (1 - d) r; Eq. 10 sees
+    the raw reward unless baseline_for_growth."""
+    net = small_net(reward_baseline_decay=0.9, baseline_for_growth=for_growth)
+    wire(net, 0, 2)
+    wire(net, 1, 3)
+    baseline, potential = 0.0, 0.0
+    for _ in range(5):
+        net.step(torch.tensor([1.0, 0.0]), 0.5)
+        learned = 0.5 - baseline  # what Eqs. 7-9 use in this cycle
+        baseline = 0.9 * baseline + 0.1 * 0.5
+        phi = float(net.neurons.activity[2])
+        potential = 0.99 * potential + phi * (learned if for_growth else 0.5)
+        assert float(net.neurons.reward[2]) == pytest.approx(learned, abs=1e-6)
+        assert net.reward_baseline == pytest.approx(baseline)
+        assert float(net.neurons.reward_potential[2]) == pytest.approx(potential, abs=1e-5)
+    assert phi > 0  # the output did fire, so R really moved
+
+
+def test_without_baseline_the_raw_reward_is_learned_from() -> None:
+    net = small_net()
+    wire(net, 0, 2)
+    wire(net, 1, 3)
+    for _ in range(5):
+        net.step(torch.tensor([1.0, 0.0]), 0.5)
+        assert float(net.neurons.reward[2]) == 0.5 and net.reward_baseline == 0.0
+
+
+def test_exploration_noise_makes_a_silent_network_fire_reproducibly() -> None:
+    def spikes(std: float, seed: int) -> torch.Tensor:
+        net = small_net(seed=seed, neuron_noise_std=std)
+        wire(net, 0, 2)
+        wire(net, 1, 3)
+        return torch.stack([net.step(torch.zeros(2), 0.0).clone() for _ in range(200)])
+
+    assert spikes(0.0, 0).sum() == 0  # no input, no noise: silence
+    noisy = spikes(0.5, 0)
+    assert noisy.sum() >= 10 and noisy[:, 0].sum() > 0 and noisy[:, 1].sum() > 0
+    assert torch.equal(noisy, spikes(0.5, 0)) and not torch.equal(noisy, spikes(0.5, 1))
+
+
 # ---------------------------------------------------------------------- properties
 _GROWTHY = st.fixed_dictionaries(
     {
