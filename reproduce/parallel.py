@@ -1,0 +1,253 @@
+"""Many (config, seed) runs on a process pool, each stored as soon as it ends, resumable.
+
+Each run is stored atomically under ``OUT/runs/`` as ``<config_hash>_<seed>.json`` (written
+last: its presence marks the run finished) beside ``.npz`` records, a ``.safetensors`` network
+checkpoint (growsnn runs) and an ``.events.jsonl`` growth event log. A restarted sweep skips
+every run whose JSON is there and whose files are intact.
+
+Workers only compute and store; the parent reads every result back from its files (fresh and
+skipped runs alike), so results depend neither on the number of workers nor on the order in
+which runs finish: they come back in the order of the jobs given. Each run is deterministic
+(seeded, one torch thread), so ``--workers 1`` and ``--workers 8`` give identical numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+import torch
+
+import growsnn_torch
+
+from .config import ExperimentConfig
+from .runner import RunRecords, RunResult, run_one
+
+FORMAT = "growsnn-reproduce-run"
+FORMAT_VERSION = 1
+
+Job = tuple[ExperimentConfig, int]
+
+
+@dataclass
+class Sweep:
+    """What :func:`run_many` did: the results in job order, and how many ran or were skipped."""
+
+    results: list[RunResult]
+    ran: int
+    skipped: int
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_stem(config: ExperimentConfig, seed: int) -> str:
+    return f"{config.config_hash()}_{seed}"
+
+
+def result_path(runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed: int) -> Path:
+    """Where the result JSON of (config, seed) lives."""
+    return Path(runs_dir) / f"{run_stem(config, seed)}.json"
+
+
+# ---------------------------------------------------------------------- storing results
+def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_result(result: RunResult, runs_dir: str | os.PathLike[str]) -> Path:
+    """Store ``result`` under ``runs_dir``; the JSON is written last. Returns its path."""
+    runs_dir = Path(runs_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    stem = run_stem(result.config, result.seed)
+    files: dict[str, str | None] = {
+        "records": f"{stem}.npz",
+        "events": f"{stem}.events.jsonl",
+        "network": f"{stem}.safetensors" if result.network is not None else None,
+    }
+    arrays = result.records.to_arrays()
+    _atomic_write(runs_dir / files["records"], lambda fh: np.savez_compressed(fh, **arrays))
+    lines = "".join(json.dumps(e) + "\n" for e in result.events).encode()
+    _atomic_write(runs_dir / files["events"], lambda fh: fh.write(lines))
+    if result.network is not None:
+        growsnn_torch.save(result.network, runs_dir / files["network"])
+    doc = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config_hash": result.config.config_hash(),
+        "seed": result.seed,
+        "cycles": result.config.cycles,
+        "table1": result.table1,
+        "wall_s": result.wall_s,
+        "git_commit": git_commit(),
+        "files": files,
+        "config": result.config.to_dict(),
+    }
+    text = json.dumps(doc, indent=1).encode()
+    path = runs_dir / f"{stem}.json"
+    _atomic_write(path, lambda fh: fh.write(text))
+    result.files = {k: runs_dir / v for k, v in files.items() if v is not None}
+    result.files["result"] = path
+    return path
+
+
+def load_result(path: str | os.PathLike[str], network: bool = True) -> RunResult:
+    """Read back what :func:`save_result` stored (the network too, unless ``network=False``)."""
+    path = Path(path)
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: not a run result of format {FORMAT} v{FORMAT_VERSION}")
+    config = ExperimentConfig.from_dict(doc["config"])
+    folder = path.parent
+    files = {k: folder / v for k, v in doc["files"].items() if v is not None}
+    with np.load(files["records"]) as arrays:
+        records = RunRecords.from_arrays(arrays)
+    events = [
+        json.loads(line)
+        for line in files["events"].read_text(encoding="utf-8").splitlines()
+        if line
+    ]
+    net = growsnn_torch.load(files["network"]) if network and "network" in files else None
+    files["result"] = path
+    return RunResult(
+        config=config,
+        seed=int(doc["seed"]),
+        records=records,
+        table1=doc["table1"],
+        network=net,
+        events=events,
+        wall_s=float(doc["wall_s"]),
+        files=files,
+    )
+
+
+def is_finished(runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed: int) -> bool:
+    """Whether (config, seed) is stored complete under ``runs_dir``."""
+    path = result_path(runs_dir, config, seed)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc["config_hash"] != config.config_hash() or doc["seed"] != seed:
+            return False
+        return all((path.parent / v).is_file() for v in doc["files"].values() if v is not None)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def git_commit(folder: str | os.PathLike[str] | None = None) -> str:
+    """``git rev-parse HEAD`` of the code's checkout, or "unknown" outside a git repository."""
+    folder = folder or Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=folder,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+# ---------------------------------------------------------------------- the pool
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+
+
+def _work(config: ExperimentConfig, seed: int, runs_dir: str) -> str:
+    result = run_one(config, seed)
+    return str(save_result(result, runs_dir))
+
+
+def run_many(
+    jobs: Sequence[Job],
+    out_dir: str | os.PathLike[str],
+    workers: int | None = None,
+    progress: bool = True,
+    desc: str = "runs",
+    load_networks: bool = True,
+) -> Sweep:
+    """Run every (config, seed) not already stored under ``out_dir/runs``; return all results.
+
+    ``workers``: processes (default: all cores); with 1 the runs execute in this process
+    (which then uses one torch thread, like the workers). The pool uses the spawn start method.
+    """
+    from tqdm import tqdm
+
+    runs_dir = Path(out_dir) / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    if len({(c.config_hash(), s) for c, s in jobs}) != len(jobs):
+        raise ValueError("run_many: the same (config, seed) appears twice in the jobs")
+    todo = [(c, s) for c, s in jobs if not is_finished(runs_dir, c, s)]
+    skipped = len(jobs) - len(todo)
+    workers = max(1, min(workers or default_workers(), len(todo) or 1))
+    bar = tqdm(
+        total=len(jobs),
+        initial=skipped,
+        desc=desc,
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+    )
+    try:
+        if workers == 1:
+            torch.set_num_threads(1)
+            for config, seed in todo:
+                _work(config, seed, str(runs_dir))
+                bar.update()
+        else:
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+                futures = {pool.submit(_work, c, s, str(runs_dir)) for c, s in todo}
+                try:
+                    while futures:
+                        done, futures = wait(futures, return_when=FIRST_EXCEPTION)
+                        for f in done:
+                            f.result()  # re-raises a worker's exception
+                            bar.update()
+                except BaseException:
+                    for f in futures:  # runs not started yet; finished ones stay stored
+                        f.cancel()
+                    raise
+    finally:
+        bar.close()
+    results = [load_result(result_path(runs_dir, c, s), network=load_networks) for c, s in jobs]
+    return Sweep(results=results, ran=len(todo), skipped=skipped)
+
+
+__all__ = [
+    "Job",
+    "Sweep",
+    "default_workers",
+    "git_commit",
+    "is_finished",
+    "load_result",
+    "result_path",
+    "run_many",
+    "save_result",
+]
