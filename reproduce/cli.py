@@ -1,0 +1,187 @@
+"""Command-line plumbing shared by the scripts: flags, up-front validation, tracking switch.
+
+A bad flag or value ends the script with ONE line on stderr and exit code 2, before anything
+is written or run (argparse's usage block is left out: ``--help`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, NoReturn, TypeVar
+
+from .config import ConfigError, ExperimentConfig, check_world
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line: ``prog: error: message``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+    def fail(self, message: str) -> NoReturn:
+        self.error(message)
+
+
+def _bounded_int(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+positive_int = _bounded_int(1)
+non_negative_int = _bounded_int(0)
+
+
+def flag(default: Any, help: str, type: Any = None, choices: Any = None, metavar: Any = None):
+    """A field of an Args dataclass that is also a command-line flag (``--field-name``)."""
+    meta = {"help": help, "type": type, "choices": choices, "metavar": metavar}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class CommonArgs:
+    """Flags every script has."""
+
+    cycles: int = flag(20000, "control cycles per run", type=positive_int)
+    workers: int | None = flag(None, "worker processes (default: all cores)", type=positive_int)
+    seed: int = flag(0, "first seed; runs use seed, seed+1, ...", type=non_negative_int)
+    out: Path = flag(Path("out"), "output folder; runs are stored in OUT/runs", type=Path)
+    map: str | None = flag(None, "a MobileRobots .map world instead of the office", metavar="PATH")
+    no_mlflow: bool = flag(False, "do not track in MLflow")
+    no_progress: bool = flag(False, "no progress bar")
+    set: tuple[str, ...] = flag((), "config overrides, e.g. network.eta_a=0.02 coding.motor_gain=1")
+
+
+A = TypeVar("A", bound=CommonArgs)
+
+
+def parse_args(cls: type[A], argv: Sequence[str] | None, prog: str, doc: str) -> tuple[Parser, A]:
+    """Parse ``argv`` into the Args dataclass ``cls`` (one flag per field)."""
+    parser = Parser(prog=prog, description=doc.split("\n\n")[0])
+    for f in fields(cls):
+        name, m = "--" + f.name.replace("_", "-"), f.metadata
+        if isinstance(f.default, bool):
+            parser.add_argument(name, action="store_true", help=m["help"])
+        elif f.name == "set":
+            parser.add_argument(
+                name, nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=m["help"]
+            )
+        else:
+            parser.add_argument(
+                name,
+                type=m["type"] or str,
+                default=f.default,
+                choices=m["choices"],
+                metavar=m["metavar"],
+                help=m["help"] if "default" in m["help"] else f"{m['help']} (default: {f.default})",
+            )
+    values = vars(parser.parse_args(argv))
+    values["set"] = tuple(values["set"])
+    return parser, cls(**values)
+
+
+def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> ExperimentConfig:
+    """The validated config from the flags (exits 2 with one line on any mistake).
+
+    ``fixed``: top-level fields the script sets itself (e.g. ``controller``).
+    """
+    if args.out.exists() and not args.out.is_dir():
+        parser.fail(f"--out {str(args.out)!r} exists and is not a folder")
+    world = "office"
+    if args.map is not None:
+        world = str(Path(args.map).expanduser().resolve())
+        try:
+            check_world(world)
+        except ConfigError as exc:
+            parser.fail(f"--map {args.map!r}: {exc}")
+    values: dict[str, Any] = {"cycles": args.cycles, "world": world}
+    if getattr(args, "reward", None) is not None:
+        values["reward"] = args.reward
+    try:
+        config = ExperimentConfig(**values, **fixed).with_overrides(args.set)
+    except ConfigError as exc:
+        parser.fail(str(exc))
+    return config
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically enough for a result file (temp file, then rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+class NullTracker:
+    """Stands in for :class:`reproduce.tracking.Tracker` under ``--no-mlflow``: does nothing."""
+
+    parent_run_id = None
+
+    def __enter__(self) -> NullTracker:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        return None
+
+    def start(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+    def log_result(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+    def log_summary(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+    def log_artifacts(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def open_tracker(args: CommonArgs, experiment: str, paper: str) -> Any:
+    """A :class:`reproduce.tracking.Tracker` (its store and experiment opened now, so that an
+    unreachable server fails before any run), or a :class:`NullTracker` with ``--no-mlflow``."""
+    if args.no_mlflow:
+        return NullTracker()
+    from .tracking import Tracker
+
+    return Tracker(experiment, paper=paper)
+
+
+def args_dict(args: CommonArgs) -> dict[str, Any]:
+    """The parsed flags as plain data (paths as strings, tuples as lists), for params and JSON."""
+    out = {}
+    for f in fields(args):
+        v = getattr(args, f.name)
+        out[f.name] = str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def seeds(first: int, count: int) -> list[int]:
+    return list(range(first, first + count))
+
+
+__all__ = [
+    "NullTracker",
+    "Parser",
+    "CommonArgs",
+    "args_dict",
+    "experiment_config",
+    "non_negative_int",
+    "flag",
+    "open_tracker",
+    "parse_args",
+    "positive_int",
+    "seeds",
+    "write_json",
+]

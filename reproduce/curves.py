@@ -1,0 +1,151 @@
+"""Reward curves over seeds (mean and 95% band) and the test of a difference in late reward.
+
+Used by Figures 5 and 6. The paper shows one run per curve; here each curve is the mean of
+several seeds, with a 95% confidence band of that mean (Student t), and the difference in
+*late reward* (mean reward of a run's last quarter) between two variants is tested with
+Welch's t-test (two-sided, unequal variances), with the Mann–Whitney U test beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Trailing window (cycles) of the moving average that smooths a reward curve.
+SMOOTH_WINDOW = 200
+#: Points per stored or plotted curve.
+CURVE_POINTS = 400
+#: Late reward: the mean over this last fraction of a run.
+LATE_FRACTION = 0.25
+
+
+def smooth(reward: np.ndarray, window: int = SMOOTH_WINDOW) -> np.ndarray:
+    """Trailing moving average; entry t is the mean of rows max(0, t-window+1)..t."""
+    reward = np.asarray(reward, dtype=np.float64)
+    c = np.concatenate([[0.0], np.cumsum(reward)])
+    t = np.arange(1, len(reward) + 1)
+    lo = np.maximum(0, t - window)
+    return (c[t] - c[lo]) / (t - lo)
+
+
+def late_reward(reward: np.ndarray, fraction: float = LATE_FRACTION) -> float:
+    """Mean reward over the last ``fraction`` of the run."""
+    n = len(reward)
+    k = max(1, int(round(n * fraction)))
+    return float(np.mean(reward[n - k :]))
+
+
+@dataclass
+class Curve:
+    """A smoothed reward curve over seeds, sampled at ``cycles`` (1-based cycle numbers)."""
+
+    cycles: np.ndarray
+    mean: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    per_seed: list[np.ndarray]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "cycles": self.cycles.tolist(),
+            "mean": _rounded(self.mean),
+            "band95_lo": _rounded(self.lo),
+            "band95_hi": _rounded(self.hi),
+            "per_seed": [_rounded(s) for s in self.per_seed],
+        }
+
+
+def curve(
+    rewards: Sequence[np.ndarray], window: int = SMOOTH_WINDOW, points: int = CURVE_POINTS
+) -> Curve:
+    """Smooth each seed's per-cycle reward; mean and 95% t-band of the mean at ``points``
+    evenly spaced cycles (no band for a single seed: lo = hi = mean)."""
+    if not rewards:
+        raise ValueError("curve: no runs")
+    n = min(len(r) for r in rewards)
+    idx = np.unique(np.linspace(0, n - 1, min(points, n)).round().astype(int))
+    per_seed = [smooth(r[:n], window)[idx] for r in rewards]
+    stack = np.vstack(per_seed)
+    mean = stack.mean(axis=0)
+    if len(per_seed) > 1:
+        from scipy import stats
+
+        sem = stack.std(axis=0, ddof=1) / math.sqrt(len(per_seed))
+        half = stats.t.ppf(0.975, len(per_seed) - 1) * sem
+    else:
+        half = np.zeros_like(mean)
+    return Curve(idx + 1, mean, mean - half, mean + half, per_seed)
+
+
+def compare(a: Sequence[float], b: Sequence[float], label_a: str, label_b: str) -> dict[str, Any]:
+    """Welch's t-test and the Mann–Whitney U test (both two-sided) of ``a`` vs ``b``.
+
+    p-values are None when a group has fewer than two values (or no variance at all).
+    """
+    from scipy import stats
+
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    out: dict[str, Any] = {
+        "quantity": f"late reward (mean reward of the last {LATE_FRACTION:.0%} of each run)",
+        "groups": [label_a, label_b],
+        "n": [int(a.size), int(b.size)],
+        "mean": [_num(a.mean()) if a.size else None, _num(b.mean()) if b.size else None],
+        "difference": _num(a.mean() - b.mean()) if a.size and b.size else None,
+        "welch_t": None,
+        "welch_p": None,
+        "mannwhitney_u": None,
+        "mannwhitney_p": None,
+        "test": "Welch's t-test, two-sided (Mann-Whitney U, two-sided, beside it)",
+    }
+    if a.size >= 2 and b.size >= 2:
+        with np.errstate(all="ignore"):
+            t = stats.ttest_ind(a, b, equal_var=False)
+        out["welch_t"], out["welch_p"] = _num(t.statistic), _num(t.pvalue)
+        u = stats.mannwhitneyu(a, b, alternative="two-sided")
+        out["mannwhitney_u"], out["mannwhitney_p"] = _num(u.statistic), _num(u.pvalue)
+    return out
+
+
+def describe_test(result: dict[str, Any]) -> str:
+    """One line: the test, the means and the p-value."""
+    a, b = result["groups"]
+    ma, mb = result["mean"]
+    p = result["welch_p"]
+    p_text = f"p = {p:.3g}" if p is not None else "p not defined (fewer than 2 runs per group)"
+    mu = result["mannwhitney_p"]
+    mu_text = f", Mann-Whitney p = {mu:.3g}" if mu is not None else ""
+    return (
+        f"late reward {a} {_fmt(ma)} vs {b} {_fmt(mb)} (n = {result['n'][0]}, {result['n'][1]}): "
+        f"Welch's t-test, two-sided, {p_text}{mu_text}"
+    )
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def _num(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _rounded(a: np.ndarray) -> list[float]:
+    return [round(float(v), 6) for v in a]
+
+
+__all__ = [
+    "CURVE_POINTS",
+    "Curve",
+    "LATE_FRACTION",
+    "SMOOTH_WINDOW",
+    "compare",
+    "curve",
+    "describe_test",
+    "late_reward",
+    "smooth",
+]

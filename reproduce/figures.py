@@ -1,0 +1,104 @@
+"""What Figures 5 and 6 share: variants x seeds → reward curves, a band, a test, outputs.
+
+Each variant is one :class:`ExperimentConfig`; every variant runs the same seeds. The figure
+shows the smoothed reward of each variant (mean over seeds, 95% band, thin per-seed lines);
+the JSON holds the curves' data, every run's late reward and Table 1 values, and the test of
+the difference in late reward between two named variants.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from . import cli
+from .config import ExperimentConfig
+from .curves import LATE_FRACTION, SMOOTH_WINDOW, Curve, compare, curve, describe_test, late_reward
+from .parallel import run_many
+from .plots import plot_curves
+from .runner import RunResult, seed_everything, table1_row
+
+
+def run_figure(
+    name: str,
+    paper_ref: str,
+    title: str,
+    variants: Mapping[str, ExperimentConfig],
+    test_pair: tuple[str, str],
+    args: Any,
+) -> dict[str, Any]:
+    """Run every variant on seeds ``args.seed .. args.seed + args.seeds - 1``; write
+    ``OUT/<name>.png`` and ``OUT/<name>.json``; track in MLflow (experiment ``name``)."""
+    tracker = cli.open_tracker(args, experiment=name, paper=paper_ref)
+
+    # fixed seeding block (each run is also seeded by its own seed inside run_one)
+    seed_everything(args.seed)
+    seeds = cli.seeds(args.seed, args.seeds)
+    jobs = [(config, s) for config in variants.values() for s in seeds]
+    base = next(iter(variants.values()))
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    with tracker:
+        tracker.start(base, cli.args_dict(args), run_name=f"{name}-{args.seeds}seeds-{args.cycles}")
+        sweep = run_many(jobs, args.out, workers=args.workers, progress=not args.no_progress)
+        by_variant = {
+            label: [r for r in sweep.results if r.config == config]
+            for label, config in variants.items()
+        }
+        curves = {
+            label: curve([r.records.cycle["reward"] for r in runs])
+            for label, runs in by_variant.items()
+        }
+        doc = figure_doc(by_variant, curves, variants, test_pair, seeds)
+        doc["sweep"] = {"ran": sweep.ran, "skipped": sweep.skipped}
+        png, js = args.out / f"{name}.png", args.out / f"{name}.json"
+        plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
+        cli.write_json(js, doc)
+        for label, runs in by_variant.items():
+            for r in runs:
+                tracker.log_result(r, tags={"variant": label})
+        summary = {f"late_reward.{k}.mean": v["mean"] for k, v in doc["late_reward"].items()}
+        summary |= {f"test.{k}": doc["test"][k] for k in ("welch_p", "mannwhitney_p", "difference")}
+        tracker.log_summary(summary)
+        tracker.log_artifacts([png, js])
+
+    print(f"{paper_ref}: {len(variants)} variants x {args.seeds} seeds x {args.cycles} cycles")
+    print(f"(ran {sweep.ran} runs, reused {sweep.skipped} finished ones from {args.out / 'runs'})")
+    for label, v in doc["late_reward"].items():
+        per_seed = ", ".join(f"{x:.3f}" for x in v["per_seed"])
+        print(f"  {label:>28}: late reward mean {v['mean']:.3f}  (per seed: {per_seed})")
+    print(describe_test(doc["test"]))
+    print(f"wrote {png}, {js}")
+    return doc
+
+
+def figure_doc(
+    by_variant: Mapping[str, Sequence[RunResult]],
+    curves: Mapping[str, Curve],
+    variants: Mapping[str, ExperimentConfig],
+    test_pair: tuple[str, str],
+    seeds: Sequence[int],
+) -> dict[str, Any]:
+    """The figure's JSON: curves, late rewards, the test, each run's Table 1 values."""
+    late = {
+        label: [late_reward(r.records.cycle["reward"]) for r in runs]
+        for label, runs in by_variant.items()
+    }
+    a, b = test_pair
+    return {
+        "seeds": list(seeds),
+        "smooth_window": SMOOTH_WINDOW,
+        "late_fraction": LATE_FRACTION,
+        "curves": {label: c.to_dict() for label, c in curves.items()},
+        "late_reward": {
+            label: {"per_seed": values, "mean": sum(values) / len(values)}
+            for label, values in late.items()
+        },
+        "test": compare(late[a], late[b], a, b),
+        "runs": {label: [table1_row(r) for r in runs] for label, runs in by_variant.items()},
+        "configs": {label: c.to_dict() for label, c in variants.items()},
+        "config_hashes": {label: c.config_hash() for label, c in variants.items()},
+    }
+
+
+__all__ = ["figure_doc", "run_figure"]

@@ -1,0 +1,170 @@
+"""The scripts as the user runs them: outputs, one-line errors with exit 2, determinism, resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from reproduce import fig5, fig6, paper, table1
+from reproduce.runner import TABLE1_ROWS
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["--cycles", "200", "--no-mlflow", "--no-progress"]
+
+
+def run_script(name: str, args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    env["MPLBACKEND"] = "Agg"
+    return subprocess.run(
+        [sys.executable, str(REPO / "reproduce" / f"{name}.py"), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def table1_out(tmp_path_factory):
+    """table1.py --runs 2 --cycles 200 --workers 2 (and baselines, 1 run each)."""
+    tmp = tmp_path_factory.mktemp("table1")
+    args = ["--runs", "2", "--workers", "2", "--baseline-runs", "1", "--out", "out", *TINY]
+    proc = run_script("table1", args, tmp)
+    assert proc.returncode == 0, proc.stderr
+    return tmp, proc
+
+
+def test_table1_writes_the_nine_rows(table1_out):
+    tmp, proc = table1_out
+    out = tmp / "out"
+    doc = json.loads((out / "table1.json").read_text())
+    assert list(doc["rows"]) == list(TABLE1_ROWS)
+    for row in doc["rows"].values():
+        assert set(row) == {"min", "max", "avg"} and row["min"] <= row["avg"] <= row["max"]
+    assert [r["seed"] for r in doc["runs"]] == [0, 1]
+    for r in doc["runs"]:
+        assert set(TABLE1_ROWS) <= set(r) and "inhibitory_axons_local" in r["extra"]
+    assert doc["config"]["cycles"] == 200 and doc["config"]["network"]
+    assert set(doc["baselines"]) == {"random", "braitenberg"}
+    assert doc["baselines"]["braitenberg"]["rows"]["neurons"]["avg"] is None
+    assert doc["paper"]["total_reward"] == dict(
+        zip(("min", "max", "avg"), paper.TABLE1["total_reward"], strict=True)
+    )
+    assert set(doc["in_paper_range"]) == set(TABLE1_ROWS)
+    assert doc["sweep"] == {"ran": 4, "skipped": 0}
+    rows = list(csv.reader((out / "table1.csv").open()))
+    assert rows[0][:4] == ["row", "ours_min", "ours_max", "ours_avg"]
+    assert [r[0] for r in rows[1:]] == list(TABLE1_ROWS)
+    md = (out / "table1.md").read_text()
+    assert "| Total reward |" in md and "Inhibitory axons split" in md
+    assert "total_reward" in proc.stdout and "paper_avg" in proc.stdout
+    assert len(list((out / "runs").glob("*.json"))) == 4
+    assert len(list((out / "runs").glob("*.safetensors"))) == 2  # baselines have no network
+
+
+def test_table1_is_independent_of_the_worker_count_and_resumes(table1_out):
+    tmp, _ = table1_out
+    args = ["--runs", "2", "--workers", "1", "--baseline-runs", "1", *TINY]
+    proc = run_script("table1", [*args, "--out", "one"], tmp)
+    assert proc.returncode == 0, proc.stderr
+    two = json.loads((tmp / "out" / "table1.json").read_text())
+    one = json.loads((tmp / "one" / "table1.json").read_text())
+    assert one["runs"] == two["runs"] and one["rows"] == two["rows"]
+    assert one["baselines"] == two["baselines"]
+    # a second invocation on the same folder reuses every finished run
+    proc = run_script("table1", [*args, "--out", "out"], tmp)
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads((tmp / "out" / "table1.json").read_text())
+    assert again["sweep"] == {"ran": 0, "skipped": 4}
+    assert again["runs"] == two["runs"]
+    assert "reused 4" in proc.stdout
+
+
+@pytest.mark.parametrize("name", ["fig5", "fig6"])
+def test_figure_scripts_write_png_and_json(tmp_path, name):
+    proc = run_script(name, ["--seeds", "2", "--workers", "2", "--out", "o", *TINY], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    png, js = tmp_path / "o" / f"{name}.png", tmp_path / "o" / f"{name}.json"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    doc = json.loads(js.read_text())
+    variants = 3 if name == "fig5" else 2
+    assert len(doc["curves"]) == variants == len(doc["late_reward"])
+    for c in doc["curves"].values():
+        assert len(c["per_seed"]) == 2 and len(c["mean"]) == len(c["cycles"])
+        assert all(
+            lo <= m <= hi
+            for lo, m, hi in zip(c["band95_lo"], c["mean"], c["band95_hi"], strict=True)
+        )
+    t = doc["test"]
+    assert t["n"] == [2, 2] and "Welch" in t["test"] and t["welch_p"] is not None
+    assert 0.0 <= t["welch_p"] <= 1.0
+    assert "Welch" in proc.stdout and "p =" in proc.stdout
+    if name == "fig6":
+        flags = [c["network"]["local_inhibition"] for c in doc["configs"].values()]
+        assert flags == [False, True]
+    else:
+        assert [c["reward"] for c in doc["configs"].values()] == ["run1", "run2", "run3"]
+
+
+BAD = [
+    (table1, ["--runs", "0"], "--runs"),
+    (table1, ["--runs", "many"], "--runs"),
+    (table1, ["--cycles", "-5"], "--cycles"),
+    (table1, ["--workers", "0"], "--workers"),
+    (table1, ["--baseline-runs", "-1"], "--baseline-runs"),
+    (table1, ["--bogus"], "--bogus"),
+    (table1, ["--reward", "run9"], "--reward"),
+    (table1, ["--map", "nowhere.map"], "nowhere.map"),
+    (table1, ["--map", "office.txt"], "office.txt"),
+    (table1, ["--set", "network.eta_a=5"], "network.eta_a"),
+    (table1, ["--set", "network.nope=1"], "network.nope"),
+    (table1, ["--set", "coding.motor_gain=fast"], "coding.motor_gain"),
+    (table1, ["--set", "eta_a"], "KEY=VALUE"),
+    (fig5, ["--seeds", "0"], "--seeds"),
+    (fig5, ["--set", "reward=run1"], "reward"),
+    (fig5, ["--reward", "run1"], "--reward"),
+    (fig6, ["--set", "network.local_inhibition=false"], "local_inhibition"),
+    (fig6, ["--set", "record_every=0"], "record_every"),
+]
+
+
+@pytest.mark.parametrize("module, argv, needle", BAD, ids=[" ".join(b[1]) for b in BAD])
+def test_bad_flags_exit_2_with_one_line_before_anything_is_written(
+    module, argv, needle, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    with pytest.raises(SystemExit) as stop:
+        module.main([*argv, "--out", "o"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error:" in err and needle in err
+    assert list(tmp_path.iterdir()) == []  # no output folder, no mlflow.db
+
+
+def test_bad_map_file_and_out_file_are_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "broken.map").write_text("not a map\n")
+    (tmp_path / "taken").write_text("")
+    for argv, needle in ((["--map", "broken.map"], "2D-Map"), (["--out", "taken"], "taken")):
+        with pytest.raises(SystemExit) as stop:
+            table1.main([*argv, "--no-mlflow"])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.map", "taken"]
+
+
+def test_a_bad_flag_from_the_real_command_line_is_one_stderr_line(tmp_path):
+    proc = run_script("table1", ["--set", "network.eta_a=2"], tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("table1.py: error: network.eta_a=2.0")
+    assert list(tmp_path.iterdir()) == []
