@@ -30,7 +30,8 @@ def check_invariants(net: Network) -> None:
     a = at.alive_rows()
     d = dt.alive_rows()
     src, tgt = at.source[a], at.target_neuron[a]
-    _require(bool((src < nt.n).all() and (tgt < nt.n).all()), "axon index out of range")
+    in_range = ((src >= 0) & (src < nt.n) & (tgt >= 0) & (tgt < nt.n)).all()
+    _require(bool(in_range), "axon index out of range")
     _require(bool(n_alive[src].all()), "axon from a removed neuron")
     _require(bool(n_alive[tgt].all()), "axon onto a removed neuron")
     inh = at.inhibitory[a]
@@ -40,6 +41,7 @@ def check_invariants(net: Network) -> None:
     _require(bool(dt.alive[exc_d].all()), "axon onto a removed dendrite")
     _require(bool((dt.owner[exc_d] == tgt[~inh]).all()), "axon target neuron != dendrite owner")
     owner = dt.owner[d]
+    _require(bool(((owner >= 0) & (owner < nt.n)).all()), "dendrite owner out of range")
     _require(bool(n_alive[owner].all()), "dendrite on a removed neuron")
     _require(bool((nt.kind[owner] != INPUT).all()), "dendrite on an input neuron")
     layer = nt.layer

@@ -206,6 +206,21 @@ def test_a_signed_but_inconsistent_checkpoint_is_refused(grown: bytes) -> None:
         ck.from_bytes(_rebuild(tensors, meta, resign=True))
 
 
+@pytest.mark.parametrize("column", ["axons.source", "axons.target_neuron"])
+def test_a_signed_checkpoint_with_a_negative_index_is_refused(column: str) -> None:
+    """The default network fills its neuron table exactly (16 of 16 rows), so a negative
+    index would silently wrap onto a real neuron."""
+    net = Network.initial(NetworkConfig(), seed=0)
+    net.step(torch.zeros(12), 0.0)
+    assert net.neurons.n == net.neurons.capacity == 16
+    tensors, meta = _parts(ck.to_bytes(net))
+    col = tensors[column].clone()
+    col[0] -= 16  # the same neuron, written as a negative row
+    tensors[column] = col
+    with pytest.raises(CheckpointError, match="axon index out of range"):
+        ck.from_bytes(_rebuild(tensors, meta, resign=True))
+
+
 @pytest.mark.parametrize(
     "content",
     [b"", b"not a checkpoint at all", b"\x00" * 64, b"\xff" * 64, b"PK\x03\x04" + b"\x00" * 40],
