@@ -104,6 +104,12 @@ class NetworkConfig:
     """Ceiling on live axons (excitatory and inhibitory)."""
 
     def __post_init__(self) -> None:
+        # An int given for a float field (eta_a=1) is stored as a float, so that equal
+        # configs serialise identically (checkpoints are compared byte for byte).
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(getattr(NetworkConfig, f.name), float) and type(value) is int:
+                object.__setattr__(self, f.name, float(value))
         _validate(self)
 
     def replace(self, **changes: Any) -> NetworkConfig:

@@ -90,6 +90,16 @@ def test_resume_continues_exactly_as_a_run_that_never_stopped(
     assert len(grew) > 0  # the 500 resumed cycles changed the structure too
 
 
+def test_round_trip_is_bit_exact_for_a_config_given_integers() -> None:
+    """NetworkConfig(eta_a=0) is stored as 0.0, so saving the loaded network again yields
+    the same metadata and checksum (an int 0 used to come back as 0.0)."""
+    cfg = NetworkConfig(eta_a=0, neuron_noise_std=0, theta_R_positive=4, class_axon_rate=0)
+    net = Network.initial(cfg, seed=0)
+    net.step(torch.ones(12), 1.0)
+    data = ck.to_bytes(net)
+    assert ck.to_bytes(ck.from_bytes(data)) == data
+
+
 def test_restored_state_is_complete(grown: bytes) -> None:
     net = ck.from_bytes(grown)
     tensors, meta = _parts(grown)

@@ -715,6 +715,13 @@ def test_config_constructor_refuses_mistyped_values_naming_the_field(field, valu
         NetworkConfig(**{field: value})
 
 
+def test_config_stores_integers_given_for_float_keys_as_floats() -> None:
+    cfg = NetworkConfig(eta_a=1, prune_threshold=0, theta_R_positive=4)
+    assert [type(v) for v in (cfg.eta_a, cfg.prune_threshold, cfg.theta_R_positive)] == [float] * 3
+    assert type(cfg.n_inputs) is int and cfg == NetworkConfig(eta_a=1.0, prune_threshold=0.0)
+    assert to_dict(cfg) == to_dict(from_dict(to_dict(cfg)))
+
+
 def test_config_is_frozen() -> None:
     cfg = NetworkConfig()
     with pytest.raises(AttributeError):
