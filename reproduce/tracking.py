@@ -1,0 +1,347 @@
+"""MLflow tracking of reproductions: one experiment per script, a parent run per reproduction,
+one nested run per (config, seed).
+
+* Where: ``MLFLOW_TRACKING_URI`` if set, else MLflow's embedded local store in the working
+  directory, ``sqlite:///mlflow.db``, with artifacts in ``./mlartifacts/<experiment>/<run id>``
+  (for any sqlite store: ``mlartifacts/`` beside the database file). Open the UI with
+  ``mlflow ui --backend-store-uri sqlite:///mlflow.db``.
+* Parent run: params = the full resolved base configuration (flattened keys such as
+  ``network.eta_a``) and the script's arguments (``args.*``); tags = git commit, paper figure or
+  table, config hash; metrics = the summary (e.g. Table 1's min/max/avg); artifacts = the
+  figures and table files.
+* Nested run (tag ``mlflow.parentRunId``): params = its full config and seed; tags = seed,
+  config hash, controller, git commit, paper reference; metrics, logged in batches
+  (``MlflowClient.log_batch``) every ``stride`` cycles: ``reward_smoothed``,
+  ``crashes`` (cumulative), ``speed_mm_s`` (mean |v| over the stride), network size
+  (``neurons``, ``excitatory_axons``, ``excitatory_dendrites``, ``inhibitory_axons_local``,
+  ``inhibitory_axons_learned``), and the run's Table 1 values (``table1.*``) at the last cycle;
+  artifacts = ``network.safetensors``, ``network.png``, ``events.jsonl``, ``trajectory.png``,
+  ``run.json``.
+
+Everything is logged from the parent process (workers only compute and store), so a sqlite
+store never sees two writers. :class:`MlflowReporter` is a :class:`reproduce.runner.Reporter`:
+it logs a live run when passed to ``run_one`` and a finished one through ``runner.replay``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import growsnn_torch
+
+from .config import ExperimentConfig, flatten
+from .curves import SMOOTH_WINDOW
+from .parallel import git_commit
+from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
+
+DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
+#: Metric points per nested run and metric (the stride is derived from the run length).
+METRIC_POINTS = 500
+_SIZE_METRICS = (
+    "neurons",
+    "excitatory_axons",
+    "excitatory_dendrites",
+    "inhibitory_axons_local",
+    "inhibitory_axons_learned",
+)
+
+
+def tracking_uri(uri: str | None = None) -> str:
+    """``uri``, else ``MLFLOW_TRACKING_URI``, else the local store ``sqlite:///mlflow.db``."""
+    return uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+
+
+def artifact_location(uri: str, experiment: str) -> str | None:
+    """For a sqlite store: ``mlartifacts/<experiment>/`` beside the database file (a file URI);
+    for a server (http/https) or any other store: None, the server decides."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    db = Path(uri[len("sqlite:///") :])
+    return (db.resolve().parent / "mlartifacts" / experiment).as_uri()
+
+
+def git_dirty(folder: str | os.PathLike[str] | None = None) -> str:
+    """ "true" if the checkout has uncommitted changes to tracked files, "false", or "unknown"."""
+    folder = folder or Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=folder,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return "true" if out.stdout.strip() else "false"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def param_items(values: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """MLflow params: JSON text of each value (strings as they are), cut to MLflow's limit."""
+    from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
+
+    out = []
+    for key, value in values.items():
+        text = value if isinstance(value, str) else json.dumps(value)
+        if len(text) > MAX_PARAM_VAL_LENGTH:
+            text = text[: MAX_PARAM_VAL_LENGTH - 3] + "..."
+        out.append((key, text))
+    return out
+
+
+def _chunks(items: list[Any], size: int) -> Iterable[list[Any]]:
+    for i in range(0, len(items), size):
+        yield items[i : i + size]
+
+
+class _Logger:
+    """Shared batching helpers around one MlflowClient."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+
+    def log_params(self, run_id: str, values: Mapping[str, Any]) -> None:
+        from mlflow.entities import Param
+
+        params = [Param(k, v) for k, v in param_items(values)]
+        for chunk in _chunks(params, 100):
+            self.client.log_batch(run_id, params=chunk)
+
+    def log_metrics(self, run_id: str, points: list[tuple[str, float, int]]) -> None:
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        metrics = [Metric(k, float(v), now, int(step)) for k, v, step in points if _finite(v)]
+        for chunk in _chunks(metrics, 1000):
+            self.client.log_batch(run_id, metrics=chunk)
+
+
+def _finite(v: Any) -> bool:
+    return v is not None and not isinstance(v, bool | str) and math.isfinite(float(v))
+
+
+class MlflowReporter(Reporter, _Logger):
+    """Logs one run as an MLflow run (nested under ``parent_run_id`` if given)."""
+
+    def __init__(
+        self,
+        client: Any,
+        experiment_id: str,
+        parent_run_id: str | None = None,
+        tags: Mapping[str, str] | None = None,
+        stride: int | None = None,
+        window: int = SMOOTH_WINDOW,
+    ) -> None:
+        _Logger.__init__(self, client)
+        self.experiment_id = experiment_id
+        self.parent_run_id = parent_run_id
+        self.tags = dict(tags or {})
+        self.stride = stride
+        self.window = window
+        self.run_id: str | None = None
+        self._buffer: list[tuple[str, float, int]] = []
+        self._every = 1
+        self._step = 1
+        self._network = False
+
+    def on_run_start(self, config: ExperimentConfig, seed: int) -> None:
+        commit = git_commit()
+        tags = {
+            "seed": str(seed),
+            "config_hash": config.config_hash(),
+            "controller": config.controller,
+            "reward": config.reward,
+            "git_commit": commit,
+            "mlflow.source.git.commit": commit,
+            **self.tags,
+        }
+        if self.parent_run_id:
+            tags["mlflow.parentRunId"] = self.parent_run_id
+        name = f"{config.controller}-{config.reward}-seed{seed}"
+        run = self.client.create_run(self.experiment_id, tags=tags, run_name=name)
+        self.run_id = run.info.run_id
+        self.log_params(self.run_id, {**flatten(config.to_dict()), "seed": seed})
+        self._every = config.record_every
+        self._network = config.controller == "growsnn"
+        self._step = self.stride or max(1, math.ceil(config.cycles / METRIC_POINTS))
+        self._buffer = []
+
+    def on_cycle_block(self, records: RunRecords, start: int, end: int) -> None:
+        step = self._step
+        first = (start // step + 1) * step  # first logged cycle number in (start, end]
+        cycles = np.arange(first, end + 1, step)
+        if not cycles.size:
+            return
+        c = records.cycle
+        lo = max(0, first - max(self.window, step))
+        cum_r = np.concatenate([[0.0], np.cumsum(c["reward"][lo:end])])
+        cum_v = np.concatenate([[0.0], np.cumsum(np.abs(c["speed_mm_s"][lo:end]))])
+        crashes_before = int(c["crash"][:lo].sum())
+        cum_c = crashes_before + np.concatenate([[0], np.cumsum(c["crash"][lo:end])])
+        for cyc in cycles.tolist():
+            i = cyc - lo
+            w = min(self.window, cyc)
+            s = min(step, cyc)
+            self._buffer += [
+                ("reward_smoothed", (cum_r[i] - cum_r[i - w]) / w, cyc),
+                ("speed_mm_s", (cum_v[i] - cum_v[i - s]) / s, cyc),
+                ("crashes", cum_c[i], cyc),
+            ]
+            k = cyc // self._every - 1
+            if self._network and 0 <= k < len(records.size["size_cycle"]):
+                self._buffer += [(m, records.size[m][k], cyc) for m in _SIZE_METRICS]
+        if len(self._buffer) >= 1000:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._buffer and self.run_id:
+            self.log_metrics(self.run_id, self._buffer)
+        self._buffer = []
+
+    def on_run_end(self, result: RunResult) -> None:
+        assert self.run_id is not None, "on_run_end before on_run_start"
+        cycles = result.config.cycles
+        t1 = {f"table1.{k}": result.table1[k] for k in TABLE1_ROWS}
+        t1 |= {f"table1.{k}": v for k, v in result.table1["extra"].items()}
+        self._buffer += [(k, float(v), cycles) for k, v in t1.items() if _finite(v)]
+        self._buffer.append(("wall_s", result.wall_s, cycles))
+        self._flush()
+        with tempfile.TemporaryDirectory() as tmp:
+            stage_run_artifacts(result, Path(tmp))
+            self.client.log_artifacts(self.run_id, tmp)
+        self.client.set_terminated(self.run_id, "FINISHED")
+
+
+def stage_run_artifacts(result: RunResult, folder: Path) -> list[Path]:
+    """Write one run's artifacts into ``folder`` under their MLflow names."""
+    from .plots import plot_network, plot_trajectory
+
+    out = []
+    if result.network is not None:
+        ckpt = folder / "network.safetensors"
+        if "network" in result.files:
+            shutil.copyfile(result.files["network"], ckpt)
+        else:
+            growsnn_torch.save(result.network, ckpt)
+        out.append(ckpt)
+        plot_network(result.network, folder / "network.png")
+        out.append(folder / "network.png")
+    events = folder / "events.jsonl"
+    events.write_text("".join(json.dumps(e) + "\n" for e in result.events), encoding="utf-8")
+    plot_trajectory(result, folder / "trajectory.png")
+    run_json = folder / "run.json"
+    doc = {
+        "seed": result.seed,
+        "table1": result.table1,
+        "wall_s": result.wall_s,
+        "config_hash": result.config.config_hash(),
+        "config": result.config.to_dict(),
+    }
+    run_json.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    return out + [events, folder / "trajectory.png", run_json]
+
+
+class Tracker(_Logger):
+    """One reproduction in MLflow: use as a context manager around the parent run.
+
+    ::
+
+        with Tracker("table1", paper="Table 1") as tr:
+            tr.start(config, args)
+            for result in results:
+                tr.log_result(result)
+            tr.log_artifacts([out / "table1.json"])
+    """
+
+    def __init__(self, experiment: str, paper: str, uri: str | None = None) -> None:
+        from mlflow import MlflowClient
+
+        self.uri = tracking_uri(uri)
+        super().__init__(MlflowClient(tracking_uri=self.uri))
+        self.paper = paper
+        found = self.client.get_experiment_by_name(experiment)
+        if found is not None:
+            self.experiment_id = found.experiment_id
+        else:
+            self.experiment_id = self.client.create_experiment(
+                experiment, artifact_location=artifact_location(self.uri, experiment)
+            )
+        self.parent_run_id: str | None = None
+
+    def __enter__(self) -> Tracker:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if self.parent_run_id is not None:
+            self.client.set_terminated(self.parent_run_id, "FAILED" if exc_type else "FINISHED")
+
+    def start(
+        self,
+        config: ExperimentConfig,
+        args: Mapping[str, Any],
+        run_name: str | None = None,
+        tags: Mapping[str, str] | None = None,
+    ) -> str:
+        """Create the parent run: params = full config + ``args.*``; tags as in the module doc."""
+        commit = git_commit()
+        all_tags = {
+            "paper": self.paper,
+            "git_commit": commit,
+            "mlflow.source.git.commit": commit,
+            "git_dirty": git_dirty(),
+            "config_hash": config.config_hash(),
+            "role": "reproduction",
+            **(tags or {}),
+        }
+        run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
+        self.parent_run_id = run.info.run_id
+        params = flatten(config.to_dict()) | {f"args.{k}": v for k, v in args.items()}
+        self.log_params(self.parent_run_id, params)
+        return self.parent_run_id
+
+    def log_result(self, result: RunResult, tags: Mapping[str, str] | None = None) -> str:
+        """Log a finished run as a nested run of the parent; returns its run id."""
+        reporter = MlflowReporter(
+            self.client,
+            self.experiment_id,
+            self.parent_run_id,
+            tags={"paper": self.paper, "controller": result.config.controller, **(tags or {})},
+        )
+        replay(result, [reporter])
+        assert reporter.run_id is not None
+        return reporter.run_id
+
+    def log_summary(self, values: Mapping[str, float | None]) -> None:
+        """Summary metrics of the parent run (step 0); None and non-finite values are skipped."""
+        assert self.parent_run_id is not None, "start() first"
+        self.log_metrics(self.parent_run_id, [(k, v, 0) for k, v in values.items() if _finite(v)])
+
+    def log_artifacts(self, paths: Iterable[Path], artifact_path: str | None = None) -> None:
+        assert self.parent_run_id is not None, "start() first"
+        for p in paths:
+            self.client.log_artifact(self.parent_run_id, str(p), artifact_path)
+
+
+__all__ = [
+    "DEFAULT_TRACKING_URI",
+    "METRIC_POINTS",
+    "MlflowReporter",
+    "Tracker",
+    "artifact_location",
+    "git_dirty",
+    "param_items",
+    "stage_run_artifacts",
+    "tracking_uri",
+]

@@ -1,0 +1,190 @@
+"""MLflow tracking, read back through MlflowClient: a real ``mlflow server`` and the default
+local store (sqlite:///mlflow.db in the working directory)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+import growsnn_torch
+from reproduce import fig6, table1
+from reproduce.config import ExperimentConfig, flatten
+from reproduce.tracking import param_items
+
+REPO = Path(__file__).resolve().parents[1]
+CHILD_ARTIFACTS = {
+    "network.safetensors",
+    "network.png",
+    "events.jsonl",
+    "trajectory.png",
+    "run.json",
+}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("mlflow_server")
+    port = free_port()
+    log = open(tmp / "server.log", "w")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "mlflow", "server",
+            "--host", "127.0.0.1",
+            "--port", str(port),
+            "--workers", "1",
+            "--backend-store-uri", f"sqlite:///{tmp / 'db'}",
+            "--artifacts-destination", str(tmp / "art"),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,  # its own process group: the server and its workers end together
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 180
+        while True:
+            try:
+                with urllib.request.urlopen(f"{url}/health", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"mlflow server did not start: {(tmp / 'server.log').read_text()}")
+            time.sleep(0.5)
+        yield url, tmp
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=5)  # uvicorn's graceful shutdown waits for idle keep-alives
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.close()
+
+
+def runs_of(client, experiment: str):
+    exp = client.get_experiment_by_name(experiment)
+    assert exp is not None, experiment
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    return parents, children
+
+
+def artifact_names(client, run_id: str) -> set[str]:
+    return {a.path for a in client.list_artifacts(run_id)}
+
+
+def check_table1_runs(client, tmp: Path, cycles: int, runs: int, baseline_runs: int):
+    parents, children = runs_of(client, "table1")
+    assert len(parents) == 1
+    parent = parents[0]
+    pid = parent.info.run_id
+    assert parent.info.status == "FINISHED"
+    assert len(children) == runs + 2 * baseline_runs
+    assert {c.data.tags["mlflow.parentRunId"] for c in children} == {pid}
+    # tags: git commit, paper table, config hash, seed
+    assert parent.data.tags["paper"] == "Table 1"
+    assert parent.data.tags["git_commit"] and parent.data.tags["config_hash"]
+    growsnn = sorted(
+        (c for c in children if c.data.tags["controller"] == "growsnn"),
+        key=lambda c: int(c.data.tags["seed"]),
+    )
+    assert [c.data.tags["seed"] for c in growsnn] == [str(s) for s in range(runs)]
+    # params: the full resolved config
+    config = ExperimentConfig(cycles=cycles)
+    expected = dict(param_items(flatten(config.to_dict())))
+    assert len(expected) > 60
+    for run in (parent, growsnn[0]):
+        for key, value in expected.items():
+            assert run.data.params[key] == value, key
+    assert growsnn[0].data.params["seed"] == "0"
+    assert growsnn[0].data.tags["config_hash"] == config.config_hash()
+    # metrics: histories at a stride, and the Table 1 values
+    cid = growsnn[0].info.run_id
+    for key in ("reward_smoothed", "crashes", "speed_mm_s", "neurons", "inhibitory_axons_local"):
+        history = client.get_metric_history(cid, key)
+        assert len(history) >= 10, key
+        steps = [m.step for m in history]
+        assert steps == sorted(steps) and steps[-1] == cycles
+    assert "table1.total_reward" in growsnn[0].data.metrics
+    assert "total_reward.avg" in parent.data.metrics
+    # artifacts: checkpoint, drawing, events, trajectory; the table files on the parent
+    assert artifact_names(client, cid) == CHILD_ARTIFACTS
+    assert {"table1.json", "table1.md", "table1.csv"} <= artifact_names(client, pid)
+    local = Path(client.download_artifacts(cid, "network.safetensors", str(tmp)))
+    net = growsnn_torch.load(local)
+    doc = json.loads(Path(client.download_artifacts(cid, "run.json", str(tmp))).read_text())
+    assert net.summary().neurons == doc["table1"]["neurons"]
+    baseline = next(c for c in children if c.data.tags["controller"] == "braitenberg")
+    assert "network.safetensors" not in artifact_names(client, baseline.info.run_id)
+    assert "neurons" not in baseline.data.metrics
+
+
+def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
+    from mlflow import MlflowClient
+
+    url, _ = server
+    env = {**os.environ, "MLFLOW_TRACKING_URI": url, "MPLBACKEND": "Agg"}
+    args = ["--runs", "2", "--cycles", "150", "--workers", "1", "--baseline-runs", "1"]
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "reproduce" / "table1.py"), *args, "--no-progress"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    client = MlflowClient(tracking_uri=url)
+    check_table1_runs(client, tmp_path, cycles=150, runs=2, baseline_runs=1)
+    assert not (tmp_path / "mlflow.db").exists()  # everything went to the server
+
+    # a figure reproduction: its own experiment, the figure and its data on the parent
+    os.environ["MLFLOW_TRACKING_URI"] = url
+    try:
+        fig6.main(["--seeds", "1", "--cycles", "100", "--workers", "1", "--no-progress",
+                   "--out", str(tmp_path / "out")])  # fmt: skip
+    finally:
+        del os.environ["MLFLOW_TRACKING_URI"]
+    parents, children = runs_of(client, "fig6")
+    assert len(parents) == 1 and len(children) == 2
+    assert {c.data.tags["variant"] for c in children} == {
+        fig6.OFF,
+        fig6.ON,
+    }
+    assert parents[0].data.tags["paper"] == "Fig. 6"
+    assert {"fig6.png", "fig6.json"} <= artifact_names(client, parents[0].info.run_id)
+
+
+def test_default_local_store_in_the_working_directory(tmp_path, monkeypatch):
+    from mlflow import MlflowClient
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    table1.main(["--runs", "1", "--cycles", "120", "--workers", "1", "--baseline-runs", "1",
+                 "--no-progress"])  # fmt: skip
+    assert (tmp_path / "mlflow.db").is_file()
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    parents, children = runs_of(client, "table1")
+    assert len(parents) == 1 and len(children) == 3
+    cid = next(c for c in children if c.data.tags["controller"] == "growsnn").info.run_id
+    assert artifact_names(client, cid) == CHILD_ARTIFACTS
+    assert (tmp_path / "mlartifacts" / "table1").is_dir()
+    assert client.get_metric_history(cid, "reward_smoothed")
