@@ -164,10 +164,14 @@ class Network:
             )
         if not -1.0 <= reward <= 1.0:
             raise ValueError(f"reward={reward!r}: expected a value in [-1, 1]")
+        current = input_current.to(torch.float32)
+        if not bool(torch.isfinite(current).all()):
+            # a NaN would stay in the input's potential forever (and fail check_invariants)
+            raise ValueError(f"input_current {current.tolist()}: expected finite values")
         with torch.inference_mode():
             if self.cycle == 0 or self._topology is None:
                 self._structural_update()
-            self._propagate(input_current.to(torch.float32))
+            self._propagate(current)
             self._learn(float(reward))
             self._structural_checks()
             self.cycle += 1

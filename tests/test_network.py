@@ -20,6 +20,7 @@ from netkit import (
 )
 
 from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants
+from growsnn_torch.checkpoint import from_bytes, to_bytes
 from growsnn_torch.config import from_dict, to_dict
 from growsnn_torch.tables import HIDDEN, INPUT, OUTPUT
 
@@ -130,6 +131,9 @@ def test_step_returns_the_output_spikes_and_refuses_bad_input() -> None:
     for bad in (1.5, -1.01, math.nan, math.inf):
         with pytest.raises(ValueError, match=r"reward=.*expected a value in \[-1, 1\]"):
             net.step(torch.zeros(2), bad)
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ValueError, match=r"input_current .*: expected finite values"):
+            net.step(torch.tensor([0.5, bad]), 0.0)
     assert net.cycle == 0  # nothing ran
     assert net.step(torch.zeros(2), 1.0).shape == (2,)
     assert net.step(torch.zeros(2), -1.0).shape == (2,)
@@ -601,6 +605,8 @@ def test_random_inputs_and_rewards_keep_every_invariant(params, seed, data) -> N
     event(f"ceiling={net.events.count('ceiling_reached') > 0}")
     s = net.summary()
     assert s.neurons == net.neurons.num_alive and s.excitatory_dendrites == net.dendrites.num_alive
+    data = to_bytes(net)  # whatever state the run reached, it checkpoints bit-exactly
+    assert to_bytes(from_bytes(data)) == data
     assert s.excitatory_axons + s.inhibitory_axons == net.axons.num_alive
 
 
