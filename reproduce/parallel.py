@@ -195,7 +195,7 @@ def run_many(
     """Run every (config, seed) not already stored under ``out_dir/runs``; return all results.
 
     ``workers``: processes (default: all cores); with 1 the runs execute in this process
-    (which then uses one torch thread, like the workers). The pool uses the spawn start method.
+    (with one torch thread meanwhile, like the workers). The pool uses the spawn start method.
     """
     from tqdm import tqdm
 
@@ -216,10 +216,14 @@ def run_many(
     )
     try:
         if workers == 1:
-            torch.set_num_threads(1)
-            for config, seed in todo:
-                _work(config, seed, str(runs_dir))
-                bar.update()
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
+            try:
+                for config, seed in todo:
+                    _work(config, seed, str(runs_dir))
+                    bar.update()
+            finally:
+                torch.set_num_threads(threads)
         else:
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
