@@ -113,50 +113,41 @@ def _wall(
 
 
 def office_world() -> World:
-    """The built-in closed office, 20 m x 12 m (origin at the south-west outer corner).
+    """The built-in closed office (origin at the south-west outer corner), laid out after the
+    paper's Fig. 4 world (MobileRobots' AMROffice): a large open hall with an office block.
 
-    Corridor y in [5, 7] along the whole width; rooms A/B/C south of it (x split at 7 and 14),
-    rooms D/E/F north of it (x split at 8 and 14); every room opens on the corridor through a
-    1.4 m doorway and D/E are also joined by an inner 1.2 m door. Start: corridor, facing east.
+    Office block: x in [0, 20], y in [0, 7], two rooms (split at x = 10), each with desks and a
+    cabinet and a 1.6 m doorway north into the hall. Hall: x in [3, 17], y in [7, 25], with a
+    long table, a pillar, a plant and two cabinets standing free. Start: hall, facing north.
     """
-    d = 1.4
+    d = 1.6
     walls: list[Segment] = []
     walls += _wall(0, 0, 20, 0)
-    walls += _wall(20, 0, 20, 12)
-    walls += _wall(0, 12, 20, 12)
-    walls += _wall(0, 0, 0, 12)
-    walls += _wall(0, 5, 20, 5, doors=((3.5, d), (10.5, d), (17.0, d)))
-    walls += _wall(0, 7, 20, 7, doors=((4.0, d), (11.0, d), (17.0, d)))
-    walls += _wall(7, 0, 7, 5)
-    walls += _wall(14, 0, 14, 5)
-    walls += _wall(8, 7, 8, 12, doors=((10.0, 1.2),))
-    walls += _wall(14, 7, 14, 12)
+    walls += _wall(20, 0, 20, 7)
+    walls += _wall(0, 0, 0, 7)
+    walls += _wall(0, 7, 20, 7, doors=((6.0, d), (14.0, d)))
+    walls += _wall(10, 0, 10, 7)
+    walls += _wall(3, 7, 3, 25)
+    walls += _wall(17, 7, 17, 25)
+    walls += _wall(3, 25, 17, 25)
     boxes = (
-        # room A: two desks and a cabinet
-        Box(1.6, 1.2, 1.6, 0.8),
-        Box(5.0, 2.6, 0.8, 1.6),
-        Box(0.4, 4.0, 0.5, 1.2, height=1.8),
-        # room B: meeting table and a pillar
-        Box(10.5, 2.2, 2.4, 1.1),
-        Box(8.0, 0.6, 0.6, 0.6, height=1.0),
-        # room C: desk rotated, shelf
-        Box(17.5, 2.0, 1.6, 0.8, yaw=math.radians(30)),
-        Box(19.6, 3.8, 0.5, 1.6, height=1.8),
-        # corridor: a plant pot against the north wall
-        Box(13.0, 6.6, 0.5, 0.5, height=1.0),
-        # room D: open office with four desks
-        Box(2.0, 9.0, 1.6, 0.8),
-        Box(2.0, 10.8, 1.6, 0.8),
-        Box(5.5, 9.0, 1.6, 0.8),
-        Box(5.5, 10.8, 1.6, 0.8),
-        # room E: sofa and table
-        Box(11.0, 11.3, 2.0, 0.8),
-        Box(12.5, 9.0, 1.0, 1.0),
-        # room F: cabinets
-        Box(19.6, 9.5, 0.5, 2.0, height=1.8),
-        Box(16.0, 11.6, 1.2, 0.5, height=1.8),
+        # west room: two desks and a cabinet
+        Box(2.5, 2.0, 1.6, 0.8),
+        Box(6.5, 3.5, 0.8, 1.6),
+        Box(0.4, 5.0, 0.5, 1.2, height=1.8),
+        # east room: meeting table and a shelf
+        Box(15.0, 3.0, 2.4, 1.1),
+        Box(19.6, 1.5, 0.5, 1.6, height=1.8),
+        # hall: long table, pillar, plant, two cabinets
+        Box(7.0, 17.0, 2.0, 0.6),
+        Box(11.5, 19.0, 0.5, 0.5, height=2.5),
+        Box(13.0, 13.0, 0.6, 0.6, height=1.0),
+        Box(6.0, 11.5, 0.8, 0.8, height=1.8),
+        Box(14.0, 22.0, 1.2, 0.6, height=1.8),
     )
-    return World(name="office", walls=tuple(walls), boxes=boxes, start_pose=(2.0, 6.0, 0.0))
+    return World(
+        name="office", walls=tuple(walls), boxes=boxes, start_pose=(10.0, 10.0, math.pi / 2)
+    )
 
 
 def resolve_world(spec: str) -> World:

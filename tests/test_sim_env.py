@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import importlib.util
 import pickle
 import subprocess
@@ -61,12 +62,14 @@ def test_registered_and_make_passes_kwargs() -> None:
 
 
 def test_info_contents_while_driving() -> None:
-    env = PeoplebotWanderEnv()
-    rolled = rollout(env, actions(300))
+    # start 1.2 m in front of the hall's south wall, drive at it, then drive randomly
+    env = PeoplebotWanderEnv(WanderConfig(start_pose=(8.0, 8.2, -math.pi / 2)))
+    acts = np.concatenate([np.ones((100, 2), dtype=np.float32), actions(200)])
+    rolled = rollout(env, acts)
     infos = [r[4] for r in rolled[1:]]
     assert all(set(i) == INFO_KEYS for i in infos)
     assert [i["cycle"] for i in infos] == list(range(1, 301))
-    assert infos[-1]["crashes"] == sum(i["crash"] for i in infos) > 0  # random driving crashes
+    assert infos[-1]["crashes"] == sum(i["crash"] for i in infos) > 0  # the wall was hit
     assert all(np.diff([i["distance_m"] for i in infos]) >= 0)
     assert max(abs(i["speed_mm_s"]) for i in infos) <= 760
     assert len({r[1] for r in rolled[1:]}) > 20  # reward has contrast
