@@ -31,7 +31,7 @@ class NetworkConfig:
     """Output neurons joined by local inhibition at start (each motor's forward/backward pair)."""
 
     # --- neuron and dendrite dynamics (Eqs. 2–5) -----------------------------------
-    dendrite_threshold: float = 0.25
+    dendrite_threshold: float = 0.15
     """θ_d of Eq. 3: low, so one presynaptic spike (or a few) activates a dendrite."""
     dendrite_steepness: float = 20.0
     """b of Eq. 3: abruptness of dendrite activation."""
@@ -48,17 +48,17 @@ class NetworkConfig:
     """δ of Eq. 5 for input neurons; 1.0 makes the firing rate equal the input current."""
 
     # --- recent activity φ (Sect. 4.2) ---------------------------------------------
-    activity_decay: float = 0.8
+    activity_decay: float = 0.9
     """Per-cycle decay of the recent-activity traces φ_j and φ_d (exponential moving average)."""
     activity_pivot: float = 0.1
     """Trace level mapped to φ_i = 0 for presynaptic neurons; below it φ_i ∈ [-1, 0)."""
 
     # --- plasticity (Eqs. 7–9) -----------------------------------------------------
-    eta_a: float = 0.05
+    eta_a: float = 0.02
     """η_a of Eqs. 7 and 9: learning factor of axon weights."""
-    eta_d: float = 0.05
+    eta_d: float = 0.02
     """η_d of Eq. 8: learning factor of dendrite weights."""
-    prune_threshold: float = 0.05
+    prune_threshold: float = 0.13
     """Axon weights below this are removed ("weaken and finally remove", Sect. 5)."""
     dendrite_prune_threshold: float = 0.02
     """Dendrite weights (after normalisation) below this are removed."""
@@ -72,9 +72,9 @@ class NetworkConfig:
     # --- growth (Sect. 5, Eq. 10) --------------------------------------------------
     reward_potential_decay: float = 0.99
     """δ_R of Eq. 10."""
-    theta_R_positive: float = 4.0
+    theta_R_positive: float = 20.0
     """θ_R for positive reward potential (growth of a neuron joined by an excitatory axon)."""
-    theta_R_negative: float = 4.0
+    theta_R_negative: float = 20.0
     """θ_R for negative reward potential (growth of a neuron joined by an inhibitory axon)."""
     young_cycles: int = 200
     """Dendrites younger than this are ignored by growth ("not yet proved themselves")."""
@@ -94,7 +94,7 @@ class NetworkConfig:
     # --- local inhibition (Sect. 5 and 6) ------------------------------------------
     local_inhibition: bool = True
     """Create local inhibition at start and around every new neuron (off for Fig. 6, Run 1)."""
-    local_inhibition_weight: float = 0.5
+    local_inhibition_weight: float = 1.0
     """Fixed weight of local-inhibition axons (Eq. 9: they are not adapted)."""
 
     # --- ceilings ------------------------------------------------------------------

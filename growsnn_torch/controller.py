@@ -21,11 +21,11 @@ class ControllerConfig:
     """Coding parameters of Sect. 6 (the network's own parameters are in NetworkConfig)."""
 
     num_sensors: int = 6
-    sensor_low: float = 0.0
+    sensor_low: float = 0.1
     """Sensor value of a current 0 for the "value grows" neuron (sonar: metres)."""
     sensor_saturation: float = 2.5
     """Sensor value at which the "value grows" neuron's current reaches 1."""
-    sensor_near_range: float | None = None
+    sensor_near_range: float | None = 1.0
     """If set, the "value shrinks" neuron fires only below this value (see PairedRateEncoder)."""
     rate_decay: float = 0.8
     """EMA factor of the output firing rates that set the motor commands."""

@@ -75,7 +75,7 @@ class RewardConfig:
     """Constants of the reward formulas (see the module docstring and docs/sim.md)."""
 
     crash_value: float = -1.0
-    pressed_value: float = -0.5
+    pressed_value: float = -0.2
     recover_distance_m: float = 0.15
     recover_max_cycles: int = 30
     distance_gain0: float = 0.5
@@ -90,7 +90,7 @@ class RewardConfig:
     activity_cooldown: int = 100
     activity_gain: float = 0.3
     slow_speed: float = 0.1
-    slow_penalty: float = 0.2
+    slow_penalty: float = 0.05
 
     def __post_init__(self) -> None:
         for f in fields(self):
