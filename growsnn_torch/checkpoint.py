@@ -13,7 +13,9 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import torch
 from safetensors import SafetensorError
@@ -79,14 +81,14 @@ def to_bytes(net: Network) -> bytes:
     return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
 
 
-def save(net: Network, path: str | os.PathLike[str]) -> Path:
-    """Write a checkpoint atomically (a crash mid-write never leaves a half-written file)."""
+def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> Path:
+    """Write a file through ``write(fh)`` atomically: into a temporary file in the same folder,
+    fsynced, then renamed over ``path`` — a crash mid-write never leaves a half-written file."""
     path = Path(path)
-    data = to_bytes(net)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -94,6 +96,12 @@ def save(net: Network, path: str | os.PathLike[str]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def save(net: Network, path: str | os.PathLike[str]) -> Path:
+    """Write a checkpoint atomically (see :func:`atomic_write`)."""
+    data = to_bytes(net)
+    return atomic_write(path, lambda fh: fh.write(data))
 
 
 def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
@@ -190,4 +198,12 @@ def _table(cls: type[Table], prefix: str, tensors: dict[str, torch.Tensor], next
     return table
 
 
-__all__ = ["CheckpointError", "FORMAT_VERSION", "from_bytes", "load", "save", "to_bytes"]
+__all__ = [
+    "CheckpointError",
+    "atomic_write",
+    "FORMAT_VERSION",
+    "from_bytes",
+    "load",
+    "save",
+    "to_bytes",
+]

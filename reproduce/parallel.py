@@ -18,17 +18,16 @@ import multiprocessing as mp
 import os
 import subprocess
 import sys
-import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 import torch
 
 import growsnn_torch
+from growsnn_torch.checkpoint import atomic_write
 
 from .config import ExperimentConfig
 from .runner import RunRecords, RunResult, run_one
@@ -66,19 +65,6 @@ def result_path(runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed
 
 
 # ---------------------------------------------------------------------- storing results
-def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_result(result: RunResult, runs_dir: str | os.PathLike[str]) -> Path:
     """Store ``result`` under ``runs_dir``; the JSON is written last. Returns its path."""
     runs_dir = Path(runs_dir)
@@ -90,9 +76,9 @@ def save_result(result: RunResult, runs_dir: str | os.PathLike[str]) -> Path:
         "network": f"{stem}.safetensors" if result.network is not None else None,
     }
     arrays = result.records.to_arrays()
-    _atomic_write(runs_dir / files["records"], lambda fh: np.savez_compressed(fh, **arrays))
+    atomic_write(runs_dir / files["records"], lambda fh: np.savez_compressed(fh, **arrays))
     lines = "".join(json.dumps(e) + "\n" for e in result.events).encode()
-    _atomic_write(runs_dir / files["events"], lambda fh: fh.write(lines))
+    atomic_write(runs_dir / files["events"], lambda fh: fh.write(lines))
     if result.network is not None:
         growsnn_torch.save(result.network, runs_dir / files["network"])
     doc = {
@@ -109,7 +95,7 @@ def save_result(result: RunResult, runs_dir: str | os.PathLike[str]) -> Path:
     }
     text = json.dumps(doc, indent=1).encode()
     path = runs_dir / f"{stem}.json"
-    _atomic_write(path, lambda fh: fh.write(text))
+    atomic_write(path, lambda fh: fh.write(text))
     result.files = {k: runs_dir / v for k, v in files.items() if v is not None}
     result.files["result"] = path
     return path
