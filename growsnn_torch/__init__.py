@@ -5,6 +5,7 @@ from .coding import DifferenceRateDecoder, PairedRateEncoder
 from .config import ConfigError, NetworkConfig
 from .controller import ControllerConfig, SpikingController
 from .events import EventLog, GrowthEvent
+from .draw import plot_network, to_graph_dict, to_networkx
 from .invariants import InvariantError, check_invariants
 from .network import Network, NetworkSummary
 
@@ -23,5 +24,8 @@ __all__ = [
     "SpikingController",
     "check_invariants",
     "load",
+    "plot_network",
     "save",
+    "to_graph_dict",
+    "to_networkx",
 ]

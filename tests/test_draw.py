@@ -1,0 +1,59 @@
+"""Introspection: graph export (dict / networkx) and the Fig. 1.a-style drawing."""
+
+from __future__ import annotations
+
+import json
+
+import torch
+from matplotlib.figure import Figure
+
+from growsnn_torch import Network, NetworkConfig, plot_network, to_graph_dict, to_networkx
+
+
+def _grown(seed: int = 3, cycles: int = 1500) -> Network:
+    net = Network.initial(NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0), seed=seed)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(cycles):
+        net.step(torch.rand(12, generator=g), float(torch.rand((), generator=g)) * 2 - 1)
+    return net
+
+
+def test_graph_dict_matches_the_summary_and_round_trips_through_json() -> None:
+    net = _grown()
+    s = net.summary()
+    data = json.loads(json.dumps(to_graph_dict(net)))
+    assert len(data["neurons"]) == s.neurons and s.hidden_neurons > 0
+    assert len(data["dendrites"]) == s.excitatory_dendrites
+    exc = [a for a in data["axons"] if not a["inhibitory"]]
+    local = [a for a in data["axons"] if a["local"]]
+    assert len(exc) == s.excitatory_axons and len(local) == s.local_inhibitory_axons
+    uids = {n["uid"] for n in data["neurons"]}
+    dens = {d["uid"]: d["owner"] for d in data["dendrites"]}
+    layer = {n["uid"]: n["layer"] for n in data["neurons"]}
+    for a in data["axons"]:
+        assert a["source"] in uids and a["target"] in uids
+        if a["inhibitory"]:
+            assert a["dendrite"] is None
+        else:
+            assert dens[a["dendrite"]] == a["target"]
+            assert layer[a["source"]] < layer[a["target"]]
+
+
+def test_networkx_graph_has_one_edge_per_axon() -> None:
+    net = _grown()
+    g = to_networkx(net)
+    s = net.summary()
+    assert g.number_of_nodes() == s.neurons
+    assert g.number_of_edges() == s.excitatory_axons + s.inhibitory_axons
+    kinds = {d["kind"] for _, d in g.nodes(data=True)}
+    assert kinds == {"input", "hidden", "output"}
+
+
+def test_drawing_returns_a_figure_with_every_connection(tmp_path) -> None:
+    net = _grown()
+    fig = plot_network(net, tmp_path / "net.png")
+    assert isinstance(fig, Figure) and (tmp_path / "net.png").stat().st_size > 1000
+    ax = fig.axes[0]
+    s = net.summary()
+    assert len(ax.lines) == s.excitatory_axons  # excitatory axons are lines
+    assert len(ax.patches) == s.inhibitory_axons  # inhibitory axons are arrows
