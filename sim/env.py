@@ -198,14 +198,36 @@ def build_static_world(client: int, world: World) -> list[int]:
             verts.append([x, y, h])
         idx.extend(base + i for f in _BOX_FACES for i in f)
     shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts, indices=idx, physicsClientId=client)
-    bodies.append(p.createMultiBody(0, shape, physicsClientId=client))
+    # Visual twins for pybullet's TinyRenderer (render_mode="rgb_array"); physics ignores them.
+    look = p.createVisualShape(
+        p.GEOM_MESH,
+        vertices=verts,
+        indices=idx,
+        rgbaColor=[0.55, 0.55, 0.6, 1.0],
+        physicsClientId=client,
+    )
+    bodies.append(p.createMultiBody(0, shape, look, physicsClientId=client))
+    (x0, y0, x1, y1) = world.bounds
+    floor_look = p.createVisualShape(
+        p.GEOM_BOX,
+        halfExtents=[(x1 - x0) / 2 + 1, (y1 - y0) / 2 + 1, 0.001],
+        rgbaColor=[0.93, 0.92, 0.88, 1.0],
+        physicsClientId=client,
+    )
+    p.createMultiBody(
+        0,
+        -1,
+        floor_look,
+        basePosition=[(x0 + x1) / 2, (y0 + y1) / 2, -0.001],
+        physicsClientId=client,
+    )
     return bodies
 
 
 class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
     """The wandering task: observations are 6 sonar ranges (m), actions 2 wheel commands."""
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "top_down", "human"], "render_fps": 10}
 
     def __init__(self, config: WanderConfig | None = None, render_mode: str | None = None) -> None:
         if config is None:
@@ -213,7 +235,9 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         if not isinstance(config, WanderConfig):
             raise ValueError(f"config={config!r}; expected a WanderConfig or None")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r}; expected None, 'rgb_array' or 'human'")
+            raise ValueError(
+                f"render_mode={render_mode!r}; expected None, 'rgb_array', 'top_down' or 'human'"
+            )
         self.config = config
         self.render_mode = render_mode
         self.world: World = resolve_world(config.world)
@@ -464,13 +488,27 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         }
 
     def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
+        """``"rgb_array"``: a chase-camera view from pybullet's TinyRenderer (headless);
+        ``"top_down"``: a map view of walls, robot and sonar beams (numpy raster)."""
+        if self.render_mode == "rgb_array":
+            return self._tiny_render()
+        if self.render_mode != "top_down":
             return None
         if self._renderer is None:
             from .render import TopDownRenderer
 
             self._renderer = TopDownRenderer(self.world)
         return self._renderer.draw(self._pose, self._last_obs)
+
+    def _tiny_render(self, width: int = 320, height: int = 240) -> np.ndarray:
+        x, y, yaw = self._pose
+        eye = [x - 2.5 * math.cos(yaw), y - 2.5 * math.sin(yaw), 2.2]
+        view = p.computeViewMatrix(eye, [x + math.cos(yaw), y + math.sin(yaw), 0.3], [0, 0, 1])
+        proj = p.computeProjectionMatrixFOV(60.0, width / height, 0.05, 40.0)
+        _, _, rgba, _, _ = p.getCameraImage(
+            width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self._client
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
     def close(self) -> None:
         if self._client is not None and self._client >= 0:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import math
 import importlib.util
+import math
 import pickle
 import subprocess
 import sys
@@ -124,8 +124,21 @@ def test_get_set_state_resumes_exactly() -> None:
     assert same(first, ref[121:]) and same(second, ref[121:])
 
 
-def test_render_rgb_array_and_plot(tmp_path: Path) -> None:
+def test_render_rgb_array_is_a_tiny_renderer_camera_view() -> None:
     env = PeoplebotWanderEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    img0 = env.render()
+    for a in np.ones((30, 2), dtype=np.float32):
+        env.step(a)
+    img1 = env.render()
+    assert img0.dtype == np.uint8 and img0.shape == (240, 320, 3)
+    assert img0.std() > 5  # not a blank frame: floor, walls and robot are drawn
+    assert not np.array_equal(img0, img1)  # the camera follows the moving robot
+    env.close()
+
+
+def test_render_top_down_and_plot(tmp_path: Path) -> None:
+    env = PeoplebotWanderEnv(render_mode="top_down")
     env.reset(seed=0)
     img0 = env.render()
     poses = []
