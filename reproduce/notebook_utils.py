@@ -195,6 +195,19 @@ def window_mean(steps: np.ndarray, values: np.ndarray, lo: float, hi: float) -> 
     return float(values[sel].mean()) if sel.any() else math.nan
 
 
+def trailing_rate(
+    steps: np.ndarray, cumulative: np.ndarray, window: int = SMOOTH_WINDOW, per: float = 1000.0
+) -> np.ndarray:
+    """Events per ``per`` cycles over the trailing ``window`` cycles at each logged step, from a
+    cumulative count logged at ``steps`` (such as ``crashes``); the count ``window`` cycles
+    back is interpolated linearly between logged steps (0 before the first)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    cumulative = np.asarray(cumulative, dtype=np.float64)
+    back = np.interp(steps - window, np.r_[0.0, steps], np.r_[0.0, cumulative])
+    span = np.minimum(steps, window)
+    return (cumulative - back) / np.maximum(span, 1.0) * per
+
+
 def fault_response(
     faulty: Mapping[int, tuple[np.ndarray, np.ndarray]],
     intact: Mapping[int, tuple[np.ndarray, np.ndarray]],
@@ -327,5 +340,6 @@ __all__ = [
     "short_commit",
     "stack_curve",
     "summarize",
+    "trailing_rate",
     "window_mean",
 ]

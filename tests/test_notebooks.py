@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce.notebook_utils import fault_response, stack_curve, window_mean
+from reproduce.notebook_utils import fault_response, stack_curve, trailing_rate, window_mean
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 TINY = {"cycles": 200, "seeds": 2, "workers": 1}
@@ -161,3 +161,11 @@ def test_window_mean_and_stack_curve():
     assert (c.hi - c.mean) == pytest.approx([half] * 4)
     with pytest.raises(ValueError, match="different steps"):
         stack_curve([(steps, values), (steps + 1, values)])
+
+
+def test_trailing_rate_of_a_cumulative_count():
+    steps = np.array([100, 200, 300, 400])
+    crashes = np.array([1, 1, 3, 3])  # one in the first 100 cycles, two in (200, 300]
+    rate = trailing_rate(steps, crashes, window=200, per=1000)
+    assert rate.tolist() == pytest.approx([10.0, 5.0, 10.0, 10.0])
+    assert trailing_rate(steps, crashes, window=100, per=100).tolist() == [1, 0, 2, 0]
