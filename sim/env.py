@@ -447,6 +447,8 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
                 distance_total_m=self.distance_m,
                 cycle=self.cycle,
                 dt=dt,
+                x_m=self._pose[0],
+                y_m=self._pose[1],
             )
         )
         info = self._info(front, rear, crash, v * 1000.0, wheels, out.terms)

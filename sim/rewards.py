@@ -20,7 +20,8 @@ fields of :class:`RewardConfig`; docs/sim.md has the same text):
   ``+activity_gain·|v|``; after a burst, ``activity_cooldown`` cycles pass before the next one.
   (A burst, not a permanent switch: rewarding backing whenever the mean was low taught the
   robot to spin backwards for good, since backing kept the forward-based mean low.)
-* run3: no or small forward movement (0 <= v < ``slow_speed``, not recovering, no contact)
+* run3: no or small forward movement (0 <= v < ``slow_speed``, or a net displacement below
+  ``progress_min_m`` over the last ``progress_window`` cycles; not recovering, no contact)
   earns ``-slow_penalty``.
 
 v and ω are the measured linear and angular speeds normalised by 0.75 m/s and 1.74 rad/s.
@@ -60,6 +61,8 @@ class RewardInput:
     distance_total_m: float
     cycle: int
     dt: float
+    x_m: float = 0.0  # robot position (for the net displacement of run3's progress check)
+    y_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,8 @@ class RewardConfig:
     activity_gain: float = 0.3
     slow_speed: float = 0.1
     slow_penalty: float = 0.05
+    progress_window: int = 30
+    progress_min_m: float = 0.3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -149,6 +154,7 @@ class Run1Reward(RewardFunction):
         self.history_sum = 0.0
         self.activity_left = 0
         self.cooldown_left = 0
+        self.positions: deque[tuple[float, float]] = deque(maxlen=self.config.progress_window)
 
     def get_state(self) -> dict[str, Any]:
         return {
@@ -159,6 +165,7 @@ class Run1Reward(RewardFunction):
             "history_sum": self.history_sum,
             "activity_left": self.activity_left,
             "cooldown_left": self.cooldown_left,
+            "positions": [list(xy) for xy in self.positions],
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -169,6 +176,9 @@ class Run1Reward(RewardFunction):
         self.history_sum = float(state["history_sum"])
         self.activity_left = int(state["activity_left"])
         self.cooldown_left = int(state["cooldown_left"])
+        self.positions = deque(
+            (tuple(xy) for xy in state["positions"]), maxlen=self.config.progress_window
+        )
 
     def __call__(self, inp: RewardInput) -> RewardOutput:
         c = self.config
@@ -226,7 +236,7 @@ class Run1Reward(RewardFunction):
             if activity_on and v < 0:
                 activity = c.activity_gain * -v
                 value = activity  # replaces the backward punishment
-            if self.punish_slow and 0.0 <= v < c.slow_speed:
+            if self.punish_slow and (0.0 <= v < c.slow_speed or self._no_progress(inp)):
                 slow = -c.slow_penalty
                 value = slow
         value = _clip(value)
@@ -236,6 +246,7 @@ class Run1Reward(RewardFunction):
                 self.cooldown_left = c.activity_cooldown
         elif self.cooldown_left > 0:
             self.cooldown_left -= 1
+        self.positions.append((inp.x_m, inp.y_m))
         if full:
             self.history_sum -= self.history[0]
         self.history.append(value)
@@ -254,6 +265,15 @@ class Run1Reward(RewardFunction):
             "mean_reward": mean,
         }
         return RewardOutput(value, terms)
+
+    def _no_progress(self, inp: RewardInput) -> bool:
+        """Run 3's "no or only small forward movement" also over a window: the robot moved
+        less than ``progress_min_m`` (net displacement) in the last ``progress_window`` cycles
+        — circling on the spot is small forward movement however fast the wheels turn."""
+        if len(self.positions) < self.positions.maxlen:
+            return False
+        x0, y0 = self.positions[0]
+        return math.hypot(inp.x_m - x0, inp.y_m - y0) < self.config.progress_min_m
 
 
 class Run2Reward(Run1Reward):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -17,6 +19,7 @@ def inp(
     rear: bool = False,
     cycle: int = 100,
     step: float | None = None,
+    xy: tuple[float, float] = (0.0, 0.0),
 ) -> RewardInput:
     return RewardInput(
         crash=crash,
@@ -28,17 +31,21 @@ def inp(
         distance_total_m=0.0,
         cycle=cycle,
         dt=0.1,
+        x_m=xy[0],
+        y_m=xy[1],
     )
 
 
 @pytest.mark.parametrize("name", ["run1", "run2", "run3"])
 def test_crash_is_minus_one_and_backing_out_is_rewarded(name: str) -> None:
-    r = make_reward(name)
-    assert r(inp(v=0.5, crash=True)).value == -1.0
+    c = RewardConfig()
+    r = make_reward(name, c)
+    assert r(inp(v=0.5, crash=True)).value == c.crash_value == -1.0
     held = r(inp(v=0.0, front=True))
-    assert held.value == RewardConfig().pressed_value and held.terms["held"] < 0
+    assert held.value == c.pressed_value < 0 and held.terms["held"] == c.pressed_value
     out = r(inp(v=-0.4, front=True))  # backing away from the pressed front bumper: recovery
-    assert out.value == pytest.approx(0.5 * 0.4) and out.terms["recovering"] == 1.0
+    assert out.value == pytest.approx(c.backward_recover_gain * 0.4) and out.value > 0
+    assert out.terms["recovering"] == 1.0
     out = r(inp(v=-0.4))  # bumper released, still within the recovery window
     assert out.value > 0
     for _ in range(10):  # keeps backing: after 0.15 m the window closes → punished again
@@ -47,9 +54,10 @@ def test_crash_is_minus_one_and_backing_out_is_rewarded(name: str) -> None:
 
 
 def test_backward_outside_recovery_is_punished() -> None:
-    r = Run1Reward()
-    out = r(inp(v=-0.6))
-    assert out.value == pytest.approx(-0.5 * 0.6) and out.terms["backward"] < 0
+    c = RewardConfig()
+    out = Run1Reward(c)(inp(v=-0.6))
+    assert out.value == pytest.approx(-c.backward_penalty * 0.6) and out.value < 0
+    assert out.terms["backward"] < 0
 
 
 def test_run1_forward_only_and_standing_still_zero() -> None:
@@ -107,20 +115,51 @@ def test_run2_activity_reward_after_sustained_bad_feedback() -> None:
         assert r1(inp(v=-0.5)).value < 0  # run1 has no activity reward
 
 
-def test_run3_punishes_no_or_small_forward_movement() -> None:
-    r3, r1 = Run3Reward(), Run1Reward()
-    assert r3(inp(v=0.0)).value == pytest.approx(-0.2)
-    assert r3(inp(v=0.05)).value == pytest.approx(-0.2)
-    assert r3(inp(v=0.0, w=1.0)).value == pytest.approx(-0.2)  # spinning on the spot
-    assert r3(inp(v=0.5)).value > 0
+@pytest.mark.parametrize("config", [RewardConfig(), RewardConfig(slow_penalty=0.3, slow_speed=0.2)])
+def test_run3_punishes_no_or_small_forward_movement(config: RewardConfig) -> None:
+    """Below ``slow_speed`` (not recovering, no contact) run3 gives ``-slow_penalty``: the
+    defaults and a config with other constants, so the value is the field, not a literal."""
+    r3, r1 = Run3Reward(config), Run1Reward(config)
+    slow = -config.slow_penalty
+    assert slow < 0
+    assert r3(inp(v=0.0)).value == pytest.approx(slow)
+    assert r3(inp(v=0.5 * config.slow_speed)).value == pytest.approx(slow)
+    assert r3(inp(v=0.0, w=1.0)).value == pytest.approx(slow)  # spinning on the spot
+    assert r3(inp(v=0.0)).terms["slow"] == pytest.approx(slow)
+    assert r3(inp(v=config.slow_speed + 0.3)).value > 0
     assert r1(inp(v=0.0)).value == 0.0
 
 
 def test_steady_forward_driving_gives_clear_positive_reward() -> None:
     r = Run3Reward()
-    values = [r(inp(v=0.8, w=0.05, cycle=c, step=0.08)).value for c in range(3000)]
+    values = [
+        r(inp(v=0.8, w=0.05, cycle=c, step=0.08, xy=(0.08 * c, 0.0))).value for c in range(3000)
+    ]
     mean = sum(values) / len(values)
     assert mean > 0.4  # paper: successful runs average 0.2-0.37 including crashes
+
+
+def test_run3_punishes_circling_on_the_spot_by_net_displacement() -> None:
+    c = RewardConfig()
+    radius = 0.2  # a tight circle: fast wheels, little net movement
+    circling, straight = Run3Reward(c), Run3Reward(c)
+    circ, line = [], []
+    for k in range(3 * c.progress_window):
+        a = 0.4 * k
+        circ.append(
+            circling(inp(v=0.5, w=0.9, step=0.08, xy=(radius * math.cos(a), radius * math.sin(a))))
+        )
+        line.append(straight(inp(v=0.5, w=0.0, step=0.05, xy=(0.05 * k, 0.0))))
+    # before the window is full nothing is known about progress; after it, circling is punished
+    assert all(out.terms["slow"] == 0.0 for out in circ[: c.progress_window - 1])
+    assert all(out.value == -c.slow_penalty for out in circ[c.progress_window :])
+    assert all(out.value > 0 for out in line)
+    run1 = Run1Reward(c)  # only run3 punishes small forward movement
+    assert all(
+        run1(inp(v=0.5, w=0.9, xy=(radius * math.cos(0.4 * k), radius * math.sin(0.4 * k)))).value
+        >= 0
+        for k in range(3 * c.progress_window)
+    )
 
 
 def test_state_round_trip_continues_identically() -> None:
