@@ -302,8 +302,9 @@ def mark_cycle(fig: Any, cycle: float, label: str, path: str | os.PathLike[str] 
     return fig
 
 
-#: What a run's numbers depend on; other uncommitted changes (docs, tests) do not mark it dirty.
-CODE_PATHS = ("growsnn_torch", "sim", "reproduce")
+#: What a run's numbers depend on (git pathspecs); other uncommitted changes (docs, tests, the
+#: stored reference results) do not mark it dirty.
+CODE_PATHS = ("growsnn_torch", "sim", "reproduce", ":(exclude)reproduce/reference")
 
 
 def short_commit() -> str:
