@@ -16,11 +16,48 @@ from growsnn_torch.growth import (
     _renormalise,
 )
 
+MECH = {
+    # Eqs. 2-5
+    "dendrite_threshold": 0.25,
+    "dendrite_steepness": 20.0,
+    "neuron_threshold": 0.9,
+    "potential_decay": 0.5,
+    "input_threshold": 1.0,
+    "input_decay": 1.0,
+    "neuron_noise_std": 0.0,
+    # recent activity φ
+    "activity_decay": 0.8,
+    "activity_pivot": 0.1,
+    # Eqs. 7-9 and pruning
+    "eta_a": 0.05,
+    "eta_d": 0.05,
+    "prune_threshold": 0.05,
+    "dendrite_prune_threshold": 0.02,
+    "reward_baseline_decay": 0.0,
+    "baseline_for_growth": False,
+    # growth, Eq. 10
+    "reward_potential_decay": 0.99,
+    "theta_R_positive": 4.0,
+    "theta_R_negative": 4.0,
+    "young_cycles": 200,
+    "dendrite_active_threshold": 0.3,
+    "new_connection_weight": 0.5,
+    "class_axon_weight": 0.3,
+    "inhibitory_weight": 0.5,
+    # local inhibition
+    "local_inhibition_weight": 0.5,
+}
+"""The constants that the hand computations of the mechanism tests assume (θ_d = .25,
+φ decay .8, η = .05, θ_R = 4, local inhibition .5, ...), given explicitly so that those tests
+keep checking their equation or growth rule whatever the library's defaults are. Tests of
+the defaults themselves build ``NetworkConfig()`` and read its fields."""
+
 
 def small_config(**changes) -> NetworkConfig:
-    """Two inputs, two outputs joined by local inhibition, no occasional class axons."""
+    """Two inputs, two outputs joined by local inhibition, no occasional class axons, and
+    the mechanism constants :data:`MECH` (``changes`` override any of them)."""
     base = {"n_inputs": 2, "n_outputs": 2, "output_pairs": ((0, 1),), "class_axon_rate": 0.0}
-    return NetworkConfig(**(base | changes))
+    return NetworkConfig(**(base | MECH | changes))
 
 
 def small_net(seed: int = 0, **changes) -> Network:

@@ -1,7 +1,9 @@
 """Each equation of dynamics.py (paper Eqs. 2-10) against values worked out by hand.
 
 Every expected number in this file is computed in the comment beside it, not by calling the
-function under test in another way.
+function under test in another way. The hand-wired networks come from ``netkit.small_net``,
+whose constants (``netkit.MECH``: θ_d = .25, φ decay .8, η_a = .05, local inhibition .5, ...)
+are the ones these computations assume, whatever the library's defaults are.
 """
 
 from __future__ import annotations

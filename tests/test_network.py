@@ -190,6 +190,30 @@ def test_an_axon_into_a_silent_neuron_is_not_weakened_further() -> None:
     assert float(net.axons.weight[ax]) == pytest.approx(w, abs=1e-4)
 
 
+def test_with_the_default_thresholds_a_punished_lone_axon_is_pruned_while_it_still_fires() -> None:
+    """No dead zone between θ_d and pruning (docs/model.md, `dendrite_threshold`): with the
+    default constants, unlike the pinned ones of the test above, the lone axon still fires
+    output 0 when bad feedback has weakened it below `prune_threshold`; it is removed and the
+    output connects anew instead of settling silent."""
+    net = Network.initial(
+        NetworkConfig(n_inputs=2, n_outputs=2, output_pairs=((0, 1),), class_axon_rate=0.0)
+    )
+    _, ax = wire(net, 0, 2)
+    wire(net, 1, 3)
+    uids = (int(net.axons.uid[ax]), int(net.neurons.uid[0]), int(net.neurons.uid[2]))
+    for _ in range(200):
+        activity = float(net.neurons.activity[2])
+        net.step(torch.tensor([1.0, 0.0]), -1.0)
+        if net.events.count("axon_removed"):
+            break
+    (removed,) = [e for e in net.events if e.kind == "axon_removed"]
+    assert (removed.reason, removed.uids) == ("weak_weight", uids)
+    assert activity > 0.1  # output 0 was still active when its axon went
+    (new,) = [e for e in net.events if e.kind == "axon_created" and e.reason == "no_input"]
+    assert new.cycle == removed.cycle and new.uids[2] == uids[2]
+    check_invariants(net)
+
+
 def test_pruning_the_last_axon_removes_its_dendrite_and_the_output_reconnects() -> None:
     net = small_net()
     den, ax = wire(net, 0, 2)
@@ -263,7 +287,7 @@ def test_positive_reward_potential_stores_the_combination_in_a_new_neuron() -> N
     net = small_net(young_cycles=0)
     den = _two_input_class(net)
     _drive(net)
-    net.neurons.reward_potential[2] = 10.0  # ≥ θ_R+ = 4 after one decay step
+    net.neurons.reward_potential[2] = 10.0  # ≥ θ_R+ = 4 (netkit.MECH) after one decay step
     net.step(torch.ones(2), 0.0)
     (h,) = _hidden(net)
     nt, dt, at = net.neurons, net.dendrites, net.axons
@@ -328,7 +352,7 @@ def test_below_threshold_reward_potential_grows_nothing() -> None:
     net = small_net(young_cycles=0)
     _two_input_class(net)
     _drive(net)
-    net.neurons.reward_potential[2] = 3.9  # θ_R+ = 4
+    net.neurons.reward_potential[2] = 3.9  # θ_R+ = θ_R- = 4 (netkit.MECH)
     net.neurons.reward_potential[3] = -3.9
     net.step(torch.ones(2), 0.0)
     assert _hidden(net) == []
@@ -724,7 +748,8 @@ def test_config_constructor_refuses_mistyped_values_naming_the_field(field, valu
 def test_config_stores_integers_given_for_float_keys_as_floats() -> None:
     cfg = NetworkConfig(eta_a=1, prune_threshold=0, theta_R_positive=4)
     assert [type(v) for v in (cfg.eta_a, cfg.prune_threshold, cfg.theta_R_positive)] == [float] * 3
-    assert type(cfg.n_inputs) is int and cfg == NetworkConfig(eta_a=1.0, prune_threshold=0.0)
+    same = NetworkConfig(eta_a=1.0, prune_threshold=0.0, theta_R_positive=4.0)
+    assert type(cfg.n_inputs) is int and cfg == same
     assert to_dict(cfg) == to_dict(from_dict(to_dict(cfg)))
 
 
