@@ -6,6 +6,7 @@ measure of the broken-sensor notebook on hand-made curves."""
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -44,6 +45,26 @@ def test_notebooks_start_with_a_parameters_cell():
         for key in ("cycles", "seeds", "workers", "out_dir", "tracking_uri", "experiment"):
             assert f"\n{key} = " in "\n" + first.source, (name, key)
         assert nb.cells[-1].cell_type == "markdown", f"{name}: no conclusion cell last"
+
+
+def test_notebooks_have_saved_outputs_from_a_real_run():
+    """The committed notebooks carry the outputs of a real (not tiny) run, and each conclusion
+    names the commit that run used."""
+    nbformat = pytest.importorskip("nbformat")
+    for name in CASES:
+        nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert all(c.execution_count for c in code), f"{name}: a code cell was not executed"
+        outputs = [o for c in code for o in c.outputs]
+        assert not [o for o in outputs if o.output_type == "error"], name
+        assert any("image/png" in o.get("data", {}) for o in outputs), f"{name}: no figure"
+        text = "".join(o.get("text", "") for o in outputs)
+        commit = re.search(r"git commit of this run: (\S+)", text)
+        assert commit, f"{name}: the commit is not printed"
+        assert commit.group(1) in nb.cells[-1].source, f"{name}: conclusion lacks the commit"
+        cycles = re.search(r"^cycles = (\d+)", code[0].source, re.M)
+        assert cycles and int(cycles.group(1)) >= 2000, f"{name}: saved at tiny size"
+        assert (NOTEBOOKS / "figures" / CASES[name][2][0]).is_file(), f"{name}: figure missing"
 
 
 def inject(nb, values: dict) -> None:
