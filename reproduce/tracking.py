@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -324,14 +325,25 @@ class Tracker(_Logger):
         return reporter.run_id
 
     def log_summary(self, values: Mapping[str, float | None]) -> None:
-        """Summary metrics of the parent run (step 0); None and non-finite values are skipped."""
+        """Summary metrics of the parent run (step 0); None and non-finite values are skipped.
+        Names are made valid for MLflow (variant labels such as "Run 1 (run1)" carry
+        characters it refuses)."""
         assert self.parent_run_id is not None, "start() first"
-        self.log_metrics(self.parent_run_id, [(k, v, 0) for k, v in values.items() if _finite(v)])
+        self.log_metrics(
+            self.parent_run_id,
+            [(metric_name(k), v, 0) for k, v in values.items() if _finite(v)],
+        )
 
     def log_artifacts(self, paths: Iterable[Path], artifact_path: str | None = None) -> None:
         assert self.parent_run_id is not None, "start() first"
         for p in paths:
             self.client.log_artifact(self.parent_run_id, str(p), artifact_path)
+
+
+def metric_name(name: str) -> str:
+    """``name`` with every character MLflow refuses in a metric name replaced by ``_``
+    (allowed: alphanumerics, ``_ - . / :`` and spaces)."""
+    return re.sub(r"[^0-9A-Za-z_\-./: ]", "_", name)
 
 
 __all__ = [
@@ -341,6 +353,7 @@ __all__ = [
     "Tracker",
     "artifact_location",
     "git_dirty",
+    "metric_name",
     "param_items",
     "stage_run_artifacts",
     "tracking_uri",

@@ -188,3 +188,22 @@ def test_default_local_store_in_the_working_directory(tmp_path, monkeypatch):
     assert artifact_names(client, cid) == CHILD_ARTIFACTS
     assert (tmp_path / "mlartifacts" / "table1").is_dir()
     assert client.get_metric_history(cid, "reward_smoothed")
+
+
+def test_fig5_logs_its_summary_with_variant_labels_mlflow_refuses_raw(tmp_path, monkeypatch):
+    """fig5's variant labels ("Run 1 (run1)") carry characters MLflow refuses in metric names;
+    the full-size reproduction failed there after its runs had finished."""
+    from mlflow import MlflowClient
+
+    from reproduce import fig5
+    from reproduce.tracking import metric_name
+
+    assert metric_name("late_reward.Run 1 (run1).mean") == "late_reward.Run 1 _run1_.mean"
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    fig5.main(["--seeds", "1", "--cycles", "120", "--workers", "1", "--no-progress"])
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    parents, children = runs_of(client, "fig5")
+    assert len(parents) == 1 and len(children) == 3
+    names = set(parents[0].data.metrics)
+    assert "late_reward.Run 1 _run1_.mean" in names
