@@ -96,3 +96,21 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
     lo, hi, _ = paper.TABLE1["inhibitory_axons"]
     learned = [4 + r["extra"]["inhibitory_axons_learned"] for r in doc["runs"]]
     assert lo <= sum(learned) / len(learned) <= hi
+
+
+@pytest.mark.parametrize(
+    ("name", "better", "worse"),
+    [("fig5.json", "Run 3 (run3)", "Run 1 (run1)"), ("fig6.json", "Run 2: local inhibition",
+     "Run 1: no local inhibition")],
+)  # fmt: skip
+def test_stored_figures_support_the_papers_claims(name: str, better: str, worse: str) -> None:
+    """docs/results.md: Fig. 5 (run3 beats run1) and Fig. 6 (local inhibition beats none)
+    hold over 5 seeds at p < 0.05 in the stored full-size data."""
+    doc = _load(name)
+    test = doc["test"]
+    assert test["groups"] == [better, worse]
+    assert test["n"] == [5, 5] and test["difference"] > 0
+    assert test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
+    assert {better, worse} <= set(doc["runs"]) and all(
+        len(doc["runs"][g]) == 5 for g in (better, worse)
+    )
