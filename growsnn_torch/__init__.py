@@ -4,8 +4,8 @@ from .checkpoint import CheckpointError, load, save
 from .coding import DifferenceRateDecoder, PairedRateEncoder
 from .config import ConfigError, NetworkConfig
 from .controller import ControllerConfig, SpikingController
-from .events import EventLog, GrowthEvent
 from .draw import plot_network, to_graph_dict, to_networkx
+from .events import EventLog, GrowthEvent
 from .invariants import InvariantError, check_invariants
 from .network import Network, NetworkSummary
 
