@@ -1,0 +1,66 @@
+"""Input and output coding of Sect. 6 (growsnn_torch.coding, growsnn_torch.controller)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from growsnn_torch import (
+    ControllerConfig,
+    DifferenceRateDecoder,
+    NetworkConfig,
+    PairedRateEncoder,
+    SpikingController,
+)
+
+
+def test_paired_encoder_one_neuron_grows_with_the_value_the_other_shrinks() -> None:
+    enc = PairedRateEncoder(3, low=0.1, saturation=2.5, near_range=1.0)
+    out = enc.encode(torch.tensor([0.1, 1.3, 5.0]))
+    assert out.shape == (6,)
+    grows, shrinks = out[0::2], out[1::2]
+    assert torch.allclose(grows, torch.tensor([0.0, 0.5, 1.0]))
+    assert torch.allclose(shrinks, torch.tensor([1.0, 0.0, 0.0]))  # only below 1 m
+    values = torch.linspace(0.0, 5.0, 51)
+    g = [float(enc.encode(torch.full((3,), float(v)))[0]) for v in values]
+    s = [float(enc.encode(torch.full((3,), float(v)))[1]) for v in values]
+    assert all(b >= a for a, b in zip(g, g[1:], strict=False))
+    assert all(b <= a for a, b in zip(s, s[1:], strict=False))
+
+
+def test_complementary_coding_without_near_range() -> None:
+    out = PairedRateEncoder(2, low=0.0, saturation=5.0).encode(torch.tensor([1.0, 4.0]))
+    assert torch.allclose(out, torch.tensor([0.2, 0.8, 0.8, 0.2]))
+
+
+def test_encoder_refuses_bad_shapes_and_ranges() -> None:
+    with pytest.raises(ValueError, match=r"shape \(2,\); expected \(3,\)"):
+        PairedRateEncoder(3).encode(torch.zeros(2))
+    with pytest.raises(ValueError, match="saturation=0.1"):
+        PairedRateEncoder(3, low=0.5, saturation=0.1)
+    with pytest.raises(ValueError, match="near_range=0.2"):
+        PairedRateEncoder(3, low=0.5, near_range=0.2)
+
+
+def test_decoder_speed_follows_the_difference_of_forward_and_backward_rates() -> None:
+    dec = DifferenceRateDecoder(pairs=((0, 1), (2, 3)), rate_decay=0.5, gain=1.0)
+    forward_left = torch.tensor([1.0, 0.0, 0.0, 1.0])  # left forward, right backward
+    for _ in range(20):
+        cmd = dec.decode(forward_left)
+    assert torch.allclose(cmd, torch.tensor([1.0, -1.0]), atol=1e-5)
+    for _ in range(20):
+        cmd = dec.decode(torch.tensor([1.0, 1.0, 0.0, 0.0]))  # both neurons of the left motor
+    assert torch.allclose(cmd, torch.tensor([0.0, 0.0]), atol=1e-5)
+    dec.reset()
+    assert float(dec.rates.abs().sum()) == 0.0
+
+
+def test_controller_steps_from_no_connections_and_refuses_a_mismatched_network() -> None:
+    ctrl = SpikingController(seed=0)
+    assert ctrl.network.summary().excitatory_axons == 0
+    action = ctrl.step(np.full(6, 3.0, dtype=np.float32), 0.0)
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+    assert ctrl.network.summary().excitatory_axons == 4  # each output got its first predecessor
+    with pytest.raises(ValueError, match="n_inputs=10: expected 2 per sensor = 12"):
+        SpikingController(NetworkConfig(n_inputs=10), ControllerConfig(num_sensors=6))
