@@ -1,0 +1,248 @@
+"""Speed figures of issue 5, each measured side by side with its baseline in the same run.
+
+    python bench/run.py [--quick] [--out DIR]
+
+Prints a table and writes ``DIR/bench.json`` (default ``bench/out``): a list of
+``{name, value, unit, baseline, ratio}`` (``baseline``/``ratio`` are null when a figure has
+none). Figures:
+
+- ``network_cycle_us``: median µs of ``Network.step`` (growth checks included) on a network
+  grown to about 40 neurons with random input and then frozen, against the plain-numpy
+  reference of the same equations (``bench/numpy_reference.py``), timings interleaved;
+- ``closed_loop_cycle_ms``: wall time per control cycle of ``reproduce.runner.run_one`` with
+  the growsnn controller, against the physics floor (``bench/sim_floor.measure_sim_cycle``,
+  same world and cycles, fixed wheel commands, no controller);
+- ``controller_latency_{p50,p99,p99.9,max}_us``: ``controller.step`` latencies over that
+  learning run (growth and pruning cycles included);
+- ``peak_rss_mb``: peak resident memory of the worker process that did that run.
+
+The closed-loop run happens in a child process (``--worker``) so its memory is its own.
+Timings are single-threaded torch; nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(1, str(HERE.parent))  # reproduce/ and sim/ when not installed
+
+from numpy_reference import NumpyReference, grow_network  # noqa: E402
+
+#: issue 5's targets, by figure name: (comparison, bound) on value or ratio
+TARGETS = {
+    "network_cycle_us": "value <= 100 us and ratio <= 3x",
+    "closed_loop_cycle_ms": "ratio <= 1.3x",
+    "controller_latency_p99.9_us": "value <= 1000 us",
+    "controller_latency_max_us": "value <= 5000 us",
+    "peak_rss_mb": "value <= 500 MB",
+}
+
+
+def _entry(name: str, value: float, unit: str, baseline: float | None = None) -> dict:
+    ratio = value / baseline if baseline else None
+    return {"name": name, "value": value, "unit": unit, "baseline": baseline, "ratio": ratio}
+
+
+# ---------------------------------------------------------------------- (a) network cycle
+def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, dict]:
+    """Median µs per cycle of ``Network.step`` and of the numpy reference, interleaved in
+    ``repeats`` blocks of ``cycles`` calls each (same inputs for both)."""
+    net = grow_network(seed=seed)
+    net._topo()
+    ref = NumpyReference(net)
+    s = net.summary()
+    rng = np.random.default_rng(seed)
+    currents = rng.random((cycles, net.config.n_inputs), dtype=np.float32)
+    currents_t = [torch.from_numpy(row) for row in currents]
+    rewards = rng.uniform(-1, 1, cycles).tolist()
+    clock = time.perf_counter
+    ours: list[float] = []
+    theirs: list[float] = []
+    for _ in range(repeats):
+        for t in range(cycles):
+            t0 = clock()
+            net.step(currents_t[t], rewards[t])
+            ours.append(clock() - t0)
+        for t in range(cycles):
+            t0 = clock()
+            ref.step(currents[t], rewards[t])
+            theirs.append(clock() - t0)
+    warm = min(len(ours) // 10, 50)
+    ours_us = statistics.median(ours[warm:]) * 1e6
+    ref_us = statistics.median(theirs[warm:]) * 1e6
+    size = {
+        "neurons": s.neurons,
+        "axons": s.excitatory_axons + s.inhibitory_axons,
+        "dendrites": s.excitatory_dendrites,
+        "layers": s.layers,
+        "grown_cycles": net.cycle - cycles * repeats,
+    }
+    return _entry("network_cycle_us", ours_us, "us", ref_us), size
+
+
+# ---------------------------------------------------------------------- (b–d) closed loop
+class _TimedController:
+    """Wraps a controller and records the wall time of every ``step``."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.network = inner.network
+        self.times: list[float] = []
+
+    def step(self, observation, reward):
+        t0 = time.perf_counter()
+        action = self.inner.step(observation, reward)
+        self.times.append(time.perf_counter() - t0)
+        return action
+
+
+def worker(cycles: int, seed: int = 0) -> dict:
+    """One ``run_one`` with the growsnn controller, timed; returns the raw figures."""
+    import reproduce.runner as runner
+    from reproduce.config import ExperimentConfig
+
+    made: list[_TimedController] = []
+    original = runner.make_controller
+
+    def timed(config, s):
+        made.append(_TimedController(original(config, s)))
+        return made[-1]
+
+    runner.make_controller = timed
+    try:
+        config = ExperimentConfig(cycles=cycles, controller="growsnn")
+        result = runner.run_one(config, seed)
+    finally:
+        runner.make_controller = original
+    lat_us = np.asarray(made[0].times) * 1e6
+    s = result.network.summary()
+    return {
+        "cycles": cycles,
+        "physics_hz": config.physics_hz,
+        "wall_s": result.wall_s,
+        "per_cycle_ms": result.wall_s / cycles * 1e3,
+        "latency_us": {
+            "p50": float(np.percentile(lat_us, 50)),
+            "p99": float(np.percentile(lat_us, 99)),
+            "p99.9": float(np.percentile(lat_us, 99.9)),
+            "max": float(lat_us.max()),
+            "mean": float(lat_us.mean()),
+        },
+        "controller_share": float(lat_us.sum() / 1e6 / result.wall_s),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "final_network": {
+            "neurons": s.neurons,
+            "axons": s.excitatory_axons + s.inhibitory_axons,
+            "dendrites": s.excitatory_dendrites,
+        },
+    }
+
+
+def _run_worker(cycles: int) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    proc = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--worker", str(cycles)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+        cwd=str(HERE.parent),
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
+    from sim_floor import measure_sim_cycle
+
+    loop = _run_worker(cycles)
+    floor = measure_sim_cycle(cycles, "office", loop["physics_hz"])
+    floor_ms = floor["mean_ms"]
+    lat = loop["latency_us"]
+    entries = [
+        _entry("closed_loop_cycle_ms", loop["per_cycle_ms"], "ms", floor_ms),
+        _entry("controller_latency_p50_us", lat["p50"], "us"),
+        _entry("controller_latency_p99_us", lat["p99"], "us"),
+        _entry("controller_latency_p99.9_us", lat["p99.9"], "us"),
+        _entry("controller_latency_max_us", lat["max"], "us"),
+        _entry("peak_rss_mb", loop["peak_rss_mb"], "MB"),
+    ]
+    info = {k: v for k, v in loop.items() if k not in ("latency_us",)}
+    info["floor_median_ms"] = floor["median_ms"]
+    info["floor_reset_s"] = floor["reset_s"]
+    info["latency_mean_us"] = lat["mean"]
+    return entries, info
+
+
+# ---------------------------------------------------------------------- main
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.3g}" if abs(x) < 100 else f"{x:.0f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (about a minute)")
+    ap.add_argument("--out", default=str(HERE / "out"), help="directory for bench.json")
+    ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    if args.worker is not None:
+        print(json.dumps(worker(args.worker)))
+        return 0
+    t_start = time.perf_counter()
+    net_cycles, repeats = (500, 3) if args.quick else (2000, 5)
+    loop_cycles = 2000 if args.quick else 20000
+    cycle_entry, size = measure_network_cycle(net_cycles, repeats)
+    loop_entries, loop_info = measure_closed_loop(loop_cycles)
+    entries = [cycle_entry, *loop_entries]
+    for e in entries:
+        for k in ("value", "baseline", "ratio"):
+            if e[k] is not None and not math.isfinite(e[k]):
+                raise RuntimeError(f"{e['name']}: {k} = {e[k]}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "quick": args.quick,
+        "machine": " ".join(os.uname()),
+        "nproc": os.cpu_count(),
+        "loadavg": os.getloadavg(),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "network": size,
+        "network_cycles_timed": net_cycles * repeats,
+        "closed_loop": loop_info,
+        "bench_wall_s": time.perf_counter() - t_start,
+    }
+    (out / "bench.json").write_text(json.dumps({"figures": entries, "meta": meta}, indent=2))
+    print(
+        f"network: {size['neurons']} neurons, {size['axons']} axons, "
+        f"{size['dendrites']} dendrites, {size['layers']} layers; "
+        f"closed loop {loop_cycles} cycles at {loop_info['physics_hz']} Hz physics"
+    )
+    print(f"{'figure':<30}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")
+    for e in entries:
+        print(
+            f"{e['name']:<30}{_fmt(e['value']):>10} {e['unit']:<5}{_fmt(e['baseline']):>10}"
+            f"{_fmt(e['ratio']):>8}  {TARGETS.get(e['name'], '')}"
+        )
+    print(f"wrote {out / 'bench.json'} in {meta['bench_wall_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

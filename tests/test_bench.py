@@ -1,0 +1,74 @@
+"""bench/: the numpy reference computes what the library computes, and bench/run.py runs.
+
+No speed is asserted here (issue 5: figures are ratios printed by bench/run.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from numpy_reference import NumpyReference, check_agreement, grow_network  # noqa: E402
+
+EXPECTED = {
+    "network_cycle_us",
+    "closed_loop_cycle_ms",
+    "controller_latency_p50_us",
+    "controller_latency_p99_us",
+    "controller_latency_p99.9_us",
+    "controller_latency_max_us",
+    "peak_rss_mb",
+}
+
+
+def test_numpy_reference_agrees_with_network():
+    net = grow_network(seed=3, target_neurons=24, target_axons=120, max_cycles=3000)
+    s = net.summary()
+    assert s.hidden_neurons > 0 and s.layers >= 3  # a grown network, not the initial one
+    before = net.axons.weight[: net.axons.n].clone()
+    report = check_agreement(net, cycles=200, seed=1)
+    assert report["spikes"] > 0
+    assert (net.axons.weight[: net.axons.n] - before).abs().max() > 0  # learning happened
+    assert report["max_axon_weight_diff"] <= 1e-5
+    assert report["max_dendrite_weight_diff"] <= 1e-5
+
+
+def test_numpy_reference_reports_structural_tests():
+    net = grow_network(seed=0, target_neurons=20, target_axons=80, max_cycles=2000)
+    ref = NumpyReference(net)
+    ref.c = dataclasses.replace(net.config, prune_threshold=0.99)
+    ref.step(ref.threshold[: ref.n_inputs] * 0, 0.0)
+    assert ref.last_checks[0] and not ref.last_checks[2]
+
+
+@pytest.mark.slow
+def test_bench_run_quick_writes_json(tmp_path):
+    out = tmp_path / "bench"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "run.py"), "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=str(ROOT),
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "bench.json").read_text())
+    figures = {e["name"]: e for e in data["figures"]}
+    assert set(figures) == EXPECTED
+    for e in figures.values():
+        assert set(e) == {"name", "value", "unit", "baseline", "ratio"}
+        assert math.isfinite(e["value"]) and e["value"] > 0
+        if e["baseline"] is not None:
+            assert math.isfinite(e["baseline"]) and e["baseline"] > 0
+            assert math.isfinite(e["ratio"]) and e["ratio"] > 0
+    assert figures["network_cycle_us"]["baseline"] is not None
+    assert figures["closed_loop_cycle_ms"]["baseline"] is not None
