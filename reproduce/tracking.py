@@ -59,8 +59,14 @@ _SIZE_METRICS = (
 
 
 def tracking_uri(uri: str | None = None) -> str:
-    """``uri``, else ``MLFLOW_TRACKING_URI``, else the local store ``sqlite:///mlflow.db``."""
-    return uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    """``uri``, else ``MLFLOW_TRACKING_URI``, else the local store ``mlflow.db`` in the working
+    directory. A relative sqlite path is made absolute here: MLflow caches one store per URI
+    string, so a relative one would keep writing into the first working directory it saw."""
+    chosen = uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+    prefix = "sqlite:///"
+    if chosen.startswith(prefix) and not chosen[len(prefix) :].startswith("/"):
+        chosen = prefix + str(Path(chosen[len(prefix) :]).resolve())
+    return chosen
 
 
 def artifact_location(uri: str, experiment: str) -> str | None:
