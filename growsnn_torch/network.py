@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from . import dynamics as eq
+from . import growth
 from .config import NetworkConfig
 from .events import EventLog
 from .tables import HIDDEN, INPUT, OUTPUT, AxonTable, DendriteTable, NeuronTable
@@ -99,6 +100,8 @@ class Network:
     ceiling_logged: bool = False
     reward_baseline: float = 0.0
     _topology: Topology | None = None
+    _prune_due: bool = False
+    _growth_due: Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.bool))
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -247,28 +250,32 @@ class Network:
             c.eta_a, rho[post], phi_pre[topo.exc_source], act[post]
         )
         at.weight[topo.exc_axons] = w.clamp_(0.0, 1.0)
+        weak = (w < c.prune_threshold).any()
         # Eq. 9: learned inhibitory axons (local inhibition stays fixed).
         post = topo.learned_inh_post
         w = at.weight[topo.learned_inh_axons] + eq.inhibitory_axon_change(
             c.eta_a, rho[post], phi_pre[topo.learned_inh_source], act[post]
         )
         at.weight[topo.learned_inh_axons] = w.clamp_(0.0, 1.0)
+        weak = weak | (w < c.prune_threshold).any()
         # Eq. 8: dendrite weights, then renormalised per neuron.
         owner = topo.dendrite_owner
         wd = dt.weight[topo.dendrites] + eq.dendrite_change(
             c.eta_d, rho[owner], dt.activity[topo.dendrites], act[owner]
         )
-        dt.weight[topo.dendrites] = eq.normalise_per_owner(
-            wd.clamp_(0.0, 1.0), owner, topo.owner_count
-        )
+        wd = eq.normalise_per_owner(wd.clamp_(0.0, 1.0), owner, topo.owner_count)
+        dt.weight[topo.dendrites] = wd
+        self._prune_due = bool(weak | (wd < c.dendrite_prune_threshold).any())
         # Eq. 10: reward potential.
         rows = topo.non_input_neurons
-        nt.reward_potential[rows] = eq.reward_potential(
+        r = eq.reward_potential(
             nt.reward_potential[rows],
             c.reward_potential_decay,
             act[rows],
             topo.reward_gain[rows] * growth_reward,
         )
+        nt.reward_potential[rows] = r
+        self._growth_due = (r >= c.theta_R_positive) | (r <= -c.theta_R_negative)
 
     def _reward_gain(self, reward_layers: list[RewardEdges]) -> Tensor:
         """Eq. 6 with a global reward of 1: outputs take it, every other neuron averages its
@@ -289,37 +296,27 @@ class Network:
     # ------------------------------------------------------------------ structure
     def _structural_checks(self) -> None:
         """Cheap per-cycle tests that trigger the rare structural changes of Sect. 5."""
-        c = self.config
         topo = self._topo()
         changed = False
-        weak = (self.axons.weight[topo.exc_axons] < c.prune_threshold).any() or (
-            self.axons.weight[topo.learned_inh_axons] < c.prune_threshold
-        ).any()
-        if weak or (self.dendrites.weight[topo.dendrites] < c.dendrite_prune_threshold).any():
-            self._prune()
+        # The trigger tests were computed by _learn from the values it had just written.
+        if self._prune_due:
+            growth.prune(self)
             changed = True
-        r = self.neurons.reward_potential[topo.non_input_neurons]
-        due = (r >= c.theta_R_positive) | (r <= -c.theta_R_negative)
+        due = self._growth_due
         if due.any():
-            from .growth import grow_from_reward_potential
-
             for row in topo.non_input_neurons[due].tolist():
-                grow_from_reward_potential(self, row)
+                growth.grow_from_reward_potential(self, row)
             changed = True
         if self.cycle >= self.next_class_axon_cycle:
-            from .growth import add_class_axon
-
-            changed = add_class_axon(self) or changed
+            changed = growth.add_class_axon(self) or changed
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
         if changed:
             self._structural_update()
 
     def _structural_update(self) -> None:
         """After a change: connect neurons without input, compact if worth it, recompile."""
-        from .growth import connect_inputless
-
         self._topology = None
-        connect_inputless(self)
+        growth.connect_inputless(self)
         self._maybe_compact()
         self._topology = self._compile()
 
@@ -354,11 +351,6 @@ class Network:
         )
         self._topology = None
         return row
-
-    def _prune(self) -> None:
-        from .growth import prune
-
-        prune(self)
 
     def _maybe_compact(self) -> None:
         tables = (self.neurons, self.dendrites, self.axons)
