@@ -18,12 +18,14 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
 from gymnasium import spaces
 
 from . import robot as rb
+from ._pybullet import import_pybullet_quietly
 from .rewards import RewardConfig, RewardFunction, RewardInput, make_reward
 from .worlds import World, resolve_world
+
+p = import_pybullet_quietly()
 
 __all__ = ["PeoplebotWanderEnv", "SensorFault", "WanderConfig"]
 
