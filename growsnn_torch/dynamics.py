@@ -116,11 +116,21 @@ def dendrite_change(
     return eta_d * owner_reward * dendrite_activity * owner_activity
 
 
-def normalise_per_owner(weight: Tensor, owner: Tensor, num_owners: int) -> Tensor:
-    """Eq. 8 (after): dendrite weights of each neuron rescaled to add up to 1."""
+def equal_shares(owner: Tensor, num_owners: int, dtype: torch.dtype = torch.float32) -> Tensor:
+    """1 / (number of dendrites of the owner), per dendrite: the weights of a neuron whose
+    dendrite weights are all zero (a topology property; the network compiles it once)."""
+    return 1.0 / torch.bincount(owner, minlength=num_owners)[owner].to(dtype)
+
+
+def normalise_per_owner(
+    weight: Tensor, owner: Tensor, num_owners: int, equal: Tensor | None = None
+) -> Tensor:
+    """Eq. 8 (after): dendrite weights of each neuron rescaled to add up to 1 (a neuron whose
+    weights are all 0 gets equal shares, ``equal`` = :func:`equal_shares` if given)."""
     total = torch.zeros(num_owners, dtype=weight.dtype).index_add_(0, owner, weight)
     denom = total[owner]
-    equal = 1.0 / torch.bincount(owner, minlength=num_owners)[owner].to(weight.dtype)
+    if equal is None:
+        equal = equal_shares(owner, num_owners, weight.dtype)
     return torch.where(denom > 0, weight / denom.clamp(min=1e-12), equal)
 
 
@@ -142,6 +152,7 @@ __all__ = [
     "dendrite_change",
     "dendrite_input",
     "dendrite_output",
+    "equal_shares",
     "excitatory_axon_change",
     "inhibitory_axon_change",
     "integrate_and_fire",

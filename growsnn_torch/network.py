@@ -66,6 +66,7 @@ class Topology:
     non_input_neurons: Tensor
     reward_gain: Tensor  # ρ_i / global reward for every neuron row (Eq. 6 is linear)
     owner_count: int  # neuron rows spanned (for normalisation buffers)
+    dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
 
 
 @dataclass
@@ -263,7 +264,9 @@ class Network:
         wd = dt.weight[topo.dendrites] + eq.dendrite_change(
             c.eta_d, rho[owner], dt.activity[topo.dendrites], act[owner]
         )
-        wd = eq.normalise_per_owner(wd.clamp_(0.0, 1.0), owner, topo.owner_count)
+        wd = eq.normalise_per_owner(
+            wd.clamp_(0.0, 1.0), owner, topo.owner_count, topo.dendrite_equal_share
+        )
         dt.weight[topo.dendrites] = wd
         self._prune_due = bool(weak | (wd < c.dendrite_prune_threshold).any())
         # Eq. 10: reward potential.
@@ -426,6 +429,7 @@ class Network:
             non_input_neurons=non_input,
             reward_gain=self._reward_gain(reward_layers),
             owner_count=n,
+            dendrite_equal_share=eq.equal_shares(den_owner_all, n),
         )
 
     def _compile_reward_edges(
