@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 from .config import ConfigError, ExperimentConfig, check_world
+from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
 
 
 class Parser(argparse.ArgumentParser):
@@ -63,6 +64,14 @@ class CommonArgs:
     no_mlflow: bool = flag(False, "do not track in MLflow")
     no_progress: bool = flag(False, "no progress bar")
     set: tuple[str, ...] = flag((), "config overrides, e.g. network.eta_a=0.02 coding.motor_gain=1")
+    executor: str = flag(
+        "local", "where runs execute: local process pool or Ray tasks", choices=EXECUTORS
+    )
+    ray_address: str | None = flag(
+        None,
+        "Ray cluster for --executor ray (default: RAY_ADDRESS, else a local Ray instance)",
+        metavar="ADDRESS",
+    )
 
 
 A = TypeVar("A", bound=CommonArgs)
@@ -75,7 +84,7 @@ def parse_args(cls: type[A], argv: Sequence[str] | None, prog: str, doc: str) ->
         name, m = "--" + f.name.replace("_", "-"), f.metadata
         if isinstance(f.default, bool):
             parser.add_argument(name, action="store_true", help=m["help"])
-        elif f.name == "set":
+        elif isinstance(f.default, tuple):  # --set, --grid: one or more KEY=VALUE words
             parser.add_argument(
                 name, nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=m["help"]
             )
@@ -89,7 +98,9 @@ def parse_args(cls: type[A], argv: Sequence[str] | None, prog: str, doc: str) ->
                 help=m["help"] if "default" in m["help"] else f"{m['help']} (default: {f.default})",
             )
     values = vars(parser.parse_args(argv))
-    values["set"] = tuple(values["set"])
+    for f in fields(cls):
+        if isinstance(f.default, tuple):
+            values[f.name] = tuple(values[f.name])
     return parser, cls(**values)
 
 
@@ -100,6 +111,10 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     """
     if args.out.exists() and not args.out.is_dir():
         parser.fail(f"--out {str(args.out)!r} exists and is not a folder")
+    if args.executor == "ray" and not ray_available():
+        parser.fail(f"--executor ray: Ray is not installed; {RAY_INSTALL_HINT}")
+    if args.ray_address is not None and args.executor != "ray":
+        parser.fail("--ray-address is for --executor ray")
     world = "office"
     if args.map is not None:
         world = str(Path(args.map).expanduser().resolve())
@@ -115,6 +130,11 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     except ConfigError as exc:
         parser.fail(str(exc))
     return config
+
+
+def executor(args: CommonArgs) -> Executor:
+    """The executor the flags ask for (``--executor``, ``--workers``, ``--ray-address``)."""
+    return make_executor(args.executor, workers=args.workers, ray_address=args.ray_address)
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -176,6 +196,7 @@ __all__ = [
     "Parser",
     "CommonArgs",
     "args_dict",
+    "executor",
     "experiment_config",
     "non_negative_int",
     "flag",

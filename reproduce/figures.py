@@ -40,7 +40,7 @@ def run_figure(
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:
         tracker.start(base, cli.args_dict(args), run_name=f"{name}-{args.seeds}seeds-{args.cycles}")
-        sweep = run_many(jobs, args.out, workers=args.workers, progress=not args.no_progress)
+        sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
         by_variant = {
             label: [r for r in sweep.results if r.config == config]
             for label, config in variants.items()

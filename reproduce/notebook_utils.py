@@ -36,6 +36,8 @@ from .tracking import Tracker, tracking_uri
 if TYPE_CHECKING:
     import pandas as pd
 
+    from .executors import Executor
+
 #: The reward curve each nested run carries (trailing mean over ``SMOOTH_WINDOW`` cycles).
 REWARD_METRIC = "reward_smoothed"
 #: Late reward of a run as read back: mean reward of its last quarter (Table 1 extra).
@@ -53,12 +55,15 @@ def run_variants(
     uri: str | None = None,
     args: Mapping[str, Any] | None = None,
     progress: bool = False,
+    executor: Executor | None = None,
 ) -> str:
     """Run every variant on every seed and log it: returns the MLflow parent run id.
 
     Parent run: params = the first variant's full config + ``args.*`` (the notebook's
     parameters); tags = the project's (``paper``, ``git_commit``, ...) + ``notebook``; summary
     metrics ``late_reward.<variant>.mean``. Nested runs: tags ``variant`` and ``notebook``.
+    ``executor``: where the runs execute (:mod:`reproduce.executors`, e.g. a
+    ``RayExecutor()``); default the local process pool of ``workers`` processes.
     """
     if not variants:
         raise ValueError("run_variants: no variants")
@@ -70,7 +75,9 @@ def run_variants(
     params |= dict(args or {})
     with Tracker(experiment, paper=paper, uri=uri) as tracker:
         parent = tracker.start(base, params, run_name=name, tags={"notebook": notebook})
-        sweep = run_many(jobs, out_dir, workers=workers, progress=progress, desc=notebook)
+        sweep = run_many(
+            jobs, out_dir, workers, progress=progress, desc=notebook, executor=executor
+        )
         late: dict[str, list[float]] = {label: [] for label in variants}
         labels = [label for label in variants for _ in seeds]
         for label, result in zip(labels, sweep.results, strict=True):

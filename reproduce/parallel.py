@@ -18,10 +18,11 @@ import multiprocessing as mp
 import os
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -31,6 +32,9 @@ from growsnn_torch.checkpoint import atomic_write
 
 from .config import ExperimentConfig
 from .runner import RunRecords, RunResult, run_one
+
+if TYPE_CHECKING:
+    from .executors import Executor
 
 FORMAT = "growsnn-reproduce-run"
 FORMAT_VERSION = 1
@@ -170,6 +174,43 @@ def _work(config: ExperimentConfig, seed: int, runs_dir: str) -> str:
     return str(save_result(result, runs_dir))
 
 
+def run_pool(
+    todo: Sequence[Job],
+    runs_dir: str | os.PathLike[str],
+    workers: int | None = None,
+    on_done: Callable[[], None] = lambda: None,
+) -> None:
+    """Run and store every job on a spawn process pool of ``workers`` processes (default: all
+    cores); with 1 in this process (with one torch thread meanwhile, like the workers).
+    ``on_done()`` is called after each stored run; the first failure is raised, runs not
+    started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
+    LocalExecutor` is this function."""
+    workers = max(1, min(workers or default_workers(), len(todo) or 1))
+    if workers == 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
+        try:
+            for config, seed in todo:
+                _work(config, seed, str(runs_dir))
+                on_done()
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+            futures = {pool.submit(_work, c, s, str(runs_dir)) for c, s in todo}
+            try:
+                while futures:
+                    done, futures = wait(futures, return_when=FIRST_EXCEPTION)
+                    for f in done:
+                        f.result()  # re-raises a worker's exception
+                        on_done()
+            except BaseException:
+                for f in futures:  # runs not started yet; finished ones stay stored
+                    f.cancel()
+                raise
+
+
 def run_many(
     jobs: Sequence[Job],
     out_dir: str | os.PathLike[str],
@@ -177,13 +218,17 @@ def run_many(
     progress: bool = True,
     desc: str = "runs",
     load_networks: bool = True,
+    executor: Executor | None = None,
 ) -> Sweep:
     """Run every (config, seed) not already stored under ``out_dir/runs``; return all results.
 
-    ``workers``: processes (default: all cores); with 1 the runs execute in this process
-    (with one torch thread meanwhile, like the workers). The pool uses the spawn start method.
+    ``executor`` runs and stores them (:mod:`reproduce.executors`; default: a
+    ``LocalExecutor(workers)``, the spawn process pool of :func:`run_pool`). Whatever the
+    executor, the results are read back from ``out_dir/runs`` in job order.
     """
     from tqdm import tqdm
+
+    from .executors import LocalExecutor
 
     runs_dir = Path(out_dir) / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -191,7 +236,7 @@ def run_many(
         raise ValueError("run_many: the same (config, seed) appears twice in the jobs")
     todo = [(c, s) for c, s in jobs if not is_finished(runs_dir, c, s)]
     skipped = len(jobs) - len(todo)
-    workers = max(1, min(workers or default_workers(), len(todo) or 1))
+    executor = executor if executor is not None else LocalExecutor(workers)
     bar = tqdm(
         total=len(jobs),
         initial=skipped,
@@ -201,29 +246,8 @@ def run_many(
         file=sys.stderr,
     )
     try:
-        if workers == 1:
-            threads = torch.get_num_threads()
-            torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
-            try:
-                for config, seed in todo:
-                    _work(config, seed, str(runs_dir))
-                    bar.update()
-            finally:
-                torch.set_num_threads(threads)
-        else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-                futures = {pool.submit(_work, c, s, str(runs_dir)) for c, s in todo}
-                try:
-                    while futures:
-                        done, futures = wait(futures, return_when=FIRST_EXCEPTION)
-                        for f in done:
-                            f.result()  # re-raises a worker's exception
-                            bar.update()
-                except BaseException:
-                    for f in futures:  # runs not started yet; finished ones stay stored
-                        f.cancel()
-                    raise
+        if todo:
+            executor.map_runs(todo, runs_dir, bar.update)
     finally:
         bar.close()
     results = [load_result(result_path(runs_dir, c, s), network=load_networks) for c, s in jobs]
@@ -239,5 +263,6 @@ __all__ = [
     "load_result",
     "result_path",
     "run_many",
+    "run_pool",
     "save_result",
 ]

@@ -199,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:
         tracker.start(config, cli.args_dict(args), run_name=f"table1-{args.runs}x{args.cycles}")
-        sweep = run_many(jobs, args.out, workers=args.workers, progress=not args.no_progress)
+        sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
         results = [r for r in sweep.results if r.config == config]
         baselines = {
             b: (bc, [r for r in sweep.results if r.config == bc])

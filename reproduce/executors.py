@@ -1,0 +1,199 @@
+"""Where runs execute: one small interface, a local process pool (default) and Ray.
+
+An :class:`Executor` gets the (config, seed) jobs that :func:`reproduce.parallel.run_many` has
+not found stored, and must store each finished run under ``runs_dir`` exactly as
+:func:`reproduce.parallel.save_result` does (the run's JSON written last), calling
+``on_done()`` once per stored run. Everything after that (results read back in job order,
+resume, MLflow logging from the stored files) is the same whatever the executor::
+
+    from reproduce.executors import RayExecutor
+    sweep = run_many(jobs, "out", executor=RayExecutor(address="ray://head:10001"))
+
+* :class:`LocalExecutor` — the spawn process pool of :func:`reproduce.parallel.run_pool`.
+* :class:`RayExecutor` — each run is a Ray task of one CPU. The task stores the run in a
+  temporary folder *on the worker*, and returns the stored files' bytes; the driver writes
+  them into ``runs_dir`` (JSON last). So the workers need not share the driver's file
+  system, and a task that dies half way leaves nothing behind. A worker that dies (killed,
+  out of memory, node lost) is retried by Ray (``max_retries``); an exception raised by the
+  run itself is not retried (it would fail again) and ends the sweep, with every run
+  finished so far kept.
+
+Ray is an optional extra (``pip install -e .[ray]``); nothing here imports it until a
+:class:`RayExecutor` runs.
+"""
+
+from __future__ import annotations
+
+import abc
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from growsnn_torch.checkpoint import atomic_write
+
+from .config import ExperimentConfig
+from .parallel import Job, default_workers, run_pool, save_result
+
+EXECUTORS = ("local", "ray")
+RAY_INSTALL_HINT = "pip install -e .[ray]"
+#: What a Ray task returns: file name -> bytes of one stored run (as save_result wrote them).
+RunFiles = dict[str, bytes]
+
+
+class Executor(abc.ABC):
+    """Runs (config, seed) jobs and stores each finished one under ``runs_dir``."""
+
+    name: str = ""
+
+    @abc.abstractmethod
+    def map_runs(
+        self, jobs: Sequence[Job], runs_dir: Path, on_done: Callable[[], None] = lambda: None
+    ) -> None:
+        """Run and store every job (``save_result`` layout); ``on_done()`` after each stored
+        run. Raises the first failure; runs stored before it stay stored."""
+
+
+class LocalExecutor(Executor):
+    """The local spawn process pool (``workers`` processes, default all cores; 1: in this
+    process)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers
+
+    def map_runs(
+        self, jobs: Sequence[Job], runs_dir: Path, on_done: Callable[[], None] = lambda: None
+    ) -> None:
+        run_pool(jobs, runs_dir, self.workers, on_done)
+
+
+# ---------------------------------------------------------------------- Ray
+def ray_available() -> bool:
+    """Whether Ray can be imported (``pip install -e .[ray]``)."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_task(config: dict[str, Any], seed: int) -> RunFiles:
+    """The body of one Ray task: run (config, seed) with one torch thread, store it in a
+    temporary folder of the worker, return the stored files' bytes (JSON included)."""
+    import torch
+
+    from .runner import run_one
+
+    torch.set_num_threads(1)
+    result = run_one(ExperimentConfig.from_dict(config), seed)
+    with tempfile.TemporaryDirectory(prefix="growsnn-run-") as tmp:
+        save_result(result, tmp)
+        return {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
+
+
+def store_files(files: RunFiles, runs_dir: Path) -> Path:
+    """Write one run's files (from :func:`run_task`) into ``runs_dir``, each atomically, the
+    JSON last (its presence marks the run finished). Returns the JSON's path."""
+    (result,) = [n for n in files if n.endswith(".json")]
+    for name in [n for n in files if n != result] + [result]:
+        if Path(name).name != name:
+            raise ValueError(f"a Ray task returned a file name with a folder: {name!r}")
+        data = files[name]
+        atomic_write(runs_dir / name, lambda fh, data=data: fh.write(data))
+    return runs_dir / result
+
+
+class RayExecutor(Executor):
+    """Each run is a Ray task of one CPU (``num_cpus=1``), retried ``max_retries`` times when
+    its worker dies.
+
+    Cluster: ``address`` (e.g. ``ray://head:10001`` or ``head:6379``), else ``RAY_ADDRESS``;
+    when neither is given, a local Ray instance of ``workers`` CPUs (default: all cores) is
+    started on 127.0.0.1 without a dashboard and shut down afterwards. When Ray is already
+    initialised in this process (a notebook, a test), that connection is used as it is.
+    ``task`` is what each Ray task runs (:func:`run_task`; tests wrap it).
+    """
+
+    name = "ray"
+
+    def __init__(
+        self,
+        address: str | None = None,
+        workers: int | None = None,
+        max_retries: int = 3,
+        task: Callable[[dict[str, Any], int], RunFiles] = run_task,
+    ) -> None:
+        self.address = address or os.environ.get("RAY_ADDRESS") or None
+        self.workers = workers
+        self.max_retries = max_retries
+        self.task = task
+
+    def _connect(self, ray: Any) -> bool:
+        """Initialise Ray unless it is already; returns whether this call did (and so owns the
+        connection)."""
+        if ray.is_initialized():
+            return False
+        if self.address:
+            ray.init(address=self.address, log_to_driver=False)
+        else:
+            ray.init(
+                address="local",
+                num_cpus=self.workers or default_workers(),
+                include_dashboard=False,
+                _node_ip_address="127.0.0.1",
+                log_to_driver=False,
+            )
+        return True
+
+    def map_runs(
+        self, jobs: Sequence[Job], runs_dir: Path, on_done: Callable[[], None] = lambda: None
+    ) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise RuntimeError(f"--executor ray needs Ray: {RAY_INSTALL_HINT}") from None
+        owned = self._connect(ray)
+        try:
+            remote = ray.remote(num_cpus=1, max_retries=self.max_retries)(self.task)
+            pending = [remote.remote(config.to_dict(), seed) for config, seed in jobs]
+            try:
+                while pending:
+                    done, pending = ray.wait(pending, num_returns=1)
+                    for ref in done:
+                        store_files(ray.get(ref), runs_dir)
+                        on_done()
+            except BaseException:
+                for ref in pending:  # runs not finished; finished ones stay stored
+                    ray.cancel(ref, force=True)
+                raise
+        finally:
+            if owned:
+                ray.shutdown()
+
+
+def make_executor(
+    name: str, workers: int | None = None, ray_address: str | None = None
+) -> Executor:
+    """The executor called ``name`` (:data:`EXECUTORS`)."""
+    if name == "local":
+        return LocalExecutor(workers)
+    if name == "ray":
+        return RayExecutor(address=ray_address, workers=workers)
+    raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")
+
+
+__all__ = [
+    "EXECUTORS",
+    "RAY_INSTALL_HINT",
+    "Executor",
+    "LocalExecutor",
+    "RayExecutor",
+    "RunFiles",
+    "make_executor",
+    "ray_available",
+    "run_task",
+    "store_files",
+]
