@@ -1,0 +1,187 @@
+"""The Ray executor on a real local Ray instance (127.0.0.1, no dashboard; one per module):
+results identical to the local executor, a killed worker retried and logged once, and a tiny
+sweep through ``--ray-address`` against a real ``mlflow server``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reproduce import sweep, table1
+from reproduce.config import ExperimentConfig
+from reproduce.executors import RayExecutor, run_task
+from reproduce.parallel import load_result, run_many
+from reproduce.tracking import Tracker
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["--cycles", "200", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def ray_address():
+    """A local Ray instance of 2 CPUs for this module; yields its address for other drivers."""
+    ray = pytest.importorskip("ray")
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        _node_ip_address="127.0.0.1",
+        log_to_driver=False,
+    )
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
+
+
+def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
+    hide_ray = "import runpy, sys; sys.modules['ray'] = None; sys.argv[0] = sys.argv[1]; "
+    hide_ray += "del sys.argv[1]; runpy.run_path(sys.argv[0], run_name='__main__')"
+    script = str(REPO / "reproduce" / "table1.py")
+    cmd = [sys.executable, "-c", hide_ray, script, "--executor", "ray", "--out", "out", *TINY]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert (
+        proc.stderr
+        == "table1.py: error: --executor ray: Ray is not installed; pip install -e .[ray]\n"
+    )
+    assert not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_path):
+    args = ["--runs", "2", "--baseline-runs", "1", "--no-mlflow", *TINY]
+    local = table1.main([*args, "--workers", "1", "--out", str(tmp_path / "local")])
+    on_ray = table1.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")])
+    assert on_ray["sweep"] == {"ran": 4, "skipped": 0}
+    for key in ("rows", "runs", "baselines", "extra_rows", "learning", "config_hash"):
+        assert json.dumps(on_ray[key]) == json.dumps(local[key]), key  # bit for bit (repr)
+    # the stored runs too: same files, same records, events and networks
+    names = sorted(p.name for p in (tmp_path / "local" / "runs").iterdir())
+    assert sorted(p.name for p in (tmp_path / "ray" / "runs").iterdir()) == names
+    for name in (n for n in names if n.endswith(".json")):
+        a, b = (load_result(tmp_path / d / "runs" / name) for d in ("local", "ray"))
+        for k in a.records.cycle:
+            assert np.array_equal(a.records.cycle[k], b.records.cycle[k]), (name, k)
+        assert a.events == b.events
+        if a.network is not None:
+            stem = name.removesuffix(".json")
+            files = [tmp_path / d / "runs" / f"{stem}.safetensors" for d in ("local", "ray")]
+            assert files[0].read_bytes() == files[1].read_bytes()
+
+
+def dies_on_first_attempt(folder: Path, seed_to_kill: int):
+    """A Ray task body that kills its worker process (``os._exit``) on the first attempt of
+    ``seed_to_kill``; each attempt appends a line to ``folder/attempts_<seed>``."""
+
+    def task(config, seed):
+        attempts = folder / f"attempts_{seed}"
+        with attempts.open("a") as fh:
+            fh.write(f"{os.getpid()}\n")
+        if seed == seed_to_kill and len(attempts.read_text().splitlines()) == 1:
+            os._exit(1)  # the worker dies: no exception, no result
+        return run_task(config, seed)
+
+    return task
+
+
+def test_a_killed_worker_is_retried_and_its_run_logged_once(ray_address, server, tmp_path):
+    from mlflow import MlflowClient
+
+    url, _ = server
+    config = ExperimentConfig(cycles=150)
+    jobs = [(config, 0), (config, 1)]
+    executor = RayExecutor(max_retries=2, task=dies_on_first_attempt(tmp_path, seed_to_kill=0))
+    with Tracker("ray-killed-worker", paper="test", uri=url) as tracker:
+        parent = tracker.start(config, {"test": "killed worker"})
+        done = run_many(jobs, tmp_path / "out", executor=executor, progress=False)
+        for r in done.results:
+            tracker.log_result(r)
+    attempts = [(tmp_path / f"attempts_{s}").read_text().splitlines() for s in (0, 1)]
+    assert len(attempts[0]) == 2 and attempts[0][0] != attempts[0][1]  # died, ran again elsewhere
+    assert len(attempts[1]) == 1
+    assert (done.ran, done.skipped) == (2, 0)
+    assert [r.seed for r in done.results] == [0, 1]
+    assert not list((tmp_path / "out" / "runs").glob("*.tmp"))
+    client = MlflowClient(tracking_uri=url)
+    exp = client.get_experiment_by_name("ray-killed-worker")
+    children = client.search_runs(
+        [exp.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent}'"
+    )
+    assert sorted(c.data.tags["seed"] for c in children) == ["0", "1"]  # each run once
+    assert {c.info.status for c in children} == {"FINISHED"}
+    assert client.get_run(parent).info.status == "FINISHED"
+
+
+def test_an_error_in_a_run_is_raised_not_retried(ray_address, tmp_path):
+    missing = ExperimentConfig(cycles=10, world=str(tmp_path / "absent.map"))
+    with pytest.raises(ValueError, match="absent.map"):
+        run_many([(missing, 0)], tmp_path, executor=RayExecutor(), progress=False)
+    assert not list((tmp_path / "runs").iterdir())
+
+
+def test_sweep_on_ray_against_a_real_mlflow_server(ray_address, server, tmp_path):
+    """2 grid points x 2 seeds x 200 cycles, the script as a user runs it (another driver,
+    joining the cluster by --ray-address), then read back through MlflowClient."""
+    from mlflow import MlflowClient
+
+    url, _ = server
+    env = {**os.environ, "MLFLOW_TRACKING_URI": url, "MPLBACKEND": "Agg"}
+    env.pop("RAY_ADDRESS", None)
+    grid = ["--grid", "theta_R_positive=10,20", "--seeds", "2"]
+    cmd = [sys.executable, str(REPO / "reproduce" / "sweep.py"), *grid, *TINY]
+    cmd += ["--executor", "ray", "--ray-address", ray_address, "--out", "out"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert doc["sweep"] == {"ran": 4, "skipped": 0} and doc["executor"] == "ray"
+    assert doc["grid"] == {"network.theta_R_positive": ["10", "20"]}
+    assert [p["values"] for p in doc["points"]] == [
+        {"network.theta_R_positive": 10.0},
+        {"network.theta_R_positive": 20.0},
+    ]
+    for p in doc["points"]:
+        assert [r["seed"] for r in p["runs"]] == [0, 1]
+        s = p["summary"]["average_reward"]
+        values = [r["average_reward"] for r in p["runs"]]
+        assert s["n"] == 2 and s["mean"] == pytest.approx(np.mean(values))
+        assert s["ci95"] is not None and s["min"] <= s["mean"] <= s["max"]
+    md = (tmp_path / "out" / "sweep.md").read_text()
+    assert md.startswith("| theta_R_positive | n | Total reward |") and "Crashes" in md
+    assert (tmp_path / "out" / "sweep.png").stat().st_size > 10_000
+
+    client = MlflowClient(tracking_uri=url)
+    exp = client.get_experiment_by_name("sweep")
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    pid = parents[0].info.run_id
+    assert {c.data.tags["mlflow.parentRunId"] for c in children} == {pid}
+    seen = sorted(
+        (c.data.params["network.theta_R_positive"], c.data.tags["seed"]) for c in children
+    )
+    assert seen == [("10.0", "0"), ("10.0", "1"), ("20.0", "0"), ("20.0", "1")]  # each once
+    by_key = {
+        (c.data.tags["grid.network.theta_R_positive"], c.data.tags["seed"]): c for c in children
+    }
+    for p in doc["points"]:
+        for r in p["runs"]:
+            child = by_key[(str(p["values"]["network.theta_R_positive"]), str(r["seed"]))]
+            assert child.data.metrics["table1.average_reward"] == r["average_reward"]
+            assert child.data.tags["variant"] == p["label"]
+    assert parents[0].data.params["args.executor"] == "ray"
+    assert {"sweep.json", "sweep.md", "sweep.png"} <= {a.path for a in client.list_artifacts(pid)}
+    assert "theta_R_positive_10.0.average_reward.mean" in parents[0].data.metrics
+
+    # resumable: a second invocation reuses every run (here in-process, on this driver's Ray)
+    again = sweep.main(
+        [*grid, *TINY, "--no-mlflow", "--executor", "ray", "--out", str(tmp_path / "out")]
+    )
+    assert again["sweep"] == {"ran": 0, "skipped": 4}
+    assert again["points"] == doc["points"]
