@@ -36,7 +36,7 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be trusted or read."""
 
 
-def _digest(tensors: dict[str, torch.Tensor], meta: dict) -> str:
+def digest(tensors: dict[str, torch.Tensor], meta: dict) -> str:
     """SHA-256 of the metadata (all but its own ``sha256`` entry, as canonical JSON) and of
     every tensor's name, dtype, shape and bytes: any change to either is detected."""
     h = hashlib.sha256()
@@ -49,6 +49,9 @@ def _digest(tensors: dict[str, torch.Tensor], meta: dict) -> str:
         h.update(str(tuple(t.shape)).encode())
         h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
     return h.hexdigest()
+
+
+_digest = digest  # the name tests and older callers use
 
 
 def to_bytes(net: Network) -> bytes:
@@ -77,7 +80,7 @@ def to_bytes(net: Network) -> bytes:
         },
         "events": net.events.to_records(),
     }
-    meta["sha256"] = _digest(tensors, meta)
+    meta["sha256"] = digest(tensors, meta)
     return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
 
 
@@ -129,7 +132,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
         raise CheckpointError(
             f"{source}: format version {version!r}; this code reads versions 1..{FORMAT_VERSION}"
         )
-    if meta.get("sha256") != _digest(tensors, meta):
+    if meta.get("sha256") != digest(tensors, meta):
         raise CheckpointError(f"{source}: checksum mismatch (corrupted or tampered checkpoint)")
     try:
         config = from_dict(meta["config"])
@@ -201,6 +204,7 @@ def _table(cls: type[Table], prefix: str, tensors: dict[str, torch.Tensor], next
 __all__ = [
     "CheckpointError",
     "atomic_write",
+    "digest",
     "FORMAT_VERSION",
     "from_bytes",
     "load",

@@ -16,6 +16,8 @@ from typing import Any, NoReturn, TypeVar
 
 from .config import ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
+from .parallel import Job, bad_checkpoints
+from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
 
 
 class Parser(argparse.ArgumentParser):
@@ -72,6 +74,12 @@ class CommonArgs:
         "Ray cluster for --executor ray (default: RAY_ADDRESS, else a local Ray instance)",
         metavar="ADDRESS",
     )
+    checkpoint_every: int = flag(
+        DEFAULT_CHECKPOINT_EVERY,
+        "cycles between checkpoints of a running run (0: only on SIGINT/SIGTERM)",
+        type=non_negative_int,
+    )
+    resume: bool = flag(False, "continue unfinished runs from their checkpoints in OUT/runs")
 
 
 A = TypeVar("A", bound=CommonArgs)
@@ -133,8 +141,29 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
 
 
 def executor(args: CommonArgs) -> Executor:
-    """The executor the flags ask for (``--executor``, ``--workers``, ``--ray-address``)."""
-    return make_executor(args.executor, workers=args.workers, ray_address=args.ray_address)
+    """The executor the flags ask for (``--executor``, ``--workers``, ``--ray-address``,
+    ``--checkpoint-every``, ``--resume``)."""
+    return make_executor(
+        args.executor,
+        workers=args.workers,
+        ray_address=args.ray_address,
+        checkpoint_every=args.checkpoint_every,
+        resume=args.resume,
+    )
+
+
+def check_resume(prog: str, args: CommonArgs, jobs: Sequence[Job]) -> None:
+    """With ``--resume``, refuse (one line, exit 2, nothing written) a checkpoint of the jobs
+    that cannot be resumed from: truncated, tampered, from a newer format, another run's."""
+    if not args.resume:
+        return
+    parser = Parser(prog=prog)
+    if args.executor != "local":
+        parser.fail("--resume is for --executor local (Ray tasks keep no checkpoints)")
+    bad = bad_checkpoints(jobs, args.out)
+    if bad:
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        parser.fail(f"--resume: {bad[0]}{more}; delete the file to run that run again")
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -196,6 +225,7 @@ __all__ = [
     "Parser",
     "CommonArgs",
     "args_dict",
+    "check_resume",
     "executor",
     "experiment_config",
     "non_negative_int",

@@ -61,13 +61,19 @@ class LocalExecutor(Executor):
 
     name = "local"
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(
+        self, workers: int | None = None, checkpoint_every: int = 0, resume: bool = False
+    ) -> None:
         self.workers = workers
+        self.checkpoint_every = checkpoint_every
+        """Cycles between run checkpoints (0: only on SIGINT/SIGTERM); see reproduce/resume.py."""
+        self.resume = resume
+        """Continue unfinished runs from their checkpoints."""
 
     def map_runs(
         self, jobs: Sequence[Job], runs_dir: Path, on_done: Callable[[], None] = lambda: None
     ) -> None:
-        run_pool(jobs, runs_dir, self.workers, on_done)
+        run_pool(jobs, runs_dir, self.workers, on_done, self.checkpoint_every, self.resume)
 
 
 # ---------------------------------------------------------------------- Ray
@@ -175,11 +181,16 @@ class RayExecutor(Executor):
 
 
 def make_executor(
-    name: str, workers: int | None = None, ray_address: str | None = None
+    name: str,
+    workers: int | None = None,
+    ray_address: str | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> Executor:
-    """The executor called ``name`` (:data:`EXECUTORS`)."""
+    """The executor called ``name`` (:data:`EXECUTORS`). ``checkpoint_every`` / ``resume``
+    (run checkpoints, reproduce/resume.py) apply to the local one."""
     if name == "local":
-        return LocalExecutor(workers)
+        return LocalExecutor(workers, checkpoint_every, resume)
     if name == "ray":
         return RayExecutor(address=ray_address, workers=workers)
     raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")

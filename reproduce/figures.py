@@ -29,13 +29,13 @@ def run_figure(
 ) -> dict[str, Any]:
     """Run every variant on seeds ``args.seed .. args.seed + args.seeds - 1``; write
     ``OUT/<name>.png`` and ``OUT/<name>.json``; track in MLflow (experiment ``name``)."""
-    tracker = cli.open_tracker(args, experiment=name, paper=paper_ref)
-
     # fixed seeding block (each run is also seeded by its own seed inside run_one)
     seed_everything(args.seed)
     seeds = cli.seeds(args.seed, args.seeds)
     jobs = [(config, s) for config in variants.values() for s in seeds]
     base = next(iter(variants.values()))
+    cli.check_resume(f"{name}.py", args, jobs)
+    tracker = cli.open_tracker(args, experiment=name, paper=paper_ref)
 
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:

@@ -9,17 +9,27 @@ Workers only compute and store; the parent reads every result back from its file
 skipped runs alike), so results depend neither on the number of workers nor on the order in
 which runs finish: they come back in the order of the jobs given. Each run is deterministic
 (seeded, one torch thread), so ``--workers 1`` and ``--workers 8`` give identical numbers.
+
+Interruptions (issue 6, docs/reliability.md): a run writes ``<stem>.ckpt.safetensors`` every
+``checkpoint_every`` cycles and on SIGINT/SIGTERM (reproduce/resume.py); ``resume=True``
+continues unfinished runs from it, bit-identically. The checkpoint is removed once the run's
+result is stored. Workers get SIGTERM when the parent dies (Linux ``PR_SET_PDEATHSIG``), so a
+killed sweep leaves no orphan computing on; an interrupted parent sends SIGTERM to its workers,
+which checkpoint and exit.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing as mp
 import os
+import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,6 +40,7 @@ import torch
 import growsnn_torch
 from growsnn_torch.checkpoint import atomic_write
 
+from . import resume as resume_
 from .config import ExperimentConfig
 from .runner import RunRecords, RunResult, run_one
 
@@ -165,13 +176,66 @@ def git_commit(folder: str | os.PathLike[str] | None = None) -> str:
 
 
 # ---------------------------------------------------------------------- the pool
-def _init_worker() -> None:
+def _init_worker(parent: int | None = None) -> None:
     torch.set_num_threads(1)
+    if parent is not None and sys.platform.startswith("linux"):
+        # SIGTERM (checkpoint, then exit) when the parent dies, even by SIGKILL
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before prctl
+            os._exit(128 + signal.SIGTERM)
 
 
-def _work(config: ExperimentConfig, seed: int, runs_dir: str) -> str:
-    result = run_one(config, seed)
-    return str(save_result(result, runs_dir))
+def _work(
+    config: ExperimentConfig,
+    seed: int,
+    runs_dir: str,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+    in_pool: bool = False,
+) -> str:
+    ckpt = resume_.checkpoint_path(runs_dir, config, seed)
+    try:
+        result = run_one(
+            config, seed, checkpoint=ckpt, checkpoint_every=checkpoint_every, resume=resume
+        )
+    except resume_.RunInterrupted as stop:
+        if in_pool:  # leave the worker at once: never pick up another job after a signal
+            os._exit(128 + stop.signum)
+        raise
+    path = save_result(result, runs_dir)
+    ckpt.unlink(missing_ok=True)  # finished: the result supersedes the checkpoint
+    return str(path)
+
+
+def _tidy(runs_dir: Path, jobs: Sequence[Job]) -> None:
+    """Remove what interrupted runs left behind: temporary files of unfinished writes, and
+    the checkpoint of a run whose result got stored just before the interruption."""
+    for config, seed in jobs:
+        stem = run_stem(config, seed)
+        for tmp in runs_dir.glob(f"{stem}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+        if is_finished(runs_dir, config, seed):
+            resume_.checkpoint_path(runs_dir, config, seed).unlink(missing_ok=True)
+
+
+def bad_checkpoints(jobs: Sequence[Job], out_dir: str | os.PathLike[str]) -> list[str]:
+    """One line per checkpoint of an unfinished job under ``out_dir/runs`` that cannot be
+    resumed from (truncated, tampered, newer format, another run's): what ``resume`` refuses."""
+    runs_dir = Path(out_dir) / "runs"
+    errors = []
+    for config, seed in jobs:
+        path = resume_.checkpoint_path(runs_dir, config, seed)
+        if path.is_file() and not is_finished(runs_dir, config, seed):
+            try:
+                resume_.verify(path, config, seed)
+            except resume_.RunCheckpointError as exc:
+                errors.append(str(exc))
+    return errors
+
+
+def _raise_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 def run_pool(
@@ -179,36 +243,53 @@ def run_pool(
     runs_dir: str | os.PathLike[str],
     workers: int | None = None,
     on_done: Callable[[], None] = lambda: None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> None:
     """Run and store every job on a spawn process pool of ``workers`` processes (default: all
     cores); with 1 in this process (with one torch thread meanwhile, like the workers).
     ``on_done()`` is called after each stored run; the first failure is raised, runs not
     started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
-    LocalExecutor` is this function."""
+    LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
+
+    SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
+    any failure the running workers get SIGTERM, write their checkpoints and exit."""
     workers = max(1, min(workers or default_workers(), len(todo) or 1))
+    extra = (checkpoint_every, resume)
     if workers == 1:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
         try:
             for config, seed in todo:
-                _work(config, seed, str(runs_dir))
+                _work(config, seed, str(runs_dir), *extra)
                 on_done()
         finally:
             torch.set_num_threads(threads)
-    else:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-            futures = {pool.submit(_work, c, s, str(runs_dir)) for c, s in todo}
+        return
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_on_sigterm) if main else None
+    ctx = mp.get_context("spawn")
+    init = (os.getpid(),)
+    try:
+        with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=init) as pool:
+            futures = {pool.submit(_work, c, s, str(runs_dir), *extra, True) for c, s in todo}
             try:
                 while futures:
-                    done, futures = wait(futures, return_when=FIRST_EXCEPTION)
+                    done, futures = wait(futures, return_when=FIRST_COMPLETED)
                     for f in done:
                         f.result()  # re-raises a worker's exception
                         on_done()
             except BaseException:
                 for f in futures:  # runs not started yet; finished ones stay stored
                     f.cancel()
+                # running ones: SIGTERM makes them write their checkpoint and exit
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    if proc.is_alive():
+                        os.kill(proc.pid, signal.SIGTERM)
                 raise
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def run_many(
@@ -219,6 +300,8 @@ def run_many(
     desc: str = "runs",
     load_networks: bool = True,
     executor: Executor | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> Sweep:
     """Run every (config, seed) not already stored under ``out_dir/runs``; return all results.
 
@@ -234,9 +317,11 @@ def run_many(
     runs_dir.mkdir(parents=True, exist_ok=True)
     if len({(c.config_hash(), s) for c, s in jobs}) != len(jobs):
         raise ValueError("run_many: the same (config, seed) appears twice in the jobs")
+    _tidy(runs_dir, jobs)
     todo = [(c, s) for c, s in jobs if not is_finished(runs_dir, c, s)]
     skipped = len(jobs) - len(todo)
-    executor = executor if executor is not None else LocalExecutor(workers)
+    if executor is None:
+        executor = LocalExecutor(workers, checkpoint_every=checkpoint_every, resume=resume)
     bar = tqdm(
         total=len(jobs),
         initial=skipped,
@@ -256,6 +341,7 @@ def run_many(
 
 __all__ = [
     "Job",
+    "bad_checkpoints",
     "Sweep",
     "default_workers",
     "git_commit",

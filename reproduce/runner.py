@@ -11,8 +11,13 @@ never inside one cycle.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import random
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +28,7 @@ import torch
 from growsnn_torch import Network, SpikingController
 from sim import PeoplebotWanderEnv
 
+from . import resume as resume_
 from .baselines import BraitenbergController, Controller, RandomController
 from .config import ExperimentConfig
 
@@ -62,6 +68,9 @@ SIZE_COLUMNS = (
 )
 #: Cycles between two reporter calls.
 DEFAULT_BLOCK = 1000
+#: After SIGINT/SIGTERM, cycles a run may go on to reach one without robot contact (where a
+#: checkpoint is exact); past that it stops with its last periodic checkpoint.
+SIGNAL_GRACE_CYCLES = 300
 
 
 @dataclass
@@ -157,8 +166,20 @@ def run_one(
     seed: int,
     reporters: tuple[Reporter, ...] | list[Reporter] = (),
     block: int = DEFAULT_BLOCK,
+    *,
+    checkpoint: str | os.PathLike[str] | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> RunResult:
-    """One closed-loop run of ``config.cycles`` cycles with ``seed``."""
+    """One closed-loop run of ``config.cycles`` cycles with ``seed``.
+
+    With ``checkpoint`` (a path), the run's whole state is written there atomically every
+    ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the run then
+    stops after the current cycle and raises :class:`reproduce.resume.RunInterrupted`); with
+    ``resume`` and an existing file there, the run continues from it and ends bit-identical to
+    one that never stopped (see reproduce/resume.py). The file is left in place: the caller
+    removes it once the result is stored. Results never depend on these options.
+    """
     seed_everything(seed)
     env = PeoplebotWanderEnv(config.wander_config())
     try:
@@ -169,7 +190,20 @@ def run_one(
         t0 = time.perf_counter()
         obs, info = env.reset(seed=seed)
         records.start_pose = np.array(info["pose"], dtype=np.float64)
-        _loop(env, controller, obs, records, config.record_every, block, reporters)
+        state = resume_.LoopState(env, controller, 0, obs, 0.0, {}, 0.0)
+        if checkpoint is not None and resume and Path(checkpoint).is_file():
+            state = resume_.load(checkpoint, config, seed, env, controller)
+            controller = state.controller
+            _restore_records(records, state)
+            for r in reporters:  # the cycles before the checkpoint, in one block
+                r.on_cycle_block(records, 0, state.cycle)
+        t0 -= state.wall_s
+        saver = None
+        if checkpoint is not None:
+            saver = _Saver(Path(checkpoint), config, seed, checkpoint_every, records, t0)
+        with _stop_on_signals(saver is not None) as stop:
+            _loop(env, controller, state, records, config.record_every, block, reporters,
+                  saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
     finally:
         env.close()
@@ -188,14 +222,73 @@ def run_one(
     return result
 
 
+def _restore_records(records: RunRecords, state: resume_.LoopState) -> None:
+    done = state.cycle
+    for k, col in records.cycle.items():
+        col[:done] = state.arrays[f"cycle.{k}"]
+    for k, col in records.size.items():
+        saved = state.arrays[f"size.{k}"]
+        col[: len(saved)] = saved
+    records.start_pose = state.arrays["start_pose"]
+
+
+class _Saver:
+    """Writes the run checkpoint (every ``every`` cycles, and on a signal)."""
+
+    def __init__(
+        self,
+        path: Path,
+        config: ExperimentConfig,
+        seed: int,
+        every: int,
+        records: RunRecords,
+        t0: float,
+    ) -> None:
+        self.path, self.config, self.seed, self.every = path, config, seed, every
+        self.records, self.t0 = records, t0
+        self.saved_at = 0
+        """Cycles done at the last checkpoint written (0: none yet)."""
+
+    def save(self, env: Any, controller: Controller, done: int, obs: Any, reward: float) -> None:
+        rec = self.records
+        arrays = {f"cycle.{k}": v[:done] for k, v in rec.cycle.items()}
+        n_size = done // self.config.record_every
+        arrays |= {f"size.{k}": v[:n_size] for k, v in rec.size.items()}
+        arrays["start_pose"] = rec.start_pose
+        wall = time.perf_counter() - self.t0
+        state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall)
+        resume_.save(self.path, self.config, self.seed, state)
+        self.saved_at = done
+
+
+@contextlib.contextmanager
+def _stop_on_signals(active: bool) -> Iterator[list[int]]:
+    """While active (and in the main thread), SIGINT/SIGTERM only append to the yielded list;
+    the loop checks it after every cycle. The previous handlers come back afterwards."""
+    stop: list[int] = []
+    if not active or threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in previous:
+        signal.signal(s, lambda signum, frame: stop.append(signum))
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 def _loop(
     env: PeoplebotWanderEnv,
     controller: Controller,
-    obs: np.ndarray,
+    state: resume_.LoopState,
     records: RunRecords,
     every: int,
     block: int,
     reporters: tuple[Reporter, ...] | list[Reporter],
+    saver: _Saver | None = None,
+    stop: list[int] | None = None,
 ) -> None:
     c, s = records.cycle, records.size
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
@@ -207,9 +300,13 @@ def _loop(
     seen_events = -1
     size_row = (0, 0, 0, 0, 0)
     cycles = len(records)
-    reward = 0.0
-    for start in range(0, cycles, block):
-        end = min(start + block, cycles)
+    obs, reward, start = state.obs, state.reward, state.cycle
+    ckpt_every = saver.every if saver is not None and saver.every > 0 else 0
+    next_ckpt = (start // ckpt_every + 1) * ckpt_every if ckpt_every else cycles + 1
+    stop = stop if stop is not None else []
+    stop_seen = -1  # cycle at which a stop signal was first seen
+    while start < cycles:
+        end = min((start // block + 1) * block, cycles)
         for t in range(start, end):
             action = controller.step(obs, reward)
             obs, reward, _, _, info = env.step(action)
@@ -228,8 +325,25 @@ def _loop(
                 sizes[0][k] = t + 1
                 for col, value in zip(sizes[1:], size_row, strict=True):
                     col[k] = value
+            if stop or next_ckpt <= t + 1 < cycles:
+                assert saver is not None
+                # pybullet's restoreState is exact only for a world without robot contact
+                # (docs/reliability.md): a checkpoint due during a contact waits for the
+                # first cycle without one
+                safe = not (bf[t] or br[t])
+                if safe:
+                    saver.save(env, controller, t + 1, obs, reward)
+                    if ckpt_every:
+                        next_ckpt = (t + 1 + ckpt_every) // ckpt_every * ckpt_every
+                else:
+                    next_ckpt = t + 2
+                if stop:
+                    stop_seen = t if stop_seen < 0 else stop_seen
+                    if safe or t - stop_seen >= SIGNAL_GRACE_CYCLES:
+                        raise resume_.RunInterrupted(stop[0], saver.saved_at, saver.path)
         for r in reporters:
             r.on_cycle_block(records, start, end)
+        start = end
 
 
 def _size_row(network: Network) -> tuple[int, int, int, int, int]:

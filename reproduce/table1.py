@@ -186,7 +186,6 @@ def build_doc(
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser, args = cli.parse_args(Args, argv, "table1.py", __doc__)
     config = cli.experiment_config(parser, args, controller="growsnn")
-    tracker = cli.open_tracker(args, experiment="table1", paper="Table 1")
 
     # fixed seeding block (each run is also seeded by its own seed inside run_one)
     seed_everything(args.seed)
@@ -195,6 +194,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     baseline_configs = {b: config.replace(controller=b) for b in BASELINES}
     jobs = [(config, s) for s in run_seeds]
     jobs += [(baseline_configs[b], s) for b in BASELINES for s in base_seeds]
+    cli.check_resume("table1.py", args, jobs)
+    tracker = cli.open_tracker(args, experiment="table1", paper="Table 1")
 
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from fuzzkit import MUTATION, examples, mutate
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from safetensors.torch import load as st_load
@@ -286,35 +287,18 @@ def small() -> bytes:
     return ck.to_bytes(net)
 
 
-_MUTATION = st.one_of(
-    st.tuples(st.just("set"), st.integers(0, 10**9), st.integers(0, 255)),
-    st.tuples(st.just("xor"), st.integers(0, 10**9), st.integers(1, 255)),
-    st.tuples(st.just("cut"), st.integers(0, 10**9), st.just(0)),
-    st.tuples(st.just("insert"), st.integers(0, 10**9), st.integers(0, 255)),
-)
-
-
 @settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(300),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
-@given(mutations=st.lists(_MUTATION, min_size=1, max_size=6), header_only=st.booleans())
+@given(mutations=st.lists(MUTATION, min_size=1, max_size=6), header_only=st.booleans())
 def test_random_byte_mutations_load_cleanly_or_raise_checkpoint_error(
     small: bytes, mutations, header_only: bool
 ) -> None:
-    data = bytearray(small)
-    span = _payload_start(small) if header_only else len(small)
-    for op, where, value in mutations:
-        pos = where % max(min(span, len(data)), 1)
-        if op == "set" and data:
-            data[pos] = value
-        elif op == "xor" and data:
-            data[pos] ^= value
-        elif op == "cut":
-            del data[pos:]
-        else:
-            data.insert(pos, value)
+    data = mutate(small, mutations, _payload_start(small) if header_only else None)
     try:
-        net = ck.from_bytes(bytes(data))
+        net = ck.from_bytes(data)
     except CheckpointError:
         return
     check_invariants(net)  # whatever loads is a valid network

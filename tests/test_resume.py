@@ -1,0 +1,249 @@
+"""Resume inside a run (reproduce/resume.py): a run stopped at a checkpoint or by a signal
+continues bit-identically; checkpoints are safe files; bad ones are refused."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fuzzkit import MUTATION, examples, mutate
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from safetensors.torch import load as st_load
+from safetensors.torch import save as st_save
+
+from growsnn_torch import checkpoint as net_ckpt
+from reproduce import resume, table1
+from reproduce.config import ExperimentConfig
+from reproduce.parallel import run_many
+from reproduce.runner import run_one
+from sim import PeoplebotWanderEnv
+
+REPO = Path(__file__).resolve().parents[1]
+#: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
+CFG = ExperimentConfig(cycles=1200)
+SEED = 1
+
+
+def same_run(a, b) -> bool:
+    """Records, final network (checkpoint bytes: tables, generator, events) and Table 1."""
+    ca, cb = a.records.cycle, b.records.cycle
+    sa, sb = a.records.size, b.records.size
+    return (
+        all(np.array_equal(ca[k], cb[k]) for k in ca)
+        and all(np.array_equal(sa[k], sb[k]) for k in sa)
+        and np.array_equal(a.records.start_pose, b.records.start_pose)
+        and (a.network is None) == (b.network is None)
+        and (a.network is None or net_ckpt.to_bytes(a.network) == net_ckpt.to_bytes(b.network))
+        and a.table1 == b.table1
+        and a.events == b.events
+    )
+
+
+@pytest.fixture(scope="module")
+def reference():
+    ref = run_one(CFG, SEED)
+    pressed = ref.records.cycle["bumper_front"] | ref.records.cycle["bumper_rear"]
+    assert pressed.sum() >= 20 and ref.network.events.count("axon_created") > 0
+    return ref
+
+
+@pytest.fixture(scope="module")
+def checkpoint_bytes(reference, tmp_path_factory) -> bytes:
+    path = tmp_path_factory.mktemp("ck") / "run.ckpt.safetensors"
+    run_one(CFG, SEED, checkpoint=path, checkpoint_every=400)
+    return path.read_bytes()
+
+
+# ---------------------------------------------------------------------- exact resume
+@pytest.mark.parametrize("every", [97, 400])
+def test_resume_from_a_checkpoint_ends_bit_identical(reference, tmp_path, every):
+    path = tmp_path / "run.ckpt.safetensors"
+    written = run_one(CFG, SEED, checkpoint=path, checkpoint_every=every)
+    assert same_run(written, reference)  # checkpointing does not disturb the run
+    cycle = resume.verify(path, CFG, SEED)["cycle"]
+    assert CFG.cycles - every - 60 < cycle < CFG.cycles
+    resumed = run_one(CFG, SEED, checkpoint=path, resume=True)
+    assert same_run(resumed, reference)
+
+
+def test_checkpoints_wait_for_a_cycle_without_robot_contact(reference, tmp_path):
+    """A checkpoint due while the robot touches something is written at the first cycle
+    without contact (where pybullet's restore is exact), and resuming from it is exact."""
+    c = reference.records.cycle
+    pressed = c["bumper_front"] | c["bumper_rear"]
+    due = int(np.flatnonzero(pressed[:-50])[-1]) + 1  # a cycle count at which contact holds
+    path = tmp_path / "run.ckpt.safetensors"
+    run_one(CFG.replace(cycles=due + 40), SEED, checkpoint=path, checkpoint_every=due)
+    cycle = resume.verify(path, CFG.replace(cycles=due + 40), SEED)["cycle"]
+    assert cycle >= due and not pressed[cycle - 1] and pressed[due - 1]
+
+
+def test_pybullet_restore_is_exact_without_contact_and_close_during_contact(reference):
+    """Why checkpoints avoid contact: restoreState(saveBullet) into a fresh env continues
+    bit-identically when the last cycle had no robot contact, but not during a contact
+    (contact solver state is not serialized); the drift is then a few cm over 10 s."""
+    c = reference.records.cycle
+    actions = np.column_stack([c["action_left"], c["action_right"]])
+    pressed = c["bumper_front"] | c["bumper_rear"]
+    free = [int(t) for t in np.flatnonzero(~pressed[:-100])][::97][:5]
+    touching = [int(t) for t in np.flatnonzero(pressed[:-100])][::7][:5]
+    env = PeoplebotWanderEnv(CFG.wander_config())
+    env.reset(seed=SEED)
+    fresh = PeoplebotWanderEnv(CFG.wander_config())
+    drift = {}
+    for t in range(max(free + touching) + 1):
+        env.step(actions[t])
+        if t in free or t in touching:
+            fresh.reset(seed=SEED)
+            fresh.set_state(env.get_state())
+            x = [fresh.step(actions[u])[4]["pose"][0] for u in range(t + 1, t + 101)]
+            drift[t] = float(np.abs(np.array(x) - c["x"][t + 1 : t + 101]).max())
+    env.close()
+    fresh.close()
+    assert all(drift[t] == 0.0 for t in free), drift
+    assert max(drift[t] for t in touching) < 0.25, drift  # close, not exact: documented
+
+
+def test_a_random_baseline_resumes_exactly(tmp_path):
+    cfg = ExperimentConfig(cycles=300, controller="random", sonar_noise_std_m=0.02)
+    ref = run_one(cfg, 4)
+    path = tmp_path / "b.ckpt.safetensors"
+    run_one(cfg, 4, checkpoint=path, checkpoint_every=130)
+    assert same_run(run_one(cfg, 4, checkpoint=path, resume=True), ref)
+
+
+SIGNAL_CHILD = """
+import sys
+from reproduce.config import ExperimentConfig
+from reproduce.runner import Reporter, run_one
+class Started(Reporter):
+    def on_cycle_block(self, records, start, end):
+        print("running", flush=True)
+run_one(ExperimentConfig(cycles={cycles}), {seed}, [Started()], block=50,
+        checkpoint=sys.argv[1], checkpoint_every=0)
+print("finished", flush=True)
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_writes_a_checkpoint_and_resume_is_bit_identical(reference, tmp_path, signum):
+    path = tmp_path / "run.ckpt.safetensors"
+    code = SIGNAL_CHILD.format(cycles=CFG.cycles, seed=SEED)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True, cwd=REPO
+    )
+    assert proc.stdout.readline().strip() == "running"
+    time.sleep(float(np.random.default_rng(signum).uniform(0.0, 0.3)))
+    proc.send_signal(signum)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode != 0 and "finished" not in out
+    cycle = resume.verify(path, CFG, SEED)["cycle"]
+    assert 50 <= cycle < CFG.cycles
+    assert not list(tmp_path.glob("*.tmp"))
+    assert same_run(run_one(CFG, SEED, checkpoint=path, resume=True), reference)
+
+
+def test_run_many_resumes_and_removes_the_checkpoint_once_stored(checkpoint_bytes, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    ckpt = resume.checkpoint_path(runs, CFG, SEED)
+    ckpt.write_bytes(checkpoint_bytes)
+    (runs / f"{ckpt.name}.abc123.tmp").write_bytes(b"half")  # a write cut short by SIGKILL
+    sweep = run_many([(CFG, SEED)], tmp_path, workers=1, progress=False, resume=True)
+    assert sweep.ran == 1 and not ckpt.exists() and not list(runs.glob("*.tmp"))
+    assert sweep.results[0].table1 == run_one(CFG, SEED).table1
+
+
+# ---------------------------------------------------------------------- safe files
+def test_a_checkpoint_is_one_safetensors_file_of_tensors_and_json(checkpoint_bytes):
+    meta, tensors = resume.read(checkpoint_bytes)
+    assert meta["format"] == resume.FORMAT and meta["format_version"] == resume.FORMAT_VERSION
+    json.dumps(meta)  # plain JSON
+    assert {"env.bullet", "controller.network", "records.cycle.reward"} <= set(tensors)
+    assert b"pickle" not in checkpoint_bytes[:200] and checkpoint_bytes[8:9] == b"{"
+
+
+def _parts(data: bytes):
+    n = int.from_bytes(data[:8], "little")
+    return st_load(data), json.loads(json.loads(data[8 : 8 + n])["__metadata__"]["growsnn_run"])
+
+
+def _resigned(tensors, meta) -> bytes:
+    meta = {**meta, "sha256": net_ckpt.digest(tensors, meta)}
+    return st_save(tensors, metadata={"growsnn_run": json.dumps(meta)})
+
+
+def bad_variants(data: bytes) -> dict[str, tuple[bytes, str]]:
+    tensors, meta = _parts(data)
+    tampered = dict(tensors)
+    tampered["records.cycle.reward"] = tampered["records.cycle.reward"].clone()
+    tampered["records.cycle.reward"][3] += 1.0
+    reward = st_save(tampered, metadata={"growsnn_run": json.dumps(meta)})
+    return {
+        "truncated": (data[: len(data) // 2], "not a readable"),
+        "empty": (b"", "not a readable"),
+        "newer": (_resigned(tensors, {**meta, "format_version": 99}), "format version 99"),
+        "tampered": (reward, "checksum mismatch"),
+        "tampered-meta": (
+            st_save(tensors, metadata={"growsnn_run": json.dumps({**meta, "cycle": 5})}),
+            "checksum mismatch",
+        ),
+        "other-run": (_resigned(tensors, {**meta, "seed": 77}), "another run"),
+    }
+
+
+@pytest.mark.parametrize(
+    "kind", ["truncated", "empty", "newer", "tampered", "tampered-meta", "other-run"]
+)
+def test_bad_checkpoints_are_refused(checkpoint_bytes, tmp_path, kind):
+    data, needle = bad_variants(checkpoint_bytes)[kind]
+    path = tmp_path / "run.ckpt.safetensors"
+    path.write_bytes(data)
+    with pytest.raises(resume.RunCheckpointError, match=needle):
+        resume.verify(path, CFG, SEED)
+    with pytest.raises(resume.RunCheckpointError):
+        run_one(CFG, SEED, checkpoint=path, resume=True)
+
+
+@pytest.mark.parametrize("kind", ["truncated", "newer", "tampered"])
+def test_resume_with_a_bad_checkpoint_exits_2_before_anything_is_written(
+    checkpoint_bytes, tmp_path, monkeypatch, capsys, kind
+):
+    monkeypatch.chdir(tmp_path)
+    data, needle = bad_variants(checkpoint_bytes)[kind]
+    runs = tmp_path / "o" / "runs"
+    runs.mkdir(parents=True)
+    resume.checkpoint_path(runs, CFG, 0).write_bytes(data)
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    argv = ["--runs", "1", "--cycles", str(CFG.cycles), "--baseline-runs", "0", "--out", "o"]
+    with pytest.raises(SystemExit) as stop:
+        table1.main([*argv, "--resume", "--no-progress"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--resume" in err and needle in err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+@settings(
+    max_examples=examples(200),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(mutations=st.lists(MUTATION, min_size=1, max_size=4), header=st.booleans())
+def test_fuzzed_checkpoints_read_cleanly_or_raise_the_clear_error(
+    checkpoint_bytes, mutations, header
+):
+    span = 8 + int.from_bytes(checkpoint_bytes[:8], "little") if header else None
+    try:
+        meta, _ = resume.read(mutate(checkpoint_bytes, mutations, span))
+    except resume.RunCheckpointError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert meta["seed"] == SEED  # only an unchanged payload passes the checksum
