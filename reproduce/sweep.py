@@ -247,12 +247,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         grid, points = parse_grid(args.grid, base, args.set)
     except ConfigError as exc:
         parser.fail(str(exc))
+    seeds = cli.seeds(args.seed, args.seeds)
+    jobs = [(config, s) for _, config in points for s in seeds]
+    cli.check_resume("sweep.py", args, jobs)
     tracker = cli.open_tracker(args, experiment="sweep", paper="ablation sweep")
 
     # fixed seeding block (each run is also seeded by its own seed inside run_one)
     seed_everything(args.seed)
-    seeds = cli.seeds(args.seed, args.seeds)
-    jobs = [(config, s) for _, config in points for s in seeds]
 
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:
