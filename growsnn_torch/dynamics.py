@@ -2,6 +2,13 @@
 
 Each function names the equation it implements. :class:`growsnn_torch.network.Network`
 composes them over the index tables; tests check each one against hand computation.
+
+Every function returns a new tensor unless it is given ``out=`` (and, where it needs room for
+intermediate products, ``scratch=``): then it writes there and returns ``out``, allocating
+nothing. The network passes views of buffers it compiled for the current topology, so that a
+cycle runs without allocating; where ``out`` may be one of the inputs (an update in place) the
+function says so. The results are the same bits either way: the same operations run in the
+same order.
 """
 
 from __future__ import annotations
@@ -9,37 +16,95 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+Scalar = float | Tensor
+"""A constant: a Python float or a 0-dim float32 tensor holding the same value (cheaper to
+pass to a torch op; the op rounds a Python float to float32 first, so the results agree)."""
+
+
+def axon_output(
+    presynaptic_spike: Tensor, axon_weight: Tensor, *, out: Tensor | None = None
+) -> Tensor:
+    """``O_a · w_a``: what an axon carries, a term of Eq. 2 (excitatory axons, added to the
+    input of their dendrite) or of Eq. 4 (inhibitory axons, subtracted from the input of their
+    neuron). ``out`` may be ``presynaptic_spike``."""
+    return torch.mul(presynaptic_spike, axon_weight, out=out)
+
 
 def dendrite_input(
-    presynaptic_spike: Tensor, axon_weight: Tensor, axon_dendrite: Tensor, num_dendrites: int
+    axon_output: Tensor, axon_dendrite: Tensor, num_dendrites: int, *, out: Tensor | None = None
 ) -> Tensor:
     """Eq. 2: ``I_d = Σ O_a+ · w_a+`` over the excitatory axons of each dendrite.
 
-    ``axon_dendrite`` holds each axon's target dendrite as an index in ``[0, num_dendrites)``.
+    ``axon_output`` holds each axon's ``O_a+ · w_a+`` (:func:`axon_output`), ``axon_dendrite``
+    its target dendrite as an index in ``[0, num_dendrites)``. With ``out`` (``num_dendrites``
+    long, zeroed by the caller) the sums are added into it.
     """
-    out = torch.zeros(num_dendrites, dtype=axon_weight.dtype)
-    return out.index_add_(0, axon_dendrite, presynaptic_spike * axon_weight)
+    if out is None:
+        out = torch.zeros(num_dendrites, dtype=axon_output.dtype)
+    return out.index_add_(0, axon_dendrite, axon_output)
 
 
-def dendrite_output(dendrite_in: Tensor, threshold: float, steepness: float) -> Tensor:
+def dendrite_output(
+    dendrite_in: Tensor, threshold: Scalar, steepness: Scalar, *, out: Tensor | None = None
+) -> Tensor:
     """Eq. 3: ``O_d = 1 / (1 + exp(-b (I_d - θ_d)))``."""
-    return torch.sigmoid((dendrite_in - threshold) * steepness)
+    x = torch.sub(dendrite_in, threshold, out=out)
+    return torch.sigmoid(x.mul_(steepness), out=x)
 
 
 def neuron_input(
     dendrite_out: Tensor,
     dendrite_weight: Tensor,
     dendrite_owner: Tensor,
-    inhibitory_spike: Tensor,
-    inhibitory_weight: Tensor,
+    inhibitory_output: Tensor,
     inhibitory_target: Tensor,
     num_neurons: int,
+    *,
+    out: Tensor | None = None,
+    scratch: Tensor | None = None,
 ) -> Tensor:
-    """Eq. 4: ``I_j = Σ O_d · w_d − Σ O_a- · w_a-`` (owners/targets index ``[0, num_neurons)``)."""
-    out = torch.zeros(num_neurons, dtype=dendrite_out.dtype)
-    out.index_add_(0, dendrite_owner, dendrite_out * dendrite_weight)
-    out.index_add_(0, inhibitory_target, -(inhibitory_spike * inhibitory_weight))
-    return out
+    """Eq. 4: ``I_j = Σ O_d · w_d − Σ O_a- · w_a-`` (owners/targets index ``[0, num_neurons)``).
+
+    ``inhibitory_output`` holds each inhibitory axon's ``O_a- · w_a-`` (:func:`axon_output`).
+    With ``out`` (zeroed by the caller) the sums are added into it; ``scratch`` (one entry per
+    dendrite) takes the products ``O_d · w_d``.
+    """
+    if out is None:
+        out = torch.zeros(num_neurons, dtype=dendrite_out.dtype)
+    out.index_add_(0, dendrite_owner, torch.mul(dendrite_out, dendrite_weight, out=scratch))
+    return out.index_add_(0, inhibitory_target, inhibitory_output, alpha=-1)
+
+
+def leak(potential: Tensor, decay: Tensor, *, out: Tensor | None = None) -> Tensor:
+    """The first term of Eq. 5, ``δ P_j(t)``: it does not depend on this cycle's spikes, so
+    the network applies it to every layer at once before the feed-forward pass."""
+    return torch.mul(potential, decay, out=out)
+
+
+def fire(
+    leaked: Tensor,
+    neuron_in: Tensor,
+    threshold: Tensor,
+    *,
+    out: Tensor | None = None,
+    spike_out: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Eq. 5 given :func:`leak`'s ``δ P_j(t)``: ``P_j(t+1) = δ P_j(t) + I_j``; the neuron
+    fires when ``P ≥ θ_j``. Returns ``(P, spike)`` with spike as 0/1 floats; the reset to rest
+    of the neurons that fired is :func:`reset` (the network resets all layers at the end)."""
+    p = torch.add(leaked, neuron_in, out=out)
+    if spike_out is None:
+        return p, (p >= threshold).to(p.dtype)
+    return p, torch.ge(p, threshold, out=spike_out)
+
+
+def reset(potential: Tensor, fired: Tensor, *, out: Tensor | None = None) -> Tensor:
+    """Eq. 5's reset: a neuron that fired goes back to rest (0). No refractory period."""
+    if out is None:
+        return potential.masked_fill(fired, 0.0)
+    if out is not potential:
+        out.copy_(potential)
+    return out.masked_fill_(fired, 0.0)
 
 
 def integrate_and_fire(
@@ -48,14 +113,20 @@ def integrate_and_fire(
     """Eq. 5: ``P_j(t+1) = δ P_j(t) + I_j``; fire when ``P ≥ θ_j``, then reset to rest (0).
 
     No refractory period. Returns ``(new_potential, spike)`` with spike as 0/1 floats.
+    :func:`leak`, :func:`fire` and :func:`reset` are its three steps.
     """
-    p = potential * decay + neuron_in
-    fired = p >= threshold
-    return p.masked_fill(fired, 0.0), fired.to(p.dtype)
+    p, spike = fire(leak(potential, decay), neuron_in, threshold)
+    return reset(p, spike.bool()), spike
 
 
 def integrate_and_fire_input(
-    potential: Tensor, current: Tensor, decay: Tensor, threshold: Tensor
+    potential: Tensor,
+    current: Tensor,
+    decay: Tensor,
+    threshold: Tensor,
+    *,
+    out: Tensor | None = None,
+    spike_out: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Eq. 5 for input neurons, which turn a sensor current into spikes: ``P ← δ P + I``, fire
     when ``P ≥ θ``, then subtract θ instead of resetting to rest. The overshoot is kept, so
@@ -63,26 +134,51 @@ def integrate_and_fire_input(
     rest would give the staircase ``1 / ceil(θ / current)``: 0.9 → 1/2, 0.3 → 1/4). The
     remainder is capped below θ, so a current above θ fires every cycle without P growing.
     """
-    p = potential * decay + current
+    p = torch.mul(potential, decay, out=out).add_(current)
     fired = p >= threshold
-    p = torch.where(fired, torch.minimum(p - threshold, threshold * 0.999999), p)
-    return p, fired.to(p.dtype)
+    p = torch.where(fired, torch.minimum(p - threshold, threshold * 0.999999), p, out=out)
+    if spike_out is None:
+        return p, fired.to(p.dtype)
+    return p, spike_out.copy_(fired)
 
 
-def trace(activity: Tensor, value: Tensor, decay: float) -> Tensor:
-    """Recent activity φ as an exponential moving average, kept in [0, 1] for inputs in [0, 1]."""
-    return activity * decay + value * (1.0 - decay)
+def trace(
+    activity: Tensor,
+    value: Tensor,
+    decay: Scalar,
+    *,
+    complement: Scalar | None = None,
+    out: Tensor | None = None,
+    scratch: Tensor | None = None,
+) -> Tensor:
+    """Recent activity φ as an exponential moving average, kept in [0, 1] for inputs in [0, 1]:
+    ``φ ← decay · φ + (1 − decay) · value``. ``complement`` is ``1 − decay`` (computed here
+    from a float ``decay`` when not given)."""
+    if complement is None:
+        complement = 1.0 - decay
+    new_part = torch.mul(value, complement, out=scratch)
+    return torch.mul(activity, decay, out=out).add_(new_part)
 
 
-def presynaptic_activity(activity: Tensor, pivot: float) -> Tensor:
+def presynaptic_activity(
+    activity: Tensor,
+    pivot: Scalar,
+    *,
+    pivot_complement: Scalar | None = None,
+    out: Tensor | None = None,
+    scratch: Tensor | None = None,
+) -> Tensor:
     """φ_i of Eqs. 7 and 9: the trace mapped to [-1, 1], negative for very little activity.
 
     Piecewise linear: trace 0 → -1, trace ``pivot`` → 0, trace 1 → 1 (Sect. 4.2: "kept
     between -1 and 0 for very little activity and from 0 to 1 for more activity").
+    ``pivot_complement`` is ``1 − pivot`` (computed here from a float ``pivot`` if not given).
     """
-    low = activity / pivot - 1.0
-    high = (activity - pivot) / (1.0 - pivot)
-    return torch.where(activity < pivot, low, high)
+    if pivot_complement is None:
+        pivot_complement = 1.0 - pivot
+    low = torch.div(activity, pivot, out=out).sub_(1.0)
+    high = torch.sub(activity, pivot, out=scratch).div_(pivot_complement)
+    return torch.where(activity < pivot, low, high, out=out)
 
 
 def backpropagate_reward(
@@ -102,18 +198,41 @@ def backpropagate_reward(
     return total / count.clamp(min=1.0), has_post
 
 
+def weight_change(
+    rate: Scalar,
+    post_reward: Tensor,
+    pre_activity: Tensor,
+    post_activity: Tensor,
+    *,
+    out: Tensor | None = None,
+) -> Tensor:
+    """The form Eqs. 7, 8 and 9 share: ``Δw = rate · ρ_j · pre · φ_j``, with the rate η_a
+    (Eq. 7), η_d (Eq. 8) or −η_a (Eq. 9) and ``pre`` = φ_i (axons) or φ_d (dendrites).
+    ``rate`` may be a tensor with one rate per connection: the network changes all its
+    weights in one call."""
+    return torch.mul(post_reward, rate, out=out).mul_(pre_activity).mul_(post_activity)
+
+
 def excitatory_axon_change(
     eta_a: float, post_reward: Tensor, pre_activity: Tensor, post_activity: Tensor
 ) -> Tensor:
     """Eq. 7: ``Δw_a+ = η_a · ρ_j · φ_i · φ_j``."""
-    return eta_a * post_reward * pre_activity * post_activity
+    return weight_change(eta_a, post_reward, pre_activity, post_activity)
 
 
 def dendrite_change(
     eta_d: float, owner_reward: Tensor, dendrite_activity: Tensor, owner_activity: Tensor
 ) -> Tensor:
     """Eq. 8 (before normalisation): ``Δw_d = η_d · ρ_j · φ_d · φ_j``."""
-    return eta_d * owner_reward * dendrite_activity * owner_activity
+    return weight_change(eta_d, owner_reward, dendrite_activity, owner_activity)
+
+
+def inhibitory_axon_change(
+    eta_a: float, post_reward: Tensor, pre_activity: Tensor, post_activity: Tensor
+) -> Tensor:
+    """Eq. 9: ``Δw_a- = −η_a · ρ_j · φ_i · φ_j``, and no change while φ_i < 0."""
+    change = weight_change(-eta_a, post_reward, pre_activity, post_activity)
+    return change.masked_fill_(pre_activity < 0, 0.0)
 
 
 def equal_shares(owner: Tensor, num_owners: int, dtype: torch.dtype = torch.float32) -> Tensor:
@@ -123,43 +242,64 @@ def equal_shares(owner: Tensor, num_owners: int, dtype: torch.dtype = torch.floa
 
 
 def normalise_per_owner(
-    weight: Tensor, owner: Tensor, num_owners: int, equal: Tensor | None = None
+    weight: Tensor,
+    owner: Tensor,
+    num_owners: int,
+    equal: Tensor | None = None,
+    *,
+    out: Tensor | None = None,
+    total: Tensor | None = None,
+    scratch: Tensor | None = None,
 ) -> Tensor:
     """Eq. 8 (after): dendrite weights of each neuron rescaled to add up to 1 (a neuron whose
-    weights are all 0 gets equal shares, ``equal`` = :func:`equal_shares` if given)."""
-    total = torch.zeros(num_owners, dtype=weight.dtype).index_add_(0, owner, weight)
-    denom = total[owner]
+    weights are all 0 gets equal shares, ``equal`` = :func:`equal_shares` if given).
+
+    ``total`` (``num_owners`` long) and ``scratch`` (one entry per dendrite) are work space."""
+    if total is None:
+        total = torch.zeros(num_owners, dtype=weight.dtype)
+    else:
+        total.zero_()
+    total.index_add_(0, owner, weight)
+    denom = torch.index_select(total, 0, owner, out=scratch)
+    has_weight = denom > 0
     if equal is None:
         equal = equal_shares(owner, num_owners, weight.dtype)
-    return torch.where(denom > 0, weight / denom.clamp(min=1e-12), equal)
+    ratio = torch.div(weight, denom.clamp_(min=1e-12), out=denom)
+    return torch.where(has_weight, ratio, equal, out=out)
 
 
-def inhibitory_axon_change(
-    eta_a: float, post_reward: Tensor, pre_activity: Tensor, post_activity: Tensor
+def reward_potential(
+    potential: Tensor,
+    decay: Scalar,
+    activity: Tensor,
+    reward: Tensor,
+    *,
+    out: Tensor | None = None,
+    scratch: Tensor | None = None,
 ) -> Tensor:
-    """Eq. 9: ``Δw_a- = −η_a · ρ_j · φ_i · φ_j``, and no change while φ_i < 0."""
-    change = -eta_a * post_reward * pre_activity * post_activity
-    return torch.where(pre_activity < 0, torch.zeros_like(change), change)
-
-
-def reward_potential(potential: Tensor, decay: float, activity: Tensor, reward: Tensor) -> Tensor:
     """Eq. 10: ``R_j(t+1) = δ_R · R_j(t) + φ_j · ρ_j(t)``."""
-    return potential * decay + activity * reward
+    gathered = torch.mul(activity, reward, out=scratch)
+    return torch.mul(potential, decay, out=out).add_(gathered)
 
 
 __all__ = [
+    "axon_output",
     "backpropagate_reward",
     "dendrite_change",
     "dendrite_input",
     "dendrite_output",
     "equal_shares",
     "excitatory_axon_change",
+    "fire",
     "inhibitory_axon_change",
     "integrate_and_fire",
     "integrate_and_fire_input",
+    "leak",
     "neuron_input",
     "normalise_per_owner",
     "presynaptic_activity",
+    "reset",
     "reward_potential",
     "trace",
+    "weight_change",
 ]

@@ -22,21 +22,83 @@ from .events import EventLog
 from .tables import HIDDEN, INPUT, OUTPUT, AxonTable, DendriteTable, NeuronTable
 
 _COMPACT_MIN_ROWS = 64
+_warmed_up = False  # whether this process has run _warm_up
+
+
+@dataclass
+class PackedRows:
+    """The table rows of the packed cycle buffers (:class:`CycleBuffers`), in packed order."""
+
+    neurons: Tensor  # layer by layer, inputs first
+    dendrites: Tensor  # by their owner's layer
+    forward_axons: Tensor  # by their target's layer: excitatory, then inhibitory axons
+    forward_axon_source: Tensor  # the source neuron row of each
 
 
 @dataclass
 class LayerIndex:
-    """Index tensors of one non-input layer for the forward pass (Eqs. 2–5)."""
+    """One non-input layer of the forward pass (Eqs. 2–5), compiled once per structural change.
 
-    neurons: Tensor  # neuron rows of this layer
-    exc_axons: Tensor  # rows of excitatory axons into this layer's dendrites
-    exc_source: Tensor  # their presynaptic neuron rows
-    exc_dendrite_local: Tensor  # their target dendrite, as index into `dendrites`
-    dendrites: Tensor  # dendrite rows of this layer's neurons
-    dendrite_owner_local: Tensor  # their owner, as index into `neurons`
-    inh_axons: Tensor  # rows of inhibitory axons onto this layer's neurons
-    inh_source: Tensor
-    inh_target_local: Tensor  # their target, as index into `neurons`
+    The layer-local indices Eqs. 2 and 4 sum over and the layer's slices of the cycle buffers
+    (:class:`CycleBuffers`): views, so that a cycle only runs tensor ops. The table rows of
+    the layer (``neurons``, ``exc_axons``, ...) are properties, for inspection and
+    ``bench/numpy_reference.py``.
+    """
+
+    # the layer's incoming axons, excitatory then inhibitory: their sources' positions in
+    # the packed neuron buffers, and their slices of CycleBuffers.axon_out / axon_weight
+    axon_source_packed: Tensor
+    axon_out: Tensor  # O_a of the sources, then O_a · w_a
+    axon_weight: Tensor
+    exc_out: Tensor  # the excitatory part of axon_out (Eq. 2)
+    inh_out: Tensor  # the inhibitory part (Eq. 4)
+    exc_dendrite_local: Tensor  # target dendrite of each excitatory axon, index into `dendrites`
+    inh_target_local: Tensor  # target of each inhibitory axon, index into `neurons`
+    dendrite_owner_local: Tensor  # owner of each dendrite, index into `neurons`
+    # this layer's slices of the other cycle buffers
+    dendrite_in: Tensor
+    dendrite_out: Tensor
+    dendrite_weight: Tensor
+    neuron_in: Tensor
+    potential: Tensor
+    threshold: Tensor
+    spike: Tensor
+    noise: Tensor | None  # only with exploration noise
+    # where the layer lies in the packed orders
+    rows: PackedRows
+    neuron_slice: slice
+    dendrite_slice: slice
+    axon_slice: slice
+    n_exc: int
+
+    @property
+    def neurons(self) -> Tensor:
+        """Neuron rows of this layer."""
+        return self.rows.neurons[self.neuron_slice]
+
+    @property
+    def dendrites(self) -> Tensor:
+        """Dendrite rows of this layer's neurons."""
+        return self.rows.dendrites[self.dendrite_slice]
+
+    @property
+    def exc_axons(self) -> Tensor:
+        """Rows of the excitatory axons into this layer's dendrites."""
+        return self.rows.forward_axons[self.axon_slice][: self.n_exc]
+
+    @property
+    def exc_source(self) -> Tensor:
+        """Their presynaptic neuron rows."""
+        return self.rows.forward_axon_source[self.axon_slice][: self.n_exc]
+
+    @property
+    def inh_axons(self) -> Tensor:
+        """Rows of the inhibitory axons onto this layer's neurons."""
+        return self.rows.forward_axons[self.axon_slice][self.n_exc :]
+
+    @property
+    def inh_source(self) -> Tensor:
+        return self.rows.forward_axon_source[self.axon_slice][self.n_exc :]
 
 
 @dataclass
@@ -50,8 +112,77 @@ class RewardEdges:
 
 
 @dataclass
+class CycleBuffers:
+    """Per-topology work space of one cycle: every live row of the tables once, *packed*.
+
+    Neurons are packed layer by layer (inputs first), and so are dendrites and the axons of
+    the forward pass (by the layer of their target; excitatory, then inhibitory axons), each
+    in ascending row order within a layer, so that a layer's share of a buffer is one
+    contiguous slice (a view in its :class:`LayerIndex`). A cycle gathers the state it reads
+    from the tables into these buffers, computes in them, and writes what it changed back:
+    the tables stay the only state between cycles.
+
+    Learning (Eqs. 7–9) runs over all its connections at once, the *synapses*: excitatory
+    axons, then learned inhibitory axons, then dendrites. ``weight`` holds their weights;
+    the forward pass reads its dendrite part, ``dendrite_weight``.
+    """
+
+    # neurons (packed); input_* and hidden_* are views of the inputs and of the rest
+    spike: Tensor
+    potential: Tensor
+    decay: Tensor  # δ and θ are set when a neuron is created: gathered at compile time
+    threshold: Tensor
+    neuron_in: Tensor
+    noise: Tensor
+    input_spike: Tensor
+    input_potential: Tensor
+    input_decay: Tensor
+    input_threshold: Tensor
+    hidden_spike: Tensor
+    hidden_potential: Tensor
+    hidden_decay: Tensor
+    # dendrites (packed)
+    dendrite_in: Tensor
+    dendrite_out: Tensor
+    # axons of the forward pass (packed)
+    axon_out: Tensor
+    axon_weight: Tensor
+    # synapses: learning (views: axon_weight = excitatory and learned inhibitory axons,
+    # dendrite_weight; axon_pre, dendrite_pre)
+    weight: Tensor
+    learned_axon_weight: Tensor
+    dendrite_weight: Tensor
+    pre: Tensor  # φ_i of each axon's source, φ_d of each dendrite
+    axon_pre: Tensor
+    dendrite_pre: Tensor
+    post_reward: Tensor
+    post_activity: Tensor
+    change: Tensor
+    frozen: Tensor  # bool: Eq. 9's "no change while φ_i < 0"
+    due: Tensor  # bool: [weak | grow], so that one test per cycle covers both
+    weak: Tensor  # bool, per synapse: below its pruning threshold
+    normalise_total: Tensor
+    normalise_scratch: Tensor
+    # neuron rows [0, n): φ_i, and a scratch for it
+    phi: Tensor
+    phi_scratch: Tensor
+    trace_scratch: Tensor
+    dendrite_trace_scratch: Tensor
+    # non-input neurons (ascending rows): Eq. 10
+    reward_potential: Tensor
+    activity: Tensor
+    growth_reward: Tensor
+    grow: Tensor  # bool, per non-input neuron: |R_j| reached θ_R
+    grow_negative: Tensor
+
+
+@dataclass
 class Topology:
-    """Everything one cycle needs, compiled from the tables after each structural change."""
+    """Everything one cycle needs, compiled from the tables after each structural change.
+
+    Besides index tensors it holds views of the table columns (``*_rows``); a change of the
+    tables' structure (growth, pruning, compaction) must reset ``Network._topology``.
+    """
 
     layers: list[LayerIndex]
     reward_layers: list[RewardEdges]  # from the layer before the outputs back to the inputs
@@ -67,6 +198,25 @@ class Topology:
     reward_gain: Tensor  # ρ_i / global reward for every neuron row (Eq. 6 is linear)
     owner_count: int  # neuron rows spanned (for normalisation buffers)
     dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
+    rows: PackedRows  # table rows of the packed cycle buffers
+    learned_axon_rows: Tensor  # excitatory then learned inhibitory axons (learning order)
+    learned_axon_source: Tensor
+    # synapses (learning): per synapse
+    synapse_post: Tensor  # postsynaptic neuron row (the dendrite's owner)
+    synapse_rate: Tensor  # η_a, −η_a (Eq. 9) or η_d
+    synapse_frozen_below: Tensor  # 0 for learned inhibition (Eq. 9), −∞ for the others
+    synapse_prune_below: Tensor  # pruning threshold of each synapse
+    reward_gain_non_input: Tensor
+    buffers: CycleBuffers
+    constants: _Constants
+    config: NetworkConfig  # the configuration the constants were compiled from
+    # views of the table columns, rows [0, n)
+    activity_rows: Tensor
+    spike_rows: Tensor
+    reward_rows: Tensor
+    dendrite_activity_rows: Tensor
+    dendrite_output_rows: Tensor
+    output_spikes: Tensor
 
 
 @dataclass
@@ -101,8 +251,7 @@ class Network:
     ceiling_logged: bool = False
     reward_baseline: float = 0.0
     _topology: Topology | None = None
-    _prune_due: bool = False
-    _growth_due: Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.bool))
+    _constants: _Constants | None = None
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -140,6 +289,10 @@ class Network:
                         reason="initial_local_inhibition",
                     )
         net.next_class_axon_cycle = net._draw_next_class_axon()
+        global _warmed_up
+        if not _warmed_up:
+            _warmed_up = True
+            _warm_up(config)
         return net
 
     @property
@@ -169,17 +322,21 @@ class Network:
         if not -1.0 <= reward <= 1.0:
             raise ValueError(f"reward={reward!r}: expected a value in [-1, 1]")
         current = input_current.to(torch.float32)
-        if not bool(torch.isfinite(current).all()):
+        # one reduction instead of isfinite + all: a NaN or ±inf makes the sum non-finite
+        # (a sum that overflows is checked element by element)
+        if not math.isfinite(float(current.sum())) and not bool(torch.isfinite(current).all()):
             # a NaN would stay in the input's potential forever (and fail check_invariants)
             raise ValueError(f"input_current {current.tolist()}: expected finite values")
         with torch.inference_mode():
             if self.cycle == 0 or self._topology is None:
                 self._structural_update()
+            elif self._topology.config is not self.config:
+                self._topology = self._compile()  # constants changed, structure did not
             self._propagate(current)
             self._learn(float(reward))
             self._structural_checks()
             self.cycle += 1
-        return self.neurons.spike[self.output_rows]
+        return self._topo().output_spikes
 
     def _topo(self) -> Topology:
         if self._topology is None:
@@ -189,96 +346,136 @@ class Network:
     def _propagate(self, input_current: Tensor) -> None:
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
-        spike, potential = nt.spike, nt.potential
-        ins = self.input_rows
-        potential[ins], spike[ins] = eq.integrate_and_fire_input(
-            potential[ins], input_current, nt.decay[ins], nt.threshold[ins]
+        topo = self._topo()
+        b, k = topo.buffers, topo.constants
+        # Gather what this cycle reads into the packed buffers (one op per column).
+        torch.index_select(nt.spike, 0, topo.rows.neurons, out=b.spike)
+        torch.index_select(nt.potential, 0, topo.rows.neurons, out=b.potential)
+        torch.index_select(at.weight, 0, topo.rows.forward_axons, out=b.axon_weight)
+        torch.index_select(dt.weight, 0, topo.rows.dendrites, out=b.dendrite_weight)
+        b.dendrite_in.zero_()
+        b.neuron_in.zero_()
+        eq.integrate_and_fire_input(
+            b.input_potential,
+            input_current,
+            b.input_decay,
+            b.input_threshold,
+            out=b.input_potential,
+            spike_out=b.input_spike,
         )
-        noise = None
-        if c.neuron_noise_std > 0.0:
-            noise = torch.randn(nt.n, generator=self.generator).mul_(c.neuron_noise_std)
-        for li in self._topo().layers:
-            i_d = eq.dendrite_input(
-                spike[li.exc_source],
-                at.weight[li.exc_axons],
-                li.exc_dendrite_local,
-                li.dendrites.numel(),
+        # Eq. 5's leak δ·P does not depend on this cycle's spikes: all layers at once.
+        eq.leak(b.hidden_potential, b.hidden_decay, out=b.hidden_potential)
+        noise = c.neuron_noise_std > 0.0
+        if noise:
+            drawn = torch.randn(nt.n, generator=self.generator).mul_(c.neuron_noise_std)
+            torch.index_select(drawn, 0, topo.rows.neurons, out=b.noise)
+        # Layer by layer in feed-forward order: a layer reads the spikes its predecessors
+        # fired in this cycle (and its own layer's, for local inhibition, of the last cycle).
+        for li in topo.layers:
+            torch.index_select(b.spike, 0, li.axon_source_packed, out=li.axon_out)
+            eq.axon_output(li.axon_out, li.axon_weight, out=li.axon_out)
+            eq.dendrite_input(
+                li.exc_out, li.exc_dendrite_local, li.dendrite_in.numel(), out=li.dendrite_in
             )
-            o_d = eq.dendrite_output(i_d, c.dendrite_threshold, c.dendrite_steepness)
-            dt.output[li.dendrites] = o_d
-            i_j = eq.neuron_input(
-                o_d,
-                dt.weight[li.dendrites],
+            eq.dendrite_output(
+                li.dendrite_in, k.dendrite_threshold, k.dendrite_steepness, out=li.dendrite_out
+            )
+            eq.neuron_input(
+                li.dendrite_out,
+                li.dendrite_weight,
                 li.dendrite_owner_local,
-                spike[li.inh_source],
-                at.weight[li.inh_axons],
+                li.inh_out,
                 li.inh_target_local,
-                li.neurons.numel(),
+                li.neuron_in.numel(),
+                out=li.neuron_in,
+                scratch=li.dendrite_in,  # I_d is not needed after Eq. 3
             )
-            if noise is not None:
-                i_j += noise[li.neurons]
-            p, s = eq.integrate_and_fire(
-                potential[li.neurons], i_j, nt.decay[li.neurons], nt.threshold[li.neurons]
+            if noise:
+                li.neuron_in.add_(li.noise)
+            eq.fire(li.potential, li.neuron_in, li.threshold, out=li.potential, spike_out=li.spike)
+        eq.reset(b.hidden_potential, b.hidden_spike.bool(), out=b.hidden_potential)
+        # Write back what changed, then the traces φ_j and φ_d of every row.
+        nt.potential.index_copy_(0, topo.rows.neurons, b.potential)
+        nt.spike.index_copy_(0, topo.rows.neurons, b.spike)
+        dt.output.index_copy_(0, topo.rows.dendrites, b.dendrite_out)
+        for activity, value, scratch in (
+            (topo.activity_rows, topo.spike_rows, b.trace_scratch),
+            (topo.dendrite_activity_rows, topo.dendrite_output_rows, b.dendrite_trace_scratch),
+        ):
+            eq.trace(
+                activity,
+                value,
+                k.activity_decay,
+                complement=k.activity_complement,
+                out=activity,
+                scratch=scratch,
             )
-            potential[li.neurons] = p
-            spike[li.neurons] = s
-        n, d = nt.n, dt.n
-        nt.activity[:n] = eq.trace(nt.activity[:n], spike[:n], c.activity_decay)
-        dt.activity[:d] = eq.trace(dt.activity[:d], dt.output[:d], c.activity_decay)
 
     def _learn(self, reward: float) -> None:
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
         topo = self._topo()
+        b, k = topo.buffers, topo.constants
         learning_reward = reward
         if c.reward_baseline_decay > 0.0:
             learning_reward = min(1.0, max(-1.0, reward - self.reward_baseline))
             d = c.reward_baseline_decay
             self.reward_baseline = d * self.reward_baseline + (1.0 - d) * reward
         # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once.
-        rho = nt.reward
-        torch.mul(topo.reward_gain, learning_reward, out=rho[: nt.n])
+        torch.mul(topo.reward_gain, learning_reward, out=topo.reward_rows)
         growth_reward = (
             reward
             if c.reward_baseline_decay > 0.0 and not c.baseline_for_growth
             else learning_reward
         )
-        act = nt.activity
-        phi_pre = eq.presynaptic_activity(act[: nt.n], c.activity_pivot)
-        # Eq. 7: excitatory axons.
-        post = topo.exc_post
-        w = at.weight[topo.exc_axons] + eq.excitatory_axon_change(
-            c.eta_a, rho[post], phi_pre[topo.exc_source], act[post]
+        eq.presynaptic_activity(
+            topo.activity_rows,
+            k.activity_pivot,
+            pivot_complement=k.activity_pivot_complement,
+            out=b.phi,
+            scratch=b.phi_scratch,
         )
-        at.weight[topo.exc_axons] = w.clamp_(0.0, 1.0)
-        weak = (w < c.prune_threshold).any()
-        # Eq. 9: learned inhibitory axons (local inhibition stays fixed).
-        post = topo.learned_inh_post
-        w = at.weight[topo.learned_inh_axons] + eq.inhibitory_axon_change(
-            c.eta_a, rho[post], phi_pre[topo.learned_inh_source], act[post]
+        # Eqs. 7, 9 and 8 over all synapses at once: Δw = rate · ρ_j · pre · φ_j.
+        torch.index_select(b.phi, 0, topo.learned_axon_source, out=b.axon_pre)
+        torch.index_select(dt.activity, 0, topo.rows.dendrites, out=b.dendrite_pre)
+        torch.index_select(topo.reward_rows, 0, topo.synapse_post, out=b.post_reward)
+        torch.index_select(topo.activity_rows, 0, topo.synapse_post, out=b.post_activity)
+        eq.weight_change(topo.synapse_rate, b.post_reward, b.pre, b.post_activity, out=b.change)
+        # Eq. 9: a learned inhibitory axon is unchanged while φ_i < 0 (local ones are fixed).
+        torch.lt(b.pre, topo.synapse_frozen_below, out=b.frozen)
+        b.change.masked_fill_(b.frozen, k.zero)
+        # (The forward pass gathered the dendrite weights; they have not changed since.)
+        torch.index_select(at.weight, 0, topo.learned_axon_rows, out=b.learned_axon_weight)
+        b.weight.add_(b.change).clamp_(k.zero, k.one)
+        eq.normalise_per_owner(
+            b.dendrite_weight,
+            topo.dendrite_owner,
+            topo.owner_count,
+            topo.dendrite_equal_share,
+            out=b.dendrite_weight,
+            total=b.normalise_total,
+            scratch=b.normalise_scratch,
         )
-        at.weight[topo.learned_inh_axons] = w.clamp_(0.0, 1.0)
-        weak = weak | (w < c.prune_threshold).any()
-        # Eq. 8: dendrite weights, then renormalised per neuron.
-        owner = topo.dendrite_owner
-        wd = dt.weight[topo.dendrites] + eq.dendrite_change(
-            c.eta_d, rho[owner], dt.activity[topo.dendrites], act[owner]
-        )
-        wd = eq.normalise_per_owner(
-            wd.clamp_(0.0, 1.0), owner, topo.owner_count, topo.dendrite_equal_share
-        )
-        dt.weight[topo.dendrites] = wd
-        self._prune_due = bool(weak | (wd < c.dendrite_prune_threshold).any())
+        at.weight.index_copy_(0, topo.learned_axon_rows, b.learned_axon_weight)
+        dt.weight.index_copy_(0, topo.rows.dendrites, b.dendrite_weight)
+        torch.lt(b.weight, topo.synapse_prune_below, out=b.weak)
         # Eq. 10: reward potential.
         rows = topo.non_input_neurons
-        r = eq.reward_potential(
-            nt.reward_potential[rows],
-            c.reward_potential_decay,
-            act[rows],
-            topo.reward_gain[rows] * growth_reward,
+        torch.index_select(nt.reward_potential, 0, rows, out=b.reward_potential)
+        torch.index_select(topo.activity_rows, 0, rows, out=b.activity)
+        torch.mul(topo.reward_gain_non_input, growth_reward, out=b.growth_reward)
+        eq.reward_potential(
+            b.reward_potential,
+            k.reward_potential_decay,
+            b.activity,
+            b.growth_reward,
+            out=b.reward_potential,
+            scratch=b.growth_reward,
         )
-        nt.reward_potential[rows] = r
-        self._growth_due = (r >= c.theta_R_positive) | (r <= -c.theta_R_negative)
+        nt.reward_potential.index_copy_(0, rows, b.reward_potential)
+        torch.ge(b.reward_potential, k.theta_R_positive, out=b.grow)
+        torch.le(b.reward_potential, k.minus_theta_R_negative, out=b.grow_negative)
+        b.grow.logical_or_(b.grow_negative)
 
     def _reward_gain(self, reward_layers: list[RewardEdges]) -> Tensor:
         """Eq. 6 with a global reward of 1: outputs take it, every other neuron averages its
@@ -288,28 +485,31 @@ class Network:
         gain[self.output_rows] = 1.0
         for edges in reward_layers:
             value, _ = eq.backpropagate_reward(
-                gain[edges.edge_post],
+                torch.index_select(gain, 0, edges.edge_post),
                 edges.edge_sign,
                 edges.edge_source_local,
                 edges.sources.numel(),
             )
-            gain[edges.sources] = value
+            gain.index_copy_(0, edges.sources, value)
         return gain
 
     # ------------------------------------------------------------------ structure
     def _structural_checks(self) -> None:
         """Cheap per-cycle tests that trigger the rare structural changes of Sect. 5."""
         topo = self._topo()
+        b = topo.buffers
         changed = False
-        # The trigger tests were computed by _learn from the values it had just written.
-        if self._prune_due:
-            growth.prune(self)
-            changed = True
-        due = self._growth_due
-        if due.any():
-            for row in topo.non_input_neurons[due].tolist():
-                growth.grow_from_reward_potential(self, row)
-            changed = True
+        # The trigger tests were computed by _learn from the values it had just written:
+        # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both.
+        if bool(b.due.any()):
+            if bool(b.weak.any()):
+                growth.prune(self)
+                changed = True
+            due = b.grow
+            if bool(due.any()):
+                for row in topo.non_input_neurons[due].tolist():
+                    growth.grow_from_reward_potential(self, row)
+                changed = True
         if self.cycle >= self.next_class_axon_cycle:
             changed = growth.add_class_axon(self) or changed
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
@@ -371,65 +571,146 @@ class Network:
         a.compact()
 
     def _compile(self) -> Topology:
+        c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
-        n = nt.n
-        alive_n = nt.alive[:n]
+        n, nd, na = nt.n, dt.n, at.n
+        i64 = torch.int64
         layer = nt.layer[:n]
-        local_index = torch.full((n,), -1, dtype=torch.int64)
-        den_alive = dt.alive[: dt.n]
-        den_rows_all = torch.nonzero(den_alive).flatten()
-        den_owner_all = dt.owner[den_rows_all]
-        den_layer = torch.full((dt.n,), -1, dtype=torch.int64)
-        den_layer[den_rows_all] = layer[den_owner_all]
-        den_local = torch.full((dt.n,), -1, dtype=torch.int64)
-        ax_alive = at.alive[: at.n]
-        inh = at.inhibitory[: at.n]
-        exc_rows_all = torch.nonzero(ax_alive & ~inh).flatten()
-        inh_rows_all = torch.nonzero(ax_alive & inh).flatten()
-        exc_layer = layer[at.target_neuron[exc_rows_all]]
-        inh_layer = layer[at.target_neuron[inh_rows_all]]
-        layer_values = torch.unique(layer[alive_n]).tolist()
-        layers: list[LayerIndex] = []
-        for value in layer_values:
-            neurons = torch.nonzero(alive_n & (layer == value)).flatten()
-            local_index[neurons] = torch.arange(neurons.numel())
-            if value == 0:
-                continue
-            dens = den_rows_all[den_layer[den_rows_all] == value]
-            den_local[dens] = torch.arange(dens.numel())
-            ex = exc_rows_all[exc_layer == value]
-            ih = inh_rows_all[inh_layer == value]
+        alive_n = nt.alive[:n]
+        # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
+        alive_rows = torch.nonzero(alive_n).flatten()
+        sorted_layer, order = torch.sort(layer[alive_rows], stable=True)
+        neuron_rows = alive_rows[order]
+        layer_values, neuron_counts = torch.unique_consecutive(sorted_layer, return_counts=True)
+        n_layers = layer_values.numel()
+        layer_id = torch.full((n,), -1, dtype=i64)  # per row: index into layer_values
+        layer_id[neuron_rows] = torch.repeat_interleave(torch.arange(n_layers), neuron_counts)
+        packed = torch.full((n,), -1, dtype=i64)  # per row: position in the neuron buffers
+        packed[neuron_rows] = torch.arange(neuron_rows.numel())
+        neuron_local = packed - (torch.cumsum(neuron_counts, 0) - neuron_counts)[layer_id]
+        # Dendrites, by their owner's layer.
+        dendrite_rows, dendrite_layer = _by_layer(torch.nonzero(dt.alive[:nd]), dt.owner, layer_id)
+        dendrite_owner = dt.owner[dendrite_rows]
+        dendrite_counts = torch.bincount(dendrite_layer, minlength=n_layers)
+        dendrite_local = torch.full((nd,), -1, dtype=i64)  # per row: index within its layer
+        dendrite_local[dendrite_rows] = (
+            torch.arange(dendrite_rows.numel())
+            - (torch.cumsum(dendrite_counts, 0) - dendrite_counts)[dendrite_layer]
+        )
+        # Axons, by their target's layer: per layer its excitatory, then its inhibitory axons.
+        ax_alive = at.alive[:na]
+        inh = at.inhibitory[:na]
+        axon_rows = torch.nonzero(ax_alive).flatten()
+        axon_inh = inh[axon_rows]
+        key = layer_id[at.target_neuron[axon_rows]] * 2 + axon_inh
+        sorted_key, order = torch.sort(key, stable=True)
+        forward_axons = axon_rows[order]
+        forward_inh = axon_inh[order]
+        forward_source = at.source[forward_axons]
+        counts = torch.bincount(sorted_key, minlength=2 * n_layers).view(n_layers, 2)
+        exc_rows = forward_axons[~forward_inh]
+        inh_rows = forward_axons[forward_inh]
+        exc_post = at.target_neuron[exc_rows]
+        exc_dendrite_local = dendrite_local[at.target_dendrite[exc_rows]]
+        inh_target_local = neuron_local[at.target_neuron[inh_rows]]
+        learned_inh = torch.nonzero(ax_alive & inh & ~at.local[:na]).flatten()
+        learned_axon_rows = torch.cat([exc_rows, learned_inh])
+        # Synapses (learning): excitatory axons, learned inhibitory axons, dendrites.
+        ne, ni, ndl = exc_rows.numel(), learned_inh.numel(), dendrite_rows.numel()
+        parts = torch.tensor([ne, ni, ndl])
+        f32 = torch.float32
+        synapse_rate = torch.tensor([c.eta_a, -c.eta_a, c.eta_d], dtype=f32)
+        frozen_below = torch.tensor([-math.inf, 0.0, -math.inf], dtype=f32)
+        prune_below = torch.tensor(
+            [c.prune_threshold, c.prune_threshold, c.dendrite_prune_threshold], dtype=f32
+        )
+        layer_list = layer_values.tolist()
+        reward_layers = self._compile_reward_edges(exc_rows, learned_inh, layer, layer_list)
+        reward_gain = self._reward_gain(reward_layers)
+        non_input = torch.nonzero(alive_n & (nt.kind[:n] != INPUT)).flatten()
+        noise = c.neuron_noise_std > 0.0
+        b = _allocate_buffers(
+            nt, neuron_rows, c.n_inputs, forward_axons.numel(), ne + ni, ndl, n, nd,
+            non_input.numel(),
+        )  # fmt: skip
+        rows = PackedRows(neuron_rows, dendrite_rows, forward_axons, forward_source)
+        # Per layer: the slices of the packed orders (from the counts, one sync each).
+        neuron_counts = neuron_counts.tolist()
+        dendrite_counts = dendrite_counts.tolist()
+        exc_counts, inh_counts = counts.t().tolist()
+        layers = []
+        at_n = at_d = at_e = at_h = 0
+        source_packed = packed[forward_source]
+        for k in range(n_layers):
+            ns = slice(at_n, at_n + neuron_counts[k])
+            ds = slice(at_d, at_d + dendrite_counts[k])
+            es = slice(at_e, at_e + exc_counts[k])
+            hs = slice(at_h, at_h + inh_counts[k])
+            fs = slice(at_e + at_h, es.stop + hs.stop)
+            at_n, at_d, at_e, at_h = ns.stop, ds.stop, es.stop, hs.stop
+            if layer_list[k] == 0:
+                continue  # the input layer: Eq. 5 for inputs, before the layers
+            axon_out = b.axon_out[fs]
             layers.append(
                 LayerIndex(
-                    neurons=neurons,
-                    exc_axons=ex,
-                    exc_source=at.source[ex].clone(),
-                    exc_dendrite_local=den_local[at.target_dendrite[ex]],
-                    dendrites=dens,
-                    dendrite_owner_local=local_index[dt.owner[dens]],
-                    inh_axons=ih,
-                    inh_source=at.source[ih].clone(),
-                    inh_target_local=local_index[at.target_neuron[ih]],
+                    axon_source_packed=source_packed[fs],
+                    axon_out=axon_out,
+                    axon_weight=b.axon_weight[fs],
+                    exc_out=axon_out[: exc_counts[k]],
+                    inh_out=axon_out[exc_counts[k] :],
+                    exc_dendrite_local=exc_dendrite_local[es],
+                    inh_target_local=inh_target_local[hs],
+                    dendrite_owner_local=neuron_local[dendrite_owner[ds]],
+                    dendrite_in=b.dendrite_in[ds],
+                    dendrite_out=b.dendrite_out[ds],
+                    dendrite_weight=b.dendrite_weight[ds],
+                    neuron_in=b.neuron_in[ns],
+                    potential=b.potential[ns],
+                    threshold=b.threshold[ns],
+                    spike=b.spike[ns],
+                    noise=b.noise[ns] if noise else None,
+                    rows=rows,
+                    neuron_slice=ns,
+                    dendrite_slice=ds,
+                    axon_slice=fs,
+                    n_exc=exc_counts[k],
                 )
             )
-        learned_inh = inh_rows_all[~at.local[inh_rows_all]]
-        reward_layers = self._compile_reward_edges(exc_rows_all, learned_inh, layer, layer_values)
-        non_input = torch.nonzero(alive_n & (nt.kind[:n] != INPUT)).flatten()
+        if self._constants is None or self._constants.config is not c:
+            self._constants = _Constants.of(c)
+        learned_inh_post = at.target_neuron[learned_inh]
         return Topology(
             layers=layers,
             reward_layers=reward_layers,
-            exc_axons=exc_rows_all,
-            exc_source=at.source[exc_rows_all].clone(),
-            exc_post=at.target_neuron[exc_rows_all].clone(),
+            exc_axons=exc_rows,
+            exc_source=at.source[exc_rows],
+            exc_post=exc_post,
             learned_inh_axons=learned_inh,
-            learned_inh_source=at.source[learned_inh].clone(),
-            learned_inh_post=at.target_neuron[learned_inh].clone(),
-            dendrites=den_rows_all,
-            dendrite_owner=den_owner_all.clone(),
+            learned_inh_source=at.source[learned_inh],
+            learned_inh_post=learned_inh_post,
+            dendrites=dendrite_rows,
+            dendrite_owner=dendrite_owner,
             non_input_neurons=non_input,
-            reward_gain=self._reward_gain(reward_layers),
+            reward_gain=reward_gain,
             owner_count=n,
-            dendrite_equal_share=eq.equal_shares(den_owner_all, n),
+            dendrite_equal_share=eq.equal_shares(dendrite_owner, n),
+            rows=rows,
+            learned_axon_rows=learned_axon_rows,
+            learned_axon_source=at.source[learned_axon_rows],
+            synapse_post=torch.cat([exc_post, learned_inh_post, dendrite_owner]),
+            synapse_rate=synapse_rate.repeat_interleave(parts),
+            synapse_frozen_below=frozen_below.repeat_interleave(parts),
+            synapse_prune_below=prune_below.repeat_interleave(parts),
+            reward_gain_non_input=reward_gain[non_input],
+            buffers=b,
+            constants=self._constants,
+            config=c,
+            activity_rows=nt.activity[:n],
+            spike_rows=nt.spike[:n],
+            reward_rows=nt.reward[:n],
+            dendrite_activity_rows=dt.activity[:nd],
+            dendrite_output_rows=dt.output[:nd],
+            output_spikes=nt.spike[self.output_rows],
         )
 
     def _compile_reward_edges(
@@ -447,23 +728,38 @@ class Network:
         )
         # Eq. 6 counts postsynaptic *neurons*: one edge per (source, post, sign).
         key = torch.unique((src * n + post) * 2 + neg)
-        neg_u = key % 2
-        post_u = (key // 2) % n
         src_u = (key // 2) // n
-        out: list[RewardEdges] = []
+        # Edges by the layer of their source, the layer before the outputs first (stable:
+        # within a layer the edges stay in key order, so sources ascend). Rank r is layer
+        # output_layer - 1 - r; sources in the output layer come last and are left out.
         output_layer = int(self.neurons.layer[self.output_rows].max())
+
+        def rank(of: Tensor) -> Tensor:
+            return torch.where(of < output_layer, output_layer - 1 - of, output_layer)
+
+        edge_rank, order = torch.sort(rank(layer[src_u]), stable=True)
+        key = key[order]
+        sources, inverse = torch.unique_consecutive(src_u[order], return_inverse=True)
+        edge_sign = 1.0 - 2.0 * (key % 2).to(torch.float32)
+        edge_post = (key // 2) % n
+        edge_counts = torch.bincount(edge_rank, minlength=output_layer + 1)
+        source_counts = torch.bincount(rank(layer[sources]), minlength=output_layer + 1)
+        edge_start = (torch.cumsum(edge_counts, 0) - edge_counts).tolist()
+        source_start = (torch.cumsum(source_counts, 0) - source_counts).tolist()
+        edge_counts, source_counts = edge_counts.tolist(), source_counts.tolist()
+        out: list[RewardEdges] = []
         for value in sorted(layer_values, reverse=True):
             if value >= output_layer:
                 continue
-            sel = layer[src_u] == value
-            s = src_u[sel]
-            sources, inverse = torch.unique(s, return_inverse=True)
+            r = output_layer - 1 - value
+            e = slice(edge_start[r], edge_start[r] + edge_counts[r])
+            s0 = source_start[r]
             out.append(
                 RewardEdges(
-                    sources=sources,
-                    edge_source_local=inverse,
-                    edge_post=post_u[sel],
-                    edge_sign=1.0 - 2.0 * neg_u[sel].to(torch.float32),
+                    sources=sources[s0 : s0 + source_counts[r]],
+                    edge_source_local=inverse[e] - s0,
+                    edge_post=edge_post[e],
+                    edge_sign=edge_sign[e],
                 )
             )
         return out
@@ -489,6 +785,126 @@ class Network:
 
     def output_spikes(self) -> Tensor:
         return self.neurons.spike[self.output_rows]
+
+
+def _by_layer(rows: Tensor, target: Tensor, layer_id: Tensor) -> tuple[Tensor, Tensor]:
+    """``rows`` (a nonzero() result, ascending) ordered by the layer of ``target[row]``,
+    ascending rows within a layer; returns them and their layer indices."""
+    rows = rows.flatten()
+    layer_of, order = torch.sort(layer_id[target[rows]], stable=True)
+    return rows[order], layer_of
+
+
+@dataclass(frozen=True)
+class _Constants:
+    """The configuration's per-cycle constants as 0-dim float32 tensors: a torch op with a
+    tensor operand costs less than one with a Python float, and computes the same value
+    (the op rounds the float to float32 first)."""
+
+    dendrite_threshold: Tensor
+    dendrite_steepness: Tensor
+    activity_decay: Tensor
+    activity_complement: Tensor  # 1 − decay, computed in double like `1.0 - decay`
+    activity_pivot: Tensor
+    activity_pivot_complement: Tensor
+    reward_potential_decay: Tensor
+    theta_R_positive: Tensor
+    minus_theta_R_negative: Tensor
+    zero: Tensor
+    one: Tensor
+    config: NetworkConfig  # the configuration they were made from
+
+    @classmethod
+    def of(cls, c: NetworkConfig) -> _Constants:
+        def t(x: float) -> Tensor:
+            return torch.tensor(float(x), dtype=torch.float32)
+
+        return cls(
+            dendrite_threshold=t(c.dendrite_threshold),
+            dendrite_steepness=t(c.dendrite_steepness),
+            activity_decay=t(c.activity_decay),
+            activity_complement=t(1.0 - c.activity_decay),
+            activity_pivot=t(c.activity_pivot),
+            activity_pivot_complement=t(1.0 - c.activity_pivot),
+            reward_potential_decay=t(c.reward_potential_decay),
+            theta_R_positive=t(c.theta_R_positive),
+            minus_theta_R_negative=t(-c.theta_R_negative),
+            zero=t(0.0),
+            one=t(1.0),
+            config=c,
+        )
+
+
+def _allocate_buffers(
+    nt: NeuronTable,
+    neuron_rows: Tensor,
+    n_inputs: int,
+    n_forward_axons: int,
+    n_axon: int,
+    n_dendrites: int,
+    n_rows: int,
+    n_dendrite_rows: int,
+    n_non_input: int,
+) -> CycleBuffers:
+    """The buffers of :class:`CycleBuffers`, carved out of one float and one bool block."""
+    nn = neuron_rows.numel()
+    n_syn = n_axon + n_dendrites
+    floats = _carve(
+        torch.float32,
+        spike=nn, potential=nn, neuron_in=nn, noise=nn,
+        dendrite_in=n_dendrites, dendrite_out=n_dendrites,
+        axon_out=n_forward_axons, axon_weight=n_forward_axons,
+        weight=n_syn, pre=n_syn, post_reward=n_syn, post_activity=n_syn, change=n_syn,
+        normalise_total=n_rows, normalise_scratch=n_dendrites,
+        phi=n_rows, phi_scratch=n_rows, trace_scratch=n_rows,
+        dendrite_trace_scratch=n_dendrite_rows,
+        reward_potential=n_non_input, activity=n_non_input, growth_reward=n_non_input,
+    )  # fmt: skip
+    bools = _carve(torch.bool, frozen=n_syn, due=n_syn + n_non_input, grow_negative=n_non_input)
+    decay = nt.decay[neuron_rows]  # δ and θ are set when a neuron is created
+    threshold = nt.threshold[neuron_rows]
+    spike, potential = floats["spike"], floats["potential"]
+    weight, pre, due = floats["weight"], floats["pre"], bools["due"]
+    return CycleBuffers(
+        **floats,
+        **bools,
+        decay=decay,
+        threshold=threshold,
+        input_spike=spike[:n_inputs],
+        input_potential=potential[:n_inputs],
+        input_decay=decay[:n_inputs],
+        input_threshold=threshold[:n_inputs],
+        hidden_spike=spike[n_inputs:],
+        hidden_potential=potential[n_inputs:],
+        hidden_decay=decay[n_inputs:],
+        learned_axon_weight=weight[:n_axon],
+        dendrite_weight=weight[n_axon:],
+        axon_pre=pre[:n_axon],
+        dendrite_pre=pre[n_axon:],
+        weak=due[:n_syn],
+        grow=due[n_syn:],
+    )
+
+
+def _carve(dtype: torch.dtype, **sizes: int) -> dict[str, Tensor]:
+    """Zeroed 1-D tensors of the given sizes, as views of one block (one allocation)."""
+    block = torch.zeros(sum(sizes.values()), dtype=dtype)
+    return dict(zip(sizes, block.split(list(sizes.values())), strict=True))
+
+
+def _warm_up(config: NetworkConfig) -> None:
+    """Run a throwaway network of ``config`` through a few cycles, a growth and a pruning,
+    once per process: torch initialises each operation on its first call (several ms in
+    all), which would otherwise land in the first control cycles of the real network. It
+    has its own generator and touches no other state."""
+    net = Network.initial(config, seed=0)
+    current = torch.full((config.n_inputs,), 0.6)
+    for _ in range(3):
+        net.step(current, 0.5)
+    net.neurons.reward_potential[net.output_rows] = 1e30  # every output evaluates (growth)
+    net.step(current, 0.5)
+    net.axons.weight[: net.axons.n] = 0.0  # every learned axon is weak (pruning)
+    net.step(current, -0.5)
 
 
 def _spread(k: int, count: int) -> float:

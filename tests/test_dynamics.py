@@ -36,12 +36,12 @@ def test_eq2_dendrite_input_sums_weights_of_fired_axons_per_dendrite() -> None:
     weights = T([0.5, 0.9, 0.25, 0.125, 0.3])
     dendrite = T([0, 0, 1, 1, 2])
     # I_0 = .5 (the silent axon adds nothing), I_1 = .25 + .125, I_2 = .3, I_3 = 0 (no axon)
-    close(eq.dendrite_input(spikes, weights, dendrite, 4), [0.5, 0.375, 0.3, 0.0])
+    close(eq.dendrite_input(eq.axon_output(spikes, weights), dendrite, 4), [0.5, 0.375, 0.3, 0.0])
 
 
 def test_eq2_no_axons_gives_zero_input() -> None:
     empty = torch.zeros(0)
-    close(eq.dendrite_input(empty, empty, torch.zeros(0, dtype=torch.int64), 2), [0.0, 0.0])
+    close(eq.dendrite_input(empty, torch.zeros(0, dtype=torch.int64), 2), [0.0, 0.0])
 
 
 # ------------------------------------------------------------------------- Eq. 3
@@ -73,7 +73,7 @@ def test_eq4_weighted_dendrites_minus_inhibitory_axons() -> None:
     inh_spike = T([1.0, 0.0, 1.0])
     inh_w = T([0.5, 0.9, 0.2])
     inh_target = T([0, 1, 1])
-    out = eq.neuron_input(o_d, w_d, owner, inh_spike, inh_w, inh_target, 3)
+    out = eq.neuron_input(o_d, w_d, owner, eq.axon_output(inh_spike, inh_w), inh_target, 3)
     # I_0 = .8*.25 + .4*.75 - .5 = .2 + .3 - .5 = 0 ; I_1 = 1 - .2 = .8 ; I_2 = 0
     close(out, [0.0, 0.8, 0.0])
 
