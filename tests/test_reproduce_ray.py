@@ -40,6 +40,68 @@ def ray_address():
         ray.shutdown()
 
 
+class FakeRay:
+    """Just what RayExecutor calls, recorded; tasks run at once in this process."""
+
+    def __init__(self, initialized: bool) -> None:
+        self.initialized, self.calls = initialized, []
+
+    def is_initialized(self):
+        return self.initialized
+
+    def init(self, **kwargs):
+        self.calls.append(("init", kwargs))
+
+    def shutdown(self):
+        self.calls.append(("shutdown", {}))
+
+    def remote(self, **options):
+        self.calls.append(("remote", options))
+        return lambda fn: type("Remote", (), {"remote": staticmethod(fn)})
+
+    def wait(self, pending, num_returns):
+        return pending[:num_returns], pending[num_returns:]
+
+    def get(self, ref):
+        return ref
+
+
+@pytest.mark.parametrize(
+    "initialized, address, expected",
+    [
+        (False, None, [("init", {"address": "local", "num_cpus": 3, "include_dashboard": False,
+                                 "_node_ip_address": "127.0.0.1", "log_to_driver": False})]),
+        (False, "head:6379", [("init", {"address": "head:6379", "log_to_driver": False})]),
+        (True, "head:6379", []),  # an existing connection is used as it is, and kept
+    ],
+)  # fmt: skip
+def test_ray_executor_connects_and_owns_only_what_it_started(
+    initialized, address, expected, tmp_path, monkeypatch
+):
+    fake = FakeRay(initialized)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+
+    def task(config, seed):
+        return {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
+
+    done = []
+    executor = RayExecutor(address=address, workers=3, max_retries=5, task=task)
+    jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
+    executor.map_runs(jobs, tmp_path, lambda: done.append(1))
+    owned = [("shutdown", {})] if not initialized else []
+    assert fake.calls == [*expected, ("remote", {"num_cpus": 1, "max_retries": 5}), *owned]
+    assert len(done) == 2  # one progress step per stored run
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "h_0.json",
+        "h_0.npz",
+        "h_1.json",
+        "h_1.npz",
+    ]
+    monkeypatch.setenv("RAY_ADDRESS", "from-env:6379")
+    assert RayExecutor().address == "from-env:6379"
+
+
 def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
     hide_ray = "import runpy, sys; sys.modules['ray'] = None; sys.argv[0] = sys.argv[1]; "
     hide_ray += "del sys.argv[1]; runpy.run_path(sys.argv[0], run_name='__main__')"
