@@ -498,23 +498,25 @@ class Network:
         """Cheap per-cycle tests that trigger the rare structural changes of Sect. 5."""
         topo = self._topo()
         b = topo.buffers
-        changed = False
+        events = len(self.events)
         # The trigger tests were computed by _learn from the values it had just written:
         # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both.
         if bool(b.due.any()):
             if bool(b.weak.any()):
                 growth.prune(self)
-                changed = True
             due = b.grow
             if bool(due.any()):
                 for row in topo.non_input_neurons[due].tolist():
                     growth.grow_from_reward_potential(self, row)
-                changed = True
         if self.cycle >= self.next_class_axon_cycle:
-            changed = growth.add_class_axon(self) or changed
+            growth.add_class_axon(self)
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
-        if changed:
+        if len(self.events) != events:
             self._structural_update()
+        else:
+            # Every structural change is an event; an evaluation that stored nothing (it
+            # only reset R_j) leaves the compiled topology valid: no recompile.
+            self._topology = topo
 
     def _structural_update(self) -> None:
         """After a change: connect neurons without input, compact if worth it, recompile."""
