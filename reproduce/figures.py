@@ -17,6 +17,7 @@ from .curves import LATE_FRACTION, SMOOTH_WINDOW, Curve, compare, curve, describ
 from .parallel import run_many
 from .plots import plot_curves
 from .runner import RunResult, seed_everything, table1_row
+from .tracking import reproduction_key
 
 
 def run_figure(
@@ -39,7 +40,9 @@ def run_figure(
 
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:
-        tracker.start(base, cli.args_dict(args), run_name=f"{name}-{args.seeds}seeds-{args.cycles}")
+        run_name = f"{name}-{args.seeds}seeds-{args.cycles}"
+        key = reproduction_key(name, jobs, args.out)
+        tracker.start(base, cli.args_dict(args), run_name=run_name, key=key)
         sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
         by_variant = {
             label: [r for r in sweep.results if r.config == config]

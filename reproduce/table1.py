@@ -22,6 +22,7 @@ from reproduce import cli, paper
 from reproduce.config import REWARDS, ExperimentConfig
 from reproduce.parallel import run_many
 from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, table1_row
+from reproduce.tracking import reproduction_key
 
 BASELINES = ("random", "braitenberg")
 EXTRA_ROWS = ("inhibitory_axons_local", "inhibitory_axons_learned", "hidden_neurons", "layers")
@@ -199,7 +200,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     args.out.mkdir(parents=True, exist_ok=True)
     with tracker:
-        tracker.start(config, cli.args_dict(args), run_name=f"table1-{args.runs}x{args.cycles}")
+        key = reproduction_key("table1", jobs, args.out)
+        name = f"table1-{args.runs}x{args.cycles}"
+        tracker.start(config, cli.args_dict(args), run_name=name, key=key)
         sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
         results = [r for r in sweep.results if r.config == config]
         baselines = {

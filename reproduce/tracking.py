@@ -25,6 +25,7 @@ it logs a live run when passed to ``run_one`` and a finished one through ``runne
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -76,6 +77,38 @@ def artifact_location(uri: str, experiment: str) -> str | None:
         return None
     db = Path(uri[len("sqlite:///") :])
     return (db.resolve().parent / "mlartifacts" / experiment).as_uri()
+
+
+def create_sqlite_store(uri: str) -> None:
+    """Create a new sqlite store atomically: MLflow builds its tables in a temporary file
+    beside the database, which is then renamed into place. MLflow's own creation is a series
+    of migrations; a process killed half way left a database that every later start refused
+    ("table ... already exists"). Leftovers of such a killed creation are removed."""
+    prefix = "sqlite:///"
+    if not uri.startswith(prefix):
+        return
+    db = Path(uri[len(prefix) :])
+    if db.exists():
+        return
+    from mlflow import MlflowClient
+
+    db.parent.mkdir(parents=True, exist_ok=True)
+    for old in db.parent.glob(f".{db.name}.*.creating"):
+        if not _alive(old.suffixes[-2].lstrip(".")):  # left by a process that was killed
+            old.unlink(missing_ok=True)
+    tmp = db.parent / f".{db.name}.{os.getpid()}.creating"
+    MlflowClient(tracking_uri=prefix + str(tmp)).search_experiments(max_results=1)
+    os.replace(tmp, db)
+
+
+def _alive(pid: str) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def git_dirty(folder: str | os.PathLike[str] | None = None) -> str:
@@ -276,6 +309,7 @@ class Tracker(_Logger):
         from mlflow import MlflowClient
 
         self.uri = tracking_uri(uri)
+        create_sqlite_store(self.uri)
         super().__init__(MlflowClient(tracking_uri=self.uri))
         self.paper = paper
         found = self.client.get_experiment_by_name(experiment)
@@ -286,6 +320,8 @@ class Tracker(_Logger):
                 experiment, artifact_location=artifact_location(self.uri, experiment)
             )
         self.parent_run_id: str | None = None
+        self._logged: dict[tuple[str, str], str] = {}
+        """(config hash, seed) -> nested run already FINISHED under a resumed parent."""
 
     def __enter__(self) -> Tracker:
         return self
@@ -300,8 +336,18 @@ class Tracker(_Logger):
         args: Mapping[str, Any],
         run_name: str | None = None,
         tags: Mapping[str, str] | None = None,
+        key: str | None = None,
     ) -> str:
-        """Create the parent run: params = full config + ``args.*``; tags as in the module doc."""
+        """Create the parent run: params = full config + ``args.*``; tags as in the module doc.
+
+        ``key`` names the reproduction (:func:`reproduction_key`: the jobs and the output
+        folder). If a parent run with this key exists that did not finish (the script was
+        killed, or failed), it is resumed instead: set RUNNING again, its params kept, its
+        FINISHED nested runs kept (:meth:`log_result` does not log them twice) and its other
+        nested runs (cut short while being logged) marked FAILED."""
+        if key is not None and self._resume(key):
+            assert self.parent_run_id is not None
+            return self.parent_run_id
         commit = git_commit()
         all_tags = {
             "paper": self.paper,
@@ -310,6 +356,7 @@ class Tracker(_Logger):
             "git_dirty": git_dirty(),
             "config_hash": config.config_hash(),
             "role": "reproduction",
+            **({"reproduction_key": key} if key is not None else {}),
             **(tags or {}),
         }
         run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
@@ -318,8 +365,39 @@ class Tracker(_Logger):
         self.log_params(self.parent_run_id, params)
         return self.parent_run_id
 
+    def _resume(self, key: str) -> bool:
+        found = self.client.search_runs(
+            [self.experiment_id],
+            filter_string=f"tags.reproduction_key = '{key}'",
+            order_by=["attributes.start_time DESC"],
+        )
+        unfinished = [r for r in found if r.info.status != "FINISHED"]
+        if not unfinished:
+            return False
+        parent = unfinished[0]
+        self.parent_run_id = parent.info.run_id
+        self.client.update_run(self.parent_run_id, status="RUNNING")
+        attempts = int(parent.data.tags.get("attempts", "1")) + 1
+        self.client.set_tag(self.parent_run_id, "attempts", str(attempts))
+        children = self.client.search_runs(
+            [self.experiment_id],
+            filter_string=f"tags.mlflow.parentRunId = '{self.parent_run_id}'",
+        )
+        for child in children:
+            t = child.data.tags
+            if child.info.status == "FINISHED":
+                self._logged[(t.get("config_hash", ""), t.get("seed", ""))] = child.info.run_id
+            elif child.info.status != "FAILED":
+                self.client.set_tag(child.info.run_id, "cut_short", "true")
+                self.client.set_terminated(child.info.run_id, "FAILED")
+        return True
+
     def log_result(self, result: RunResult, tags: Mapping[str, str] | None = None) -> str:
-        """Log a finished run as a nested run of the parent; returns its run id."""
+        """Log a finished run as a nested run of the parent; returns its run id. A run the
+        resumed parent already holds as FINISHED is not logged again."""
+        done = self._logged.get((result.config.config_hash(), str(result.seed)))
+        if done is not None:
+            return done
         reporter = MlflowReporter(
             self.client,
             self.experiment_id,
@@ -346,6 +424,20 @@ class Tracker(_Logger):
             self.client.log_artifact(self.parent_run_id, str(p), artifact_path)
 
 
+def reproduction_key(
+    experiment: str, jobs: Iterable[tuple[ExperimentConfig, int]], out: Any
+) -> str:
+    """What makes two invocations the same reproduction: the experiment, the (config hash,
+    seed) of every job, and the output folder (resolved). Workers, executor, progress and
+    checkpoint flags do not change the results, so they are not part of it."""
+    doc = {
+        "experiment": experiment,
+        "jobs": [[c.config_hash(), s] for c, s in jobs],
+        "out": str(Path(out).resolve()),
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
+
+
 def metric_name(name: str) -> str:
     """``name`` with every character MLflow refuses in a metric name replaced by ``_``
     (allowed: alphanumerics, ``_ - . / :`` and spaces)."""
@@ -358,9 +450,11 @@ __all__ = [
     "MlflowReporter",
     "Tracker",
     "artifact_location",
+    "create_sqlite_store",
     "git_dirty",
     "metric_name",
     "param_items",
+    "reproduction_key",
     "stage_run_artifacts",
     "tracking_uri",
 ]

@@ -70,8 +70,10 @@ def test_pool_results_equal_in_process_results(tmp_path):
     assert [r.seed for r in two.results] == [5, 3]  # job order, whatever finished first
     assert [r.table1 for r in one.results] == [r.table1 for r in two.results]
     for a, b in zip(one.results, two.results, strict=True):
-        assert np.array_equal(a.records.cycle["reward"], b.records.cycle["reward"])
+        for k, v in a.records.to_arrays().items():  # every per-cycle record and size sample
+            assert np.array_equal(v, b.records.to_arrays()[k]), k
         assert a.events == b.events
+        assert a.files["network"].read_bytes() == b.files["network"].read_bytes()
 
 
 def test_failures_propagate_and_duplicates_are_refused(tmp_path):

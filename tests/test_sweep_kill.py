@@ -1,0 +1,108 @@
+"""An interrupted sweep (issue 6): ``python reproduce/table1.py`` SIGKILLed at a random moment
+and started again with the same arguments ends with exactly the requested runs, the same
+numbers as a sweep that never stopped, and one MLflow parent showing each run once."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from reproduce import resume
+
+REPO = Path(__file__).resolve().parents[1]
+ARGS = ["--runs", "2", "--cycles", "300", "--baseline-runs", "1", "--workers", "2"]
+ARGS += ["--checkpoint-every", "100", "--no-progress", "--out", "out"]
+JOBS = 4  # 2 growsnn runs + 1 random + 1 braitenberg
+
+
+def start(cwd: Path, extra: list[str] = ()) -> subprocess.Popen:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{cwd / 'mlflow.db'}"
+    return subprocess.Popen(
+        [sys.executable, str(REPO / "reproduce" / "table1.py"), *ARGS, *extra],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def finish(proc: subprocess.Popen) -> str:
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    return out
+
+
+def wait_gone(pids: list[int], timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = [p for p in pids if Path(f"/proc/{p}").exists() and _state(p) != "Z"]
+        if not alive:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"processes {alive} outlived their killed parent")
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(p) for p in out.stdout.split()]
+
+
+def test_a_sigkilled_sweep_restarted_finishes_every_run_once(tmp_path):
+    from mlflow import MlflowClient
+
+    ref_dir, dir_ = tmp_path / "ref", tmp_path / "killed"
+    ref_dir.mkdir()
+    dir_.mkdir()
+    t0 = time.monotonic()
+    finish(start(ref_dir, ["--no-mlflow"]))
+    duration = time.monotonic() - t0
+    moment = random.Random().uniform(0.2, 1.0) * duration
+    print(f"SIGKILL after {moment:.2f} s of a {duration:.2f} s sweep")  # to reproduce a failure
+
+    proc = start(dir_, ["--resume"])
+    time.sleep(moment)
+    workers = _children(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    wait_gone(workers)  # the workers end with their parent (after a checkpoint)
+
+    out = finish(start(dir_, ["--resume"]))
+    runs = dir_ / "out" / "runs"
+    assert len(list(runs.glob("*.json"))) == JOBS  # none lost, none twice
+    assert not list(runs.glob("*.tmp")) and not list(runs.glob(f"*{resume.SUFFIX}"))
+    doc = json.loads((dir_ / "out" / "table1.json").read_text())
+    ref = json.loads((ref_dir / "out" / "table1.json").read_text())
+    assert doc["sweep"]["ran"] + doc["sweep"]["skipped"] == JOBS
+    assert doc["runs"] == ref["runs"] and doc["rows"] == ref["rows"]  # none half-counted
+    assert doc["baselines"] == ref["baselines"]
+    assert "reused" in out
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{dir_ / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("table1")
+    runs_ = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs_ if "mlflow.parentRunId" not in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    children = [r for r in runs_ if "mlflow.parentRunId" in r.data.tags]
+    finished = [c for c in children if c.info.status == "FINISHED"]
+    keys = sorted((c.data.tags["controller"], c.data.tags["seed"]) for c in finished)
+    assert keys == [("braitenberg", "0"), ("growsnn", "0"), ("growsnn", "1"), ("random", "0")]
+    assert all(c.info.status == "FAILED" for c in children if c not in finished)
+    for c in finished:
+        assert c.data.tags["mlflow.parentRunId"] == parents[0].info.run_id
+        assert "table1.total_reward" in c.data.metrics
