@@ -263,6 +263,11 @@ def run_pool(
             for config, seed in todo:
                 _work(config, seed, str(runs_dir), *extra)
                 on_done()
+        except resume_.RunInterrupted as stop:
+            print(f"{stop}; continue with --resume", file=sys.stderr)
+            if stop.signum == signal.SIGINT:
+                raise KeyboardInterrupt from None
+            raise SystemExit(128 + stop.signum) from None
         finally:
             torch.set_num_threads(threads)
         return
