@@ -14,7 +14,16 @@ none). Figures:
   same world and cycles, fixed wheel commands, no controller);
 - ``controller_latency_{p50,p99,p99.9,max}_us``: ``controller.step`` latencies over that
   learning run (growth and pruning cycles included);
-- ``peak_rss_mb``: peak resident memory of the worker process that did that run.
+- ``peak_rss_mb``: peak resident memory of the worker process that did that run;
+- ``scaling_<N>_synapses_ms``: median ms of ``Network.step`` on networks built to N synapses
+  (10 per neuron, ``bench/scaling.py``) against the numpy reference on the same network, and
+  ``scaling_loglog_slope`` (fit over all sizes); ``dense_<N>_synapses_ms``: the
+  dense-weight-matrix design on as many neurons (only where it is small enough to run);
+- ``tracking_overhead``: ``run_one`` with a live MLflow reporter (a temporary sqlite store)
+  against the same run with tracking off, alternated, best of each;
+- ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
+  baseline runs on ``os.cpu_count()`` workers), *estimated* from this bench's closed-loop run
+  (scaled to 20000 cycles in ``--quick``) and its physics floor (for the baselines), not timed.
 
 The closed-loop run happens in a child process (``--worker``) so its memory is its own.
 Timings are single-threaded torch; nothing here asserts a speed.
@@ -41,6 +50,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(1, str(HERE.parent))  # reproduce/ and sim/ when not installed
 
 from numpy_reference import NumpyReference, grow_network  # noqa: E402
+from scaling import measure_scaling  # noqa: E402
 
 #: issue 5's targets, by figure name: (comparison, bound) on value or ratio
 TARGETS = {
@@ -49,6 +59,10 @@ TARGETS = {
     "controller_latency_p99.9_us": "value <= 1000 us",
     "controller_latency_max_us": "value <= 5000 us",
     "peak_rss_mb": "value <= 500 MB",
+    "scaling_loglog_slope": "value <= 1.1",
+    "scaling_1000000_synapses_ms": "value <= 15 ms and ratio <= 1.5x",
+    "tracking_overhead": "ratio <= 1.05x",
+    "table1_wall_min": "value <= 5 min",
 }
 
 
@@ -182,9 +196,66 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
     ]
     info = {k: v for k, v in loop.items() if k not in ("latency_us",)}
     info["floor_median_ms"] = floor["median_ms"]
+    info["floor_mean_ms"] = floor_ms
     info["floor_reset_s"] = floor["reset_s"]
     info["latency_mean_us"] = lat["mean"]
     return entries, info
+
+
+# ---------------------------------------------------------------------- scaling
+def scaling_entries(sizes: list[int], cycles: int, dense_up_to: int) -> tuple[list[dict], dict]:
+    rows, fit = measure_scaling(sizes, cycles, dense_up_to)
+    entries = []
+    for r in rows:
+        n = r["synapses"]
+        size = 10 ** round(math.log10(n))
+        entries.append(_entry(f"scaling_{size}_synapses_ms", r["ours_ms"], "ms", r["numpy_ms"]))
+        if r["dense_ms"] is not None:
+            entries.append(_entry(f"dense_{size}_synapses_ms", r["dense_ms"], "ms"))
+    entries.append(_entry("scaling_loglog_slope", fit["slope"], "1"))
+    return entries, {"rows": rows, **fit}
+
+
+# ---------------------------------------------------------------------- tracking
+def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, dict]:
+    """Wall seconds of ``run_one`` with a live MLflow reporter (nested under a parent run in
+    a temporary sqlite store, artifacts included) and without, alternated; best of each."""
+    import tempfile
+
+    from reproduce.config import ExperimentConfig
+    from reproduce.runner import run_one
+    from reproduce.tracking import MlflowReporter, Tracker
+
+    config = ExperimentConfig(cycles=cycles, controller="growsnn")
+    off: list[float] = []
+    on: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        tracker = Tracker("bench", paper="bench", uri=f"sqlite:///{tmp}/mlflow.db")
+        parent = tracker.start(config, {"bench": "tracking"})
+        setup_s = time.perf_counter() - t0
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            run_one(config, seed)
+            off.append(time.perf_counter() - t0)
+            reporter = MlflowReporter(tracker.client, tracker.experiment_id, parent)
+            t0 = time.perf_counter()
+            run_one(config, seed, reporters=(reporter,))
+            on.append(time.perf_counter() - t0)
+        tracker.__exit__(None, None, None)
+    info = {"cycles": cycles, "off_s": off, "on_s": on, "store_setup_s": setup_s}
+    return _entry("tracking_overhead", min(on), "s", min(off)), info
+
+
+def table1_estimate(loop: dict, floor_ms: float, cycles: int = 20000) -> tuple[dict, dict]:
+    """Minutes for ``python reproduce/table1.py``: 50 growsnn runs at this bench's measured
+    wall time per cycle and 10 baseline runs at the physics floor, spread over the cores."""
+    workers = os.cpu_count() or 1
+    growsnn_s = loop["per_cycle_ms"] / 1e3 * cycles
+    baseline_s = floor_ms / 1e3 * cycles
+    total_s = (50 * growsnn_s + 10 * baseline_s) / workers
+    info = {"workers": workers, "growsnn_run_s": growsnn_s, "baseline_run_s": baseline_s}
+    return _entry("table1_wall_min", total_s / 60.0, "min"), info
 
 
 # ---------------------------------------------------------------------- main
@@ -209,7 +280,11 @@ def main(argv: list[str] | None = None) -> int:
     loop_cycles = 2000 if args.quick else 20000
     cycle_entry, size = measure_network_cycle(net_cycles, repeats)
     loop_entries, loop_info = measure_closed_loop(loop_cycles)
-    entries = [cycle_entry, *loop_entries]
+    sizes = [10**3, 10**4, 10**5] if args.quick else [10**3, 10**4, 10**5, 10**6]
+    scale_entries, scale_info = scaling_entries(sizes, 100 if args.quick else 200, 10**4)
+    track_entry, track_info = measure_tracking(1000 if args.quick else 5000, 1 if args.quick else 2)
+    t1_entry, t1_info = table1_estimate(loop_info, loop_info["floor_mean_ms"])
+    entries = [cycle_entry, *loop_entries, *scale_entries, track_entry, t1_entry]
     for e in entries:
         for k in ("value", "baseline", "ratio"):
             if e[k] is not None and not math.isfinite(e[k]):
@@ -226,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
         "network": size,
         "network_cycles_timed": net_cycles * repeats,
         "closed_loop": loop_info,
+        "scaling": scale_info,
+        "tracking": track_info,
+        "table1_estimate": t1_info,
         "bench_wall_s": time.perf_counter() - t_start,
     }
     (out / "bench.json").write_text(json.dumps({"figures": entries, "meta": meta}, indent=2))

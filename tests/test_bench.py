@@ -13,11 +13,15 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
 from numpy_reference import NumpyReference, check_agreement, grow_network  # noqa: E402
+from scaling import build_network, measure_scaling, synapse_count  # noqa: E402
+
+from growsnn_torch.invariants import check_invariants  # noqa: E402
 
 EXPECTED = {
     "network_cycle_us",
@@ -27,6 +31,14 @@ EXPECTED = {
     "controller_latency_p99.9_us",
     "controller_latency_max_us",
     "peak_rss_mb",
+    "scaling_1000_synapses_ms",
+    "scaling_10000_synapses_ms",
+    "scaling_100000_synapses_ms",
+    "dense_1000_synapses_ms",
+    "dense_10000_synapses_ms",
+    "scaling_loglog_slope",
+    "tracking_overhead",
+    "table1_wall_min",
 }
 
 
@@ -48,6 +60,26 @@ def test_numpy_reference_reports_structural_tests():
     ref.c = dataclasses.replace(net.config, prune_threshold=0.99)
     ref.step(ref.threshold[: ref.n_inputs] * 0, 0.0)
     assert ref.last_checks[0] and not ref.last_checks[2]
+
+
+def test_scaling_networks_are_valid_and_match_the_numpy_reference():
+    net = build_network(2000, seed=1)
+    assert abs(synapse_count(net) - 2000) <= 30
+    net.step(torch.rand(net.config.n_inputs), 0.5)  # compiles; frozen: nothing grows
+    check_invariants(net)
+    s = net.summary()
+    assert s.layers == 5 and s.learned_inhibitory_axons == s.neurons - net.config.n_inputs
+    report = check_agreement(net, cycles=30, seed=2)
+    assert report["max_axon_weight_diff"] <= 1e-5
+
+
+def test_scaling_measure_at_tiny_size():
+    rows, fit = measure_scaling([300, 1000], cycles=6, dense_up_to=300)
+    assert [r["synapses"] for r in rows] == sorted(r["synapses"] for r in rows)
+    for r in rows:
+        assert r["ours_ms"] > 0 and r["numpy_ms"] > 0
+    assert rows[0]["dense_ms"] > 0 and rows[1]["dense_ms"] is None
+    assert math.isfinite(fit["slope"])
 
 
 @pytest.mark.slow
