@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from growsnn_torch import SpikingController
+from growsnn_torch.checkpoint import to_bytes
 from reproduce.baselines import BraitenbergController, RandomController
 from reproduce.config import ExperimentConfig
 from reproduce.runner import (
@@ -63,8 +64,9 @@ def test_table1_values_have_the_nine_rows_and_match_the_records(grown):
 def test_same_seed_same_run_and_the_loop_is_the_plain_gym_loop(grown):
     again = run_one(ExperimentConfig(cycles=CYCLES), seed=3)
     assert again.table1 == grown.table1
-    for k, v in grown.records.cycle.items():
-        assert np.array_equal(v, again.records.cycle[k]), k
+    for k, v in grown.records.to_arrays().items():  # per-cycle records and size samples
+        assert np.array_equal(v, again.records.to_arrays()[k]), k
+    assert to_bytes(again.network) == to_bytes(grown.network)  # tables, generator, events
     # a hand-written Gymnasium loop with the same seed gives the same rewards and sizes
     config = ExperimentConfig(cycles=CYCLES)
     env = PeoplebotWanderEnv(config.wander_config())
