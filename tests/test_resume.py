@@ -23,7 +23,7 @@ from reproduce import resume, table1
 from reproduce.config import ExperimentConfig
 from reproduce.parallel import run_many
 from reproduce.runner import run_one
-from sim import PeoplebotWanderEnv
+from sim import PeoplebotWanderEnv, SensorFault
 
 REPO = Path(__file__).resolve().parents[1]
 #: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
@@ -111,8 +111,9 @@ def test_pybullet_restore_is_exact_without_contact_and_close_during_contact(refe
     assert max(drift[t] for t in touching) < 0.25, drift  # close, not exact: documented
 
 
-def test_a_random_baseline_resumes_exactly(tmp_path):
-    cfg = ExperimentConfig(cycles=300, controller="random", sonar_noise_std_m=0.02)
+def test_a_random_baseline_with_noise_and_a_stuck_sonar_resumes_exactly(tmp_path):
+    fault = SensorFault(2, "stuck", 60)  # the env keeps the stuck value: an int-keyed dict
+    cfg = ExperimentConfig(cycles=300, controller="random", sonar_noise_std_m=0.02, faults=(fault,))
     ref = run_one(cfg, 4)
     path = tmp_path / "b.ckpt.safetensors"
     run_one(cfg, 4, checkpoint=path, checkpoint_every=130)
