@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from reproduce.config import ExperimentConfig
+from reproduce.resume import LoopState
 from reproduce.runner import (
     DEFAULT_BLOCK,
     RunRecords,
@@ -85,7 +86,8 @@ def loop_cost(cycles: int = 100_000) -> dict[str, float]:
     bare = time.perf_counter() - t0
     records = RunRecords.empty(cycles)
     t0 = time.perf_counter()
-    _loop(env, ctrl, env.obs, records, 1, DEFAULT_BLOCK, ())  # type: ignore[arg-type]
+    state = LoopState(env, ctrl, 0, env.obs, 0.0, {}, 0.0)  # type: ignore[arg-type]
+    _loop(env, ctrl, state, records, 1, DEFAULT_BLOCK, ())  # type: ignore[arg-type]
     loop = time.perf_counter() - t0
     return {
         "bare_us": 1e6 * bare / cycles,
