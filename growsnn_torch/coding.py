@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -59,6 +60,26 @@ class PairedRateEncoder:
             out[1::2] = ((self.near_range - values) / (self.near_range - self.low)).clamp(0.0, 1.0)
         return out
 
+    def encode_array(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:meth:`encode` for float32 numpy arrays, into ``out`` (float32, ``[2 num_sensors]``):
+        the controller's per-cycle path (a handful of numpy ops on 6 values cost a few µs, the
+        same torch ops ~10× more). The same IEEE single-precision operations on the same
+        float32 constants as :meth:`encode` on a float32 tensor, so the currents are
+        bit-identical (tests/test_coding.py; checked for every float32 in [0, 5.5])."""
+        if values.shape != (self.num_sensors,):
+            raise ValueError(
+                f"sensor values have shape {values.shape}; expected ({self.num_sensors},)"
+            )
+        f32 = np.float32
+        zero, one = f32(0.0), f32(1.0)
+        np.clip((values - f32(self.low)) / f32(self.saturation - self.low), zero, one, out[0::2])
+        if self.near_range is None:
+            np.subtract(one, out[0::2], out=out[1::2])
+        else:
+            span = f32(self.near_range - self.low)
+            np.clip((f32(self.near_range) - values) / span, zero, one, out[1::2])
+        return out
+
 
 @dataclass
 class DifferenceRateDecoder:
@@ -80,6 +101,8 @@ class DifferenceRateDecoder:
         self._rate = torch.zeros(n, dtype=torch.float32)
         self._fwd = torch.tensor([p[0] for p in self.pairs])
         self._back = torch.tensor([p[1] for p in self.pairs])
+        self._fwd_np = self._fwd.numpy()
+        self._back_np = self._back.numpy()
 
     def reset(self) -> None:
         self._rate.zero_()
@@ -93,6 +116,18 @@ class DifferenceRateDecoder:
         self._rate.mul_(self.rate_decay).add_(output_spikes, alpha=1.0 - self.rate_decay)
         diff = self._rate[self._fwd] - self._rate[self._back]
         return (diff * self.gain).clamp_(-1.0, 1.0)
+
+    def decode_array(self, output_spikes: np.ndarray) -> np.ndarray:
+        """:meth:`decode` in numpy on the same rate tensor (shared memory): the controller's
+        per-cycle path. Same float32 operations, so bit-identical for 0/1 spikes (the rate
+        update ``rate·decay + (1 − decay)·spike`` has an exact product, with or without a
+        fused multiply-add in torch). Returns a new float32 array."""
+        f32 = np.float32
+        rate = self._rate.numpy()
+        rate *= f32(self.rate_decay)
+        rate += f32(1.0 - self.rate_decay) * output_spikes
+        diff = rate[self._fwd_np] - rate[self._back_np]
+        return np.clip(diff * f32(self.gain), f32(-1.0), f32(1.0))
 
 
 __all__ = ["DifferenceRateDecoder", "PairedRateEncoder"]

@@ -359,19 +359,21 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         to[:, 0] = x + cs * lt[:, 0] - sn * lt[:, 1]
         to[:, 1] = y + sn * lt[:, 0] + cs * lt[:, 1]
         hits = p.rayTestBatch(fr.tolist(), to.tolist(), physicsClientId=self._client)
+        # per-sonar post-processing on six Python floats (numpy's per-call cost on 6 values
+        # was more than the arithmetic); the same float64 operations as array code
         k = self.config.rays_per_sonar
-        out = np.empty(len(rb.SONARS), np.float64)
+        out = []
         for s in range(len(rb.SONARS)):
             best = 1.0
             for h in hits[s * k : (s + 1) * k]:
                 if h[0] >= 0 and h[2] < best:
                     best = h[2]
-            out[s] = best * rb.SONAR_MAX_M
+            out.append(best * rb.SONAR_MAX_M)
         if self.config.sonar_noise_std_m > 0:
-            noise = self.np_random.normal(0.0, self.config.sonar_noise_std_m, len(out))
-            echo = out < rb.SONAR_MAX_M
-            out[echo] += noise[echo]
-        np.clip(out, rb.SONAR_MIN_M, rb.SONAR_MAX_M, out=out)
+            noise = self.np_random.normal(0.0, self.config.sonar_noise_std_m, len(out)).tolist()
+            out = [v + n if v < rb.SONAR_MAX_M else v for v, n in zip(out, noise, strict=True)]
+        lo, hi = rb.SONAR_MIN_M, rb.SONAR_MAX_M
+        out = [min(max(v, lo), hi) for v in out]
         for f in self._faults:
             if self.cycle < f.from_cycle:
                 break
@@ -381,7 +383,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
                 if f.sonar not in self._stuck:
                     self._stuck[f.sonar] = out[f.sonar] if f.value_m is None else f.value_m
                 out[f.sonar] = self._stuck[f.sonar]
-        return out.astype(np.float32)
+        return np.array(out, np.float32)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -402,10 +404,13 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         if not self._built:
             raise RuntimeError("step() before reset(); call reset(seed=...) first")
         a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
+        if a.shape != (2,):
             raise ValueError(f"action={action!r}; expected 2 finite wheel commands in [-1, 1]")
-        left = min(max(float(a[0]), -1.0), 1.0)
-        right = min(max(float(a[1]), -1.0), 1.0)
+        left, right = a.tolist()
+        if not (math.isfinite(left) and math.isfinite(right)):
+            raise ValueError(f"action={action!r}; expected 2 finite wheel commands in [-1, 1]")
+        left = min(max(left, -1.0), 1.0)
+        right = min(max(right, -1.0), 1.0)
         v_t, w_t = self.ramp.targets(left, right)
         c = self._client
         front = rear = False

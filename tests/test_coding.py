@@ -64,3 +64,22 @@ def test_controller_steps_from_no_connections_and_refuses_a_mismatched_network()
     assert ctrl.network.summary().excitatory_axons == 4  # each output got its first predecessor
     with pytest.raises(ValueError, match="n_inputs=10: expected 2 per sensor = 12"):
         SpikingController(NetworkConfig(n_inputs=10), ControllerConfig(num_sensors=6))
+
+
+def test_numpy_coding_paths_give_the_same_bits_as_the_torch_ones() -> None:
+    """The controller encodes and decodes in numpy (encode_array / decode_array); over sonar
+    values across and beyond the range and random 0/1 spikes, the bits equal encode / decode."""
+    rng = np.random.default_rng(0)
+    edges = np.array([0.0, 0.1, 1.0, 2.5, 5.0, 5.5, -1.0, 1e-8], np.float32)
+    for near in (1.0, None):
+        enc = PairedRateEncoder(6, low=0.1, saturation=2.5, near_range=near)
+        out = np.empty(12, np.float32)
+        values = np.concatenate([edges, rng.uniform(-0.5, 6.0, 5992).astype(np.float32)])
+        for row in values.reshape(-1, 6):
+            want = enc.encode(torch.from_numpy(row)).numpy()
+            assert enc.encode_array(row, out).tobytes() == want.tobytes()
+    a, b = DifferenceRateDecoder(), DifferenceRateDecoder()
+    for spikes in rng.integers(0, 2, (3000, 4)).astype(np.float32):
+        want = a.decode(torch.from_numpy(spikes)).numpy()
+        assert b.decode_array(spikes).tobytes() == want.tobytes()
+    assert a.rates.numpy().tobytes() == b.rates.numpy().tobytes()
