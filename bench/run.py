@@ -56,12 +56,14 @@ from scaling import measure_scaling  # noqa: E402
 TARGETS = {
     "network_cycle_us": "value <= 100 us and ratio <= 3x",
     "closed_loop_cycle_ms": "ratio <= 1.3x",
+    "closed_loop_cycle_cpu_ms": "ratio <= 1.3x",
     "controller_latency_p99.9_us": "value <= 1000 us",
     "controller_latency_max_us": "value <= 5000 us",
     "peak_rss_mb": "value <= 500 MB",
     "scaling_loglog_slope": "value <= 1.1",
     "scaling_1000000_synapses_ms": "value <= 15 ms and ratio <= 1.5x",
     "tracking_overhead": "ratio <= 1.05x",
+    "tracking_overhead_in_run": "ratio <= 1.05x",
     "table1_wall_min": "value <= 5 min",
 }
 
@@ -139,7 +141,9 @@ def worker(cycles: int, seed: int = 0) -> dict:
     runner.make_controller = timed
     try:
         config = ExperimentConfig(cycles=cycles, controller="growsnn")
+        cpu0 = time.process_time()
         result = runner.run_one(config, seed)
+        cpu_s = time.process_time() - cpu0
     finally:
         runner.make_controller = original
     lat_us = np.asarray(made[0].times) * 1e6
@@ -149,6 +153,7 @@ def worker(cycles: int, seed: int = 0) -> dict:
         "physics_hz": config.physics_hz,
         "wall_s": result.wall_s,
         "per_cycle_ms": result.wall_s / cycles * 1e3,
+        "cpu_per_cycle_ms": cpu_s / cycles * 1e3,
         "latency_us": {
             "p50": float(np.percentile(lat_us, 50)),
             "p99": float(np.percentile(lat_us, 99)),
@@ -188,6 +193,7 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
     lat = loop["latency_us"]
     entries = [
         _entry("closed_loop_cycle_ms", loop["per_cycle_ms"], "ms", floor_ms),
+        _entry("closed_loop_cycle_cpu_ms", loop["cpu_per_cycle_ms"], "ms", floor["cpu_mean_ms"]),
         _entry("controller_latency_p50_us", lat["p50"], "us"),
         _entry("controller_latency_p99_us", lat["p99"], "us"),
         _entry("controller_latency_p99.9_us", lat["p99.9"], "us"),
@@ -217,9 +223,37 @@ def scaling_entries(sizes: list[int], cycles: int, dense_up_to: int) -> tuple[li
 
 
 # ---------------------------------------------------------------------- tracking
-def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, dict]:
+class _TimedReporter:
+    """Forwards the reporter hooks and adds up the wall time spent in them."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.seconds = 0.0
+
+    def _timed(self, hook: str, *args) -> None:
+        t0 = time.perf_counter()
+        getattr(self.inner, hook)(*args)
+        self.seconds += time.perf_counter() - t0
+
+    def on_run_start(self, *args) -> None:
+        self._timed("on_run_start", *args)
+
+    def on_cycle_block(self, *args) -> None:
+        self._timed("on_cycle_block", *args)
+
+    def on_run_end(self, *args) -> None:
+        self._timed("on_run_end", *args)
+
+
+def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dict], dict]:
     """Wall seconds of ``run_one`` with a live MLflow reporter (nested under a parent run in
-    a temporary sqlite store, artifacts included) and without, alternated; best of each."""
+    a temporary sqlite store, artifacts included) and without, alternated; best of each.
+
+    Also, from the tracked runs alone, the time spent inside the reporter's hooks (all of
+    tracking: reporters are called only between blocks of cycles and at the run's start and
+    end): ``tracking_overhead_in_run`` = run time / (run time − hook time), the best run.
+    The two runs of the first figure are seconds apart on a loaded machine; the second is
+    measured within one run."""
     import tempfile
 
     from reproduce.config import ExperimentConfig
@@ -229,6 +263,7 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, di
     config = ExperimentConfig(cycles=cycles, controller="growsnn")
     off: list[float] = []
     on: list[float] = []
+    hooks: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         tracker = Tracker("bench", paper="bench", uri=f"sqlite:///{tmp}/mlflow.db")
@@ -238,23 +273,46 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, di
             t0 = time.perf_counter()
             run_one(config, seed)
             off.append(time.perf_counter() - t0)
-            reporter = MlflowReporter(tracker.client, tracker.experiment_id, parent)
+            reporter = _TimedReporter(MlflowReporter(tracker.client, tracker.experiment_id, parent))
             t0 = time.perf_counter()
             run_one(config, seed, reporters=(reporter,))
             on.append(time.perf_counter() - t0)
+            hooks.append(reporter.seconds)
         tracker.__exit__(None, None, None)
-    info = {"cycles": cycles, "off_s": off, "on_s": on, "store_setup_s": setup_s}
-    return _entry("tracking_overhead", min(on), "s", min(off)), info
+    in_run = [w / (w - h) for w, h in zip(on, hooks, strict=True)]
+    info = {
+        "cycles": cycles,
+        "off_s": off,
+        "on_s": on,
+        "hook_s": hooks,
+        "store_setup_s": setup_s,
+    }
+    best = int(np.argmin(in_run))
+    entries = [
+        _entry("tracking_overhead", min(on), "s", min(off)),
+        _entry("tracking_overhead_in_run", on[best], "s", on[best] - hooks[best]),
+    ]
+    return entries, info
 
 
-def table1_estimate(loop: dict, floor_ms: float, cycles: int = 20000) -> tuple[dict, dict]:
+def table1_estimate(
+    loop: dict, floor_ms: float, log_s: float, cycles: int = 20000
+) -> tuple[dict, dict]:
     """Minutes for ``python reproduce/table1.py``: 50 growsnn runs at this bench's measured
-    wall time per cycle and 10 baseline runs at the physics floor, spread over the cores."""
+    wall time per cycle and 10 baseline runs at the physics floor, spread over the cores,
+    then the parent's MLflow logging of the 60 runs one after the other (``log_s`` per run:
+    the tracked run's hook time, an upper bound for the lighter baseline runs)."""
     workers = os.cpu_count() or 1
     growsnn_s = loop["per_cycle_ms"] / 1e3 * cycles
     baseline_s = floor_ms / 1e3 * cycles
-    total_s = (50 * growsnn_s + 10 * baseline_s) / workers
-    info = {"workers": workers, "growsnn_run_s": growsnn_s, "baseline_run_s": baseline_s}
+    total_s = (50 * growsnn_s + 10 * baseline_s) / workers + 60 * log_s
+    info = {
+        "workers": workers,
+        "growsnn_run_s": growsnn_s,
+        "baseline_run_s": baseline_s,
+        "logging_per_run_s": log_s,
+        "logging_s": 60 * log_s,
+    }
     return _entry("table1_wall_min", total_s / 60.0, "min"), info
 
 
@@ -282,9 +340,12 @@ def main(argv: list[str] | None = None) -> int:
     loop_entries, loop_info = measure_closed_loop(loop_cycles)
     sizes = [10**3, 10**4, 10**5] if args.quick else [10**3, 10**4, 10**5, 10**6]
     scale_entries, scale_info = scaling_entries(sizes, 100 if args.quick else 200, 10**4)
-    track_entry, track_info = measure_tracking(1000 if args.quick else 5000, 1 if args.quick else 2)
-    t1_entry, t1_info = table1_estimate(loop_info, loop_info["floor_mean_ms"])
-    entries = [cycle_entry, *loop_entries, *scale_entries, track_entry, t1_entry]
+    # the paper's run length in the full bench: the reporter's cost is mostly per run
+    track_entries, track_info = measure_tracking(1000 if args.quick else 20000, 1)
+    t1_entry, t1_info = table1_estimate(
+        loop_info, loop_info["floor_mean_ms"], min(track_info["hook_s"])
+    )
+    entries = [cycle_entry, *loop_entries, *scale_entries, *track_entries, t1_entry]
     for e in entries:
         for k in ("value", "baseline", "ratio"):
             if e[k] is not None and not math.isfinite(e[k]):

@@ -29,8 +29,8 @@ def measure_sim_cycle(
 
     The wheel commands change every ``block`` cycles through :data:`COMMANDS`, so the robot
     drives, turns, bumps into things and backs off like a learning robot would. Returns
-    ``{"world", "cycles", "physics_hz", "per_cycle_s" (list), "mean_ms", "median_ms",
-    "p95_ms", "crashes", "distance_m", "reset_s"}``.
+    ``{"world", "cycles", "physics_hz", "per_cycle_s" (list), "mean_ms", "cpu_mean_ms"
+    (process CPU time per cycle), "median_ms", "p95_ms", "crashes", "distance_m", "reset_s"}``.
     """
     if cycles < 1:
         raise ValueError(f"cycles={cycles}; expected >= 1")
@@ -45,11 +45,13 @@ def measure_sim_cycle(
     times = np.empty(cycles)
     info: dict = {}
     clock = time.perf_counter
+    cpu0 = time.process_time()
     for i in range(cycles):
         a = actions[(i // block) % len(actions)]
         t = clock()
         _, _, _, _, info = env.step(a)
         times[i] = clock() - t
+    cpu_s = time.process_time() - cpu0
     env.close()
     ms = times * 1000
     return {
@@ -58,6 +60,7 @@ def measure_sim_cycle(
         "physics_hz": cfg.physics_hz,
         "per_cycle_s": times.tolist(),
         "mean_ms": float(ms.mean()),
+        "cpu_mean_ms": cpu_s / cycles * 1000,
         "median_ms": float(statistics.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "crashes": int(info.get("crashes", 0)),

@@ -26,6 +26,7 @@ from growsnn_torch.invariants import check_invariants  # noqa: E402
 EXPECTED = {
     "network_cycle_us",
     "closed_loop_cycle_ms",
+    "closed_loop_cycle_cpu_ms",
     "controller_latency_p50_us",
     "controller_latency_p99_us",
     "controller_latency_p99.9_us",
@@ -38,6 +39,7 @@ EXPECTED = {
     "dense_10000_synapses_ms",
     "scaling_loglog_slope",
     "tracking_overhead",
+    "tracking_overhead_in_run",
     "table1_wall_min",
 }
 
