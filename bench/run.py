@@ -11,7 +11,8 @@ none). Figures:
   reference of the same equations (``bench/numpy_reference.py``), timings interleaved;
 - ``closed_loop_cycle_ms``: wall time per control cycle of ``reproduce.runner.run_one`` with
   the growsnn controller, against the physics floor (``bench/sim_floor.measure_sim_cycle``,
-  same world and cycles, fixed wheel commands, no controller);
+  same world and cycles, fixed wheel commands, no controller); ``closed_loop_cycle_cpu_ms``:
+  the same in process CPU time (a loaded machine inflates wall time, much less CPU time);
 - ``controller_latency_{p50,p99,p99.9,max}_us``: ``controller.step`` latencies over that
   learning run (growth and pruning cycles included);
 - ``peak_rss_mb``: peak resident memory of the worker process that did that run;
@@ -20,10 +21,14 @@ none). Figures:
   ``scaling_loglog_slope`` (fit over all sizes); ``dense_<N>_synapses_ms``: the
   dense-weight-matrix design on as many neurons (only where it is small enough to run);
 - ``tracking_overhead``: ``run_one`` with a live MLflow reporter (a temporary sqlite store)
-  against the same run with tracking off, alternated, best of each;
+  against the same run with tracking off, alternated, best of each (20000 cycles, 1000 in
+  ``--quick``); ``tracking_overhead_in_run``: the tracked run against itself minus the time
+  spent in the reporter's hooks;
 - ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
-  baseline runs on ``os.cpu_count()`` workers), *estimated* from this bench's closed-loop run
-  (scaled to 20000 cycles in ``--quick``) and its physics floor (for the baselines), not timed.
+  baseline runs on ``os.cpu_count()`` workers, then the parent's MLflow logging of the 60
+  runs), *estimated* from this bench's closed-loop run (scaled to 20000 cycles in
+  ``--quick``), its physics floor (for the baselines) and the tracked run's hook time, not
+  timed.
 
 The closed-loop run happens in a child process (``--worker``) so its memory is its own.
 Timings are single-threaded torch; nothing here asserts a speed.
