@@ -12,6 +12,9 @@ fields of :class:`RewardConfig`; docs/sim.md has the same text):
 * forward (v > 0): ``v · g(d) · (1 - k(t)·|ω|)`` with g(d) = g0 + (1 - g0)·min(1, d / d_sat),
   d = distance driven since the last crash (reward grows with distance travelled), and
   k(t) = k_max·min(1, t / k_ramp_cycles) (linear forward movement rewarded more as time goes on).
+* optional (``punish_recovering``, off by default): while recovering, a cycle that does not
+  back away (v >= 0) earns ``recovering_value`` instead of the forward reward — the collision
+  stays punished until the robot has backed off (the crash study of docs/results.md).
 * backward (v < 0): while recovering ``+backward_recover_gain·|v|``, else
   ``-backward_penalty·|v|``.
 * run2/run3 "activity reward": when the mean reward value over the last ``activity_window``
@@ -96,6 +99,9 @@ class RewardConfig:
     slow_penalty: float = 0.05
     progress_window: int = 30
     progress_min_m: float = 0.3
+    punish_recovering: bool = False
+    """Punish every recovery cycle that does not back away (off: the paper's single -1)."""
+    recovering_value: float = -1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -215,6 +221,8 @@ class Run1Reward(RewardFunction):
             base = c.crash_value
         elif held:
             base = c.pressed_value
+        elif c.punish_recovering and self.recovering and v >= 0:
+            base = c.recovering_value
         else:
             base = forward + backward
         base = _clip(base)

@@ -198,3 +198,23 @@ def test_values_always_in_range(name: str, seq: list) -> None:
         out = r(inp(v=v, w=w, crash=crash, front=front, rear=rear, cycle=cycle, step=step))
         assert -1.0 <= out.value <= 1.0
         assert all(isinstance(t, float) for t in out.terms.values())
+
+
+@pytest.mark.parametrize("name", ["run1", "run2", "run3"])
+def test_punish_recovering_keeps_the_collision_punished_until_the_robot_backs_off(
+    name: str,
+) -> None:
+    off, on = RewardConfig(), RewardConfig(punish_recovering=True, recovering_value=-0.7)
+    plain, strict = make_reward(name, off), make_reward(name, on)
+    for r in (plain, strict):
+        assert r(inp(v=0.5, crash=True)).value == -1.0
+    # released but still recovering, driving forward again: the default pays the forward
+    # reward, the option keeps punishing
+    assert plain(inp(v=0.5)).value > 0
+    out = strict(inp(v=0.5))
+    assert out.value == -0.7 and out.terms["recovering"] == 1.0
+    # backing away is rewarded with or without the option
+    assert strict(inp(v=-0.4)).value == pytest.approx(on.backward_recover_gain * 0.4)
+    for _ in range(10):  # after recover_distance_m the window closes: forward pays again
+        strict(inp(v=-0.4))
+    assert strict(inp(v=0.5)).value > 0
