@@ -106,3 +106,38 @@ def test_a_sigkilled_sweep_restarted_finishes_every_run_once(tmp_path):
     for c in finished:
         assert c.data.tags["mlflow.parentRunId"] == parents[0].info.run_id
         assert "table1.total_reward" in c.data.metrics
+
+
+def test_a_restarted_reproduction_resumes_its_parent_and_logs_each_run_once(tmp_path):
+    """Deterministic version of the kill during logging: the parent was left RUNNING with one
+    nested run FINISHED and one cut short (RUNNING); the restart resumes that parent, keeps
+    the finished run, marks the cut one FAILED and logs it anew."""
+    from reproduce.config import ExperimentConfig
+    from reproduce.runner import run_one
+    from reproduce.tracking import Tracker, reproduction_key
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cfg = ExperimentConfig(cycles=30, controller="braitenberg")
+    results = [run_one(cfg, s) for s in (0, 1)]
+    key = reproduction_key("t", [(cfg, 0), (cfg, 1)], tmp_path / "out")
+    first = Tracker("t", paper="Table 1", uri=uri)
+    parent = first.start(cfg, {"runs": 2}, key=key)
+    done = first.log_result(results[0])
+    cut = first.client.create_run(
+        first.experiment_id,
+        tags={"mlflow.parentRunId": parent, "config_hash": cfg.config_hash(), "seed": "1"},
+    ).info.run_id  # killed here: no __exit__, the parent stays RUNNING
+
+    with Tracker("t", paper="Table 1", uri=uri) as again:
+        assert again.start(cfg, {"runs": 2, "workers": 8}, key=key) == parent
+        assert again.log_result(results[0]) == done  # not logged twice
+        redone = again.log_result(results[1])
+    c = again.client
+    assert c.get_run(parent).info.status == "FINISHED"
+    assert c.get_run(parent).data.tags["attempts"] == "2"
+    assert c.get_run(cut).info.status == "FAILED" and c.get_run(cut).data.tags["cut_short"]
+    assert c.get_run(done).info.status == c.get_run(redone).info.status == "FINISHED"
+    assert len(c.search_runs([again.experiment_id])) == 4  # parent, 2 finished, 1 failed
+    # a finished reproduction is not resumed: invoking it again is a new record
+    with Tracker("t", paper="Table 1", uri=uri) as third:
+        assert third.start(cfg, {"runs": 2}, key=key) != parent
