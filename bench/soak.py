@@ -128,6 +128,7 @@ def soak(
             "axons": net.axons.capacity,
         },
         "events": len(net.events),
+        "events_total": net.events.total,
         "rss_mb": memory,
     }
 

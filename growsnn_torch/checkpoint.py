@@ -79,6 +79,7 @@ def to_bytes(net: Network) -> bytes:
             "axons": net.axons.next_uid,
         },
         "events": net.events.to_records(),
+        "events_dropped": net.events.dropped_counts(),
     }
     meta["sha256"] = digest(tensors, meta)
     return st_save(tensors, metadata={"growsnn": json.dumps(meta)})
@@ -150,7 +151,9 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
         net.next_class_axon_cycle = int(meta["next_class_axon_cycle"])
         net.ceiling_logged = bool(meta["ceiling_logged"])
         net.reward_baseline = float(meta["reward_baseline"])
-        net.events = EventLog.from_records(meta["events"])
+        net.events = EventLog.from_records(
+            meta["events"], config.max_events, meta.get("events_dropped", [])
+        )
         check_invariants(net)
     except (
         ConfigError,

@@ -102,6 +102,8 @@ class NetworkConfig:
     """Size ceiling: growth stops (logged once) when reached; the run goes on."""
     max_axons: int = 200_000
     """Ceiling on live axons (excitatory and inhibitory)."""
+    max_events: int = 100_000
+    """Growth events kept in the event log; later ones are only counted (bounded memory)."""
 
     def __post_init__(self) -> None:
         # An int given for a float field (eta_a=1) is stored as a float, so that equal
@@ -202,7 +204,14 @@ def _validate(c: NetworkConfig) -> None:
             raise ConfigError(f"{name}={value!r}: expected a number in [{lo}, {hi}]")
         if not (lo <= value <= hi) or math.isnan(value):
             raise ConfigError(f"{name}={value!r}: expected a value in [{lo}, {hi}]")
-    for name in ("n_inputs", "n_outputs", "young_cycles", "max_neurons", "max_axons"):
+    for name in (
+        "n_inputs",
+        "n_outputs",
+        "young_cycles",
+        "max_neurons",
+        "max_axons",
+        "max_events",
+    ):
         value = getattr(c, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError(f"{name}={value!r}: expected a non-negative integer")

@@ -260,7 +260,14 @@ class Network:
         inhibition between the two outputs of each motor (``config.output_pairs``)."""
         config = config or NetworkConfig()
         gen = torch.Generator().manual_seed(int(seed))
-        net = cls(config, NeuronTable(), DendriteTable(), AxonTable(), gen)
+        net = cls(
+            config,
+            NeuronTable(),
+            DendriteTable(),
+            AxonTable(),
+            gen,
+            events=EventLog(config.max_events),
+        )
         for k in range(config.n_inputs):
             net.neurons.add(
                 layer=0,
@@ -498,7 +505,7 @@ class Network:
         """Cheap per-cycle tests that trigger the rare structural changes of Sect. 5."""
         topo = self._topo()
         b = topo.buffers
-        events = len(self.events)
+        events = self.events.total
         # The trigger tests were computed by _learn from the values it had just written:
         # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both.
         if bool(b.due.any()):
@@ -511,7 +518,7 @@ class Network:
         if self.cycle >= self.next_class_axon_cycle:
             growth.add_class_axon(self)
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
-        if len(self.events) != events:
+        if self.events.total != events:
             self._structural_update()
         else:
             # Every structural change is an event; an evaluation that stored nothing (it

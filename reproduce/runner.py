@@ -318,8 +318,8 @@ def _loop(
             px[t], py[t], pyaw[t] = info["pose"]
             al[t], ar[t] = action[0], action[1]
             if (t + 1) % every == 0:
-                if events is not None and len(events) != seen_events:
-                    seen_events = len(events)
+                if events is not None and events.total != seen_events:
+                    seen_events = events.total
                     size_row = _size_row(network)
                 k = t // every
                 sizes[0][k] = t + 1

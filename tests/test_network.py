@@ -481,6 +481,31 @@ def test_size_ceiling_stops_growth_logs_once_and_the_run_goes_on() -> None:
     check_invariants(net)
 
 
+def test_event_log_is_bounded_counts_every_event_and_changes_nothing_else() -> None:
+    """max_events keeps the first events, counts the rest (memory bounded in long runs of
+    structural churn); the network evolves exactly as with an unbounded log."""
+    cfg = dict(class_axon_rate=0.2, young_cycles=0, theta_R_positive=2.0, theta_R_negative=2.0)
+    nets = [Network.initial(NetworkConfig(max_events=m, **cfg), seed=3) for m in (10**9, 25)]
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(400):
+        x, r = torch.rand(12, generator=gen), float(torch.rand((), generator=gen)) * 2 - 1
+        for net in nets:
+            net.step(x, r)
+    full, bounded = nets
+    assert full.events.total > 60 and full.events.dropped == 0
+    assert len(bounded.events) == 25 and bounded.events.total == full.events.total
+    assert [e for e in bounded.events] == [e for e in full.events][:25]
+    for kind in ("axon_created", "axon_removed", "dendrite_created", "neuron_created"):
+        assert bounded.events.count(kind) == full.events.count(kind)
+    assert to_dict(full.config) != to_dict(bounded.config)
+    for name in ("weight", "source", "alive"):
+        assert torch.equal(getattr(full.axons, name), getattr(bounded.axons, name))
+    back = from_bytes(to_bytes(bounded))
+    assert back.events.total == bounded.events.total and len(back.events) == 25
+    assert back.events.count("axon_removed") == bounded.events.count("axon_removed")
+    check_invariants(bounded)
+
+
 def test_occasional_class_axons_join_existing_classes_only() -> None:
     net = Network.initial(NetworkConfig(class_axon_rate=0.2, young_cycles=0), seed=5)
     gen = torch.Generator().manual_seed(0)
