@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import growsnn_torch
@@ -24,12 +25,15 @@ CHILD_ARTIFACTS = {
 }
 
 
-def runs_of(client, experiment: str):
+def runs_of(client, experiment: str, since_ms: int = 0):
+    """Parent and nested runs of ``experiment`` started at or after ``since_ms`` (the server is
+    shared by the whole session: other tests log reproductions into the same experiments)."""
     exp = client.get_experiment_by_name(experiment)
     assert exp is not None, experiment
-    runs = client.search_runs([exp.experiment_id])
+    runs = [r for r in client.search_runs([exp.experiment_id]) if r.info.start_time >= since_ms]
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
-    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    ids = {r.info.run_id for r in parents}
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") in ids]
     return parents, children
 
 
@@ -37,8 +41,10 @@ def artifact_names(client, run_id: str) -> set[str]:
     return {a.path for a in client.list_artifacts(run_id)}
 
 
-def check_table1_runs(client, tmp: Path, cycles: int, runs: int, baseline_runs: int):
-    parents, children = runs_of(client, "table1")
+def check_table1_runs(
+    client, tmp: Path, cycles: int, runs: int, baseline_runs: int, since_ms: int = 0
+):
+    parents, children = runs_of(client, "table1", since_ms)
     assert len(parents) == 1
     parent = parents[0]
     pid = parent.info.run_id
@@ -87,6 +93,7 @@ def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
     from mlflow import MlflowClient
 
     url, _ = server
+    since_ms = int(time.time() * 1000) - 1000
     env = {**os.environ, "MLFLOW_TRACKING_URI": url, "MPLBACKEND": "Agg"}
     args = ["--runs", "2", "--cycles", "150", "--workers", "1", "--baseline-runs", "1"]
     proc = subprocess.run(
@@ -99,7 +106,7 @@ def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     client = MlflowClient(tracking_uri=url)
-    check_table1_runs(client, tmp_path, cycles=150, runs=2, baseline_runs=1)
+    check_table1_runs(client, tmp_path, cycles=150, runs=2, baseline_runs=1, since_ms=since_ms)
     assert not (tmp_path / "mlflow.db").exists()  # everything went to the server
 
     # a figure reproduction: its own experiment, the figure and its data on the parent
@@ -109,7 +116,7 @@ def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
                    "--out", str(tmp_path / "out")])  # fmt: skip
     finally:
         del os.environ["MLFLOW_TRACKING_URI"]
-    parents, children = runs_of(client, "fig6")
+    parents, children = runs_of(client, "fig6", since_ms)
     assert len(parents) == 1 and len(children) == 2
     assert {c.data.tags["variant"] for c in children} == {
         fig6.OFF,
