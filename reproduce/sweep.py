@@ -1,6 +1,7 @@
 """An ablation sweep: a grid over configuration keys x seeds, on the local pool or a Ray cluster.
 
     python reproduce/sweep.py --grid theta_R_positive=10,20 eta_a=0.01,0.02 --seeds 3
+    python reproduce/sweep.py --grid theta_R=10,20,40 --seeds 5   # θ_R: both thresholds
     python reproduce/sweep.py --grid network.local_inhibition=false,true reward=run1,run3 \\
         --seeds 20 --executor ray --ray-address ray://head:10001
 
@@ -48,10 +49,19 @@ class Args(cli.CommonArgs):
 
 
 # ---------------------------------------------------------------------- the grid
+#: Grid axes that set several keys to one value: the paper's θ_R names both growth thresholds
+#: (Sect. 5: "different thresholds for positive and negative feedback are possible").
+ALIASES: dict[str, tuple[str, ...]] = {
+    "network.theta_R": ("network.theta_R_positive", "network.theta_R_negative"),
+}
+
+
 def resolve_key(key: str, base: ExperimentConfig) -> str:
     """``key`` as ``--set`` names it: a full key stays; a bare field name of exactly one
     section becomes ``section.field``. Unknown or ambiguous keys raise :class:`ConfigError`."""
     data = base.to_dict()
+    if key in ALIASES or f"network.{key}" in ALIASES:
+        return key if key in ALIASES else f"network.{key}"
     if "." in key or key in data:
         return key  # with_overrides checks it
     found = [f"{s}.{key}" for s in SECTIONS if key in data[s]]
@@ -63,6 +73,11 @@ def resolve_key(key: str, base: ExperimentConfig) -> str:
         f"unknown config key {key!r}: not a top-level key ({', '.join(data)}) "
         f"nor a field of {', '.join(SECTIONS)}"
     )
+
+
+def _targets(key: str) -> tuple[str, ...]:
+    """The configuration keys a (resolved) grid key sets."""
+    return ALIASES.get(key, (key,))
 
 
 def split_values(text: str) -> list[str]:
@@ -91,26 +106,31 @@ def parse_grid(
     be grid axes too. Any mistake raises :class:`ConfigError` with one line."""
     if not axes:
         raise ConfigError("--grid: give at least one axis, e.g. --grid network.eta_a=0.01,0.02")
-    set_keys = {resolve_key(a.partition("=")[0].strip(), base) for a in fixed}
+    set_keys = {t for a in fixed for t in _targets(resolve_key(a.partition("=")[0].strip(), base))}
     grid: dict[str, list[str]] = {}
+    covered: set[str] = set()
     for axis in axes:
         name, sep, values = axis.partition("=")
         if not sep or not name.strip() or not values.strip():
             raise ConfigError(f"--grid {axis!r}: expected KEY=V1,V2,...")
         key = resolve_key(name.strip(), base)
-        if key in grid:
-            raise ConfigError(f"--grid: {key} is given twice")
-        if key in set_keys:
+        targets = _targets(key)
+        if covered & set(targets):
+            raise ConfigError(f"--grid: {key} is given twice (or as part of {', '.join(ALIASES)})")
+        if set_keys & set(targets):
             raise ConfigError(f"--grid {key}: also set with --set; give it in one place")
+        covered |= set(targets)
         texts = split_values(values)
         if any(not t for t in texts):
             raise ConfigError(f"--grid {axis!r}: an empty value")
         grid[key] = texts
     points, seen = [], {}
     for combo in itertools.product(*grid.values()):
-        config = base.with_overrides([f"{k}={v}" for k, v in zip(grid, combo, strict=True)])
+        config = base.with_overrides(
+            [f"{t}={v}" for k, v in zip(grid, combo, strict=True) for t in _targets(k)]
+        )
         flat = flatten(config.to_dict())
-        values = {k: flat[k] for k in grid}
+        values = {k: flat[_targets(k)[0]] for k in grid}
         h = config.config_hash()
         if h in seen:
             raise ConfigError(f"--grid: {seen[h]} and {values} are the same configuration")

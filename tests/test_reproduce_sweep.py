@@ -19,8 +19,23 @@ def test_keys_as_set_takes_them_or_a_field_name_of_one_section():
     assert sweep.resolve_key("eta_a", BASE) == "network.eta_a"
     assert sweep.resolve_key("motor_gain", BASE) == "coding.motor_gain"
     assert sweep.resolve_key("reward", BASE) == "reward"
-    with pytest.raises(ConfigError, match="unknown config key 'theta_R'"):
-        sweep.resolve_key("theta_R", BASE)
+    with pytest.raises(ConfigError, match="unknown config key 'theta_X'"):
+        sweep.resolve_key("theta_X", BASE)
+
+
+def test_theta_R_axis_sets_both_growth_thresholds():
+    """The issue's own example, --grid theta_R=...: the paper's θ_R is both thresholds."""
+    assert sweep.resolve_key("theta_R", BASE) == "network.theta_R"
+    grid, points = sweep.parse_grid(["theta_R=0.5,1,2", "eta_a=0.01,0.05"], BASE)
+    assert list(grid) == ["network.theta_R", "network.eta_a"] and len(points) == 6
+    values, config = points[2]
+    assert values == {"network.theta_R": 1.0, "network.eta_a": 0.01}
+    assert config.network.theta_R_positive == config.network.theta_R_negative == 1.0
+    assert sweep.point_label(values) == "theta_R=1.0, eta_a=0.01"
+    with pytest.raises(ConfigError, match="given twice"):
+        sweep.parse_grid(["theta_R=1,2", "theta_R_negative=3,4"], BASE)
+    with pytest.raises(ConfigError, match="also set with --set"):
+        sweep.parse_grid(["theta_R=1,2"], BASE, ["network.theta_R_positive=3"])
 
 
 def test_grid_points_are_every_combination_last_axis_fastest():
@@ -48,7 +63,7 @@ def test_grid_points_are_every_combination_last_axis_fastest():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--grid", "theta_R=1,2"], "unknown config key 'theta_R'"),
+        (["--grid", "theta_X=1,2"], "unknown config key 'theta_X'"),
         (["--grid", "eta_a=0.01,2"], "network.eta_a=2.0: expected a value in [0.0, 1.0]"),
         (["--grid", "eta_a=1,1.0"], "are the same configuration"),
         (["--grid", "eta_a=0.1", "--set", "network.eta_a=0.2"], "also set with --set"),
