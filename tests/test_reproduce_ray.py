@@ -35,7 +35,9 @@ def ray_address():
         log_to_driver=False,
     )
     try:
-        yield ray.get_runtime_context().gcs_address
+        address = ray.get_runtime_context().gcs_address
+        assert address.startswith("127.0.0.1:"), address  # tests/conftest.py keeps it local
+        yield address
     finally:
         ray.shutdown()
 
