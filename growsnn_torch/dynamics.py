@@ -26,7 +26,9 @@ def axon_output(
 ) -> Tensor:
     """``O_a · w_a``: what an axon carries, a term of Eq. 2 (excitatory axons, added to the
     input of their dendrite) or of Eq. 4 (inhibitory axons, subtracted from the input of their
-    neuron). ``out`` may be ``presynaptic_spike``."""
+    neuron). ``out`` may be ``presynaptic_spike``. With ``−w_a-`` for the inhibitory axons
+    (the network's forward pass gathers them so) the products are Eq. 4's signed terms for
+    :func:`signed_neuron_input`: ``O · (−w) = −(O · w)`` exactly."""
     return torch.mul(presynaptic_spike, axon_weight, out=out)
 
 
@@ -73,6 +75,22 @@ def neuron_input(
         out = torch.zeros(num_neurons, dtype=dendrite_out.dtype)
     out.index_add_(0, dendrite_owner, torch.mul(dendrite_out, dendrite_weight, out=scratch))
     return out.index_add_(0, inhibitory_target, inhibitory_output, alpha=-1)
+
+
+def dendrite_term(
+    dendrite_out: Tensor, dendrite_weight: Tensor, *, out: Tensor | None = None
+) -> Tensor:
+    """``O_d · w_d``: what a dendrite adds to the input of its neuron, a term of Eq. 4."""
+    return torch.mul(dendrite_out, dendrite_weight, out=out)
+
+
+def signed_neuron_input(terms: Tensor, target: Tensor, *, out: Tensor) -> Tensor:
+    """Eq. 4 as one sum: ``I_j = Σ O_d · w_d − Σ O_a- · w_a-`` over the signed ``terms``,
+    the dendrites' ``O_d · w_d`` (:func:`dendrite_term`) followed by the inhibitory axons'
+    ``O_a- · (−w_a-)``; ``target`` indexes ``out`` (zeroed by the caller), which they are
+    added into. The additions per neuron are those of :func:`neuron_input` in the same order
+    (its dendrites, then ``+ (−O·w)`` where it adds ``O·w`` times −1), so the same bits."""
+    return out.index_add_(0, target, terms)
 
 
 def leak(potential: Tensor, decay: Tensor, *, out: Tensor | None = None) -> Tensor:
@@ -127,19 +145,29 @@ def integrate_and_fire_input(
     *,
     out: Tensor | None = None,
     spike_out: Tensor | None = None,
+    cap: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Eq. 5 for input neurons, which turn a sensor current into spikes: ``P ← δ P + I``, fire
     when ``P ≥ θ``, then subtract θ instead of resetting to rest. The overshoot is kept, so
     with δ = 1 and currents in [0, θ] the firing rate is exactly ``current / θ`` (resetting to
     rest would give the staircase ``1 / ceil(θ / current)``: 0.9 → 1/2, 0.3 → 1/4). The
-    remainder is capped below θ, so a current above θ fires every cycle without P growing.
+    remainder is capped below θ, so a current above θ fires every cycle without P growing
+    (``cap`` is that bound, :func:`input_remainder_cap` of ``threshold``, if given).
     """
     p = torch.mul(potential, decay, out=out).add_(current)
     fired = p >= threshold
-    p = torch.where(fired, torch.minimum(p - threshold, threshold * 0.999999), p, out=out)
+    if cap is None:
+        cap = input_remainder_cap(threshold)
+    p = torch.where(fired, torch.minimum(p - threshold, cap), p, out=out)
     if spike_out is None:
         return p, fired.to(p.dtype)
     return p, spike_out.copy_(fired)
+
+
+def input_remainder_cap(threshold: Tensor) -> Tensor:
+    """The largest potential an input neuron keeps after firing, just below its θ
+    (:func:`integrate_and_fire_input`); θ is fixed, so the network computes it once."""
+    return threshold * 0.999999
 
 
 def trace(
@@ -288,11 +316,13 @@ __all__ = [
     "dendrite_change",
     "dendrite_input",
     "dendrite_output",
+    "dendrite_term",
     "equal_shares",
     "excitatory_axon_change",
     "fire",
     "inhibitory_axon_change",
     "integrate_and_fire",
+    "input_remainder_cap",
     "integrate_and_fire_input",
     "leak",
     "neuron_input",
@@ -300,6 +330,7 @@ __all__ = [
     "presynaptic_activity",
     "reset",
     "reward_potential",
+    "signed_neuron_input",
     "trace",
     "weight_change",
 ]

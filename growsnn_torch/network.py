@@ -31,7 +31,7 @@ class PackedRows:
 
     neurons: Tensor  # layer by layer, inputs first
     dendrites: Tensor  # by their owner's layer
-    forward_axons: Tensor  # by their target's layer: excitatory, then inhibitory axons
+    forward_axons: Tensor  # by their target's layer: inhibitory, then excitatory axons
     forward_axon_source: Tensor  # the source neuron row of each
 
 
@@ -45,16 +45,21 @@ class LayerIndex:
     ``bench/numpy_reference.py``.
     """
 
-    # the layer's incoming axons, excitatory then inhibitory: their sources' positions in
-    # the packed neuron buffers, and their slices of CycleBuffers.axon_out / axon_weight
+    # the layer's incoming axons, inhibitory then excitatory: their sources' positions in
+    # the packed neuron buffers, and their slices of CycleBuffers.terms / axon_weight
     axon_source_packed: Tensor
-    axon_out: Tensor  # O_a of the sources, then O_a · w_a
-    axon_weight: Tensor
+    axon_out: Tensor  # O_a of the sources, then O_a · w_a (−w_a for inhibitory axons)
+    axon_weight: Tensor  # w_a, and −w_a for the inhibitory axons
     exc_out: Tensor  # the excitatory part of axon_out (Eq. 2)
-    inh_out: Tensor  # the inhibitory part (Eq. 4)
     exc_dendrite_local: Tensor  # target dendrite of each excitatory axon, index into `dendrites`
     inh_target_local: Tensor  # target of each inhibitory axon, index into `neurons`
     dendrite_owner_local: Tensor  # owner of each dendrite, index into `neurons`
+    # Eq. 4's signed terms, [O_d · w_d of the dendrites | −O_a · w_a of the inhibitory axons]
+    # (the layer's block of CycleBuffers.terms: the axons' part is axon_out's start), and the
+    # neuron each term goes to: [dendrite_owner_local | inh_target_local]
+    neuron_terms: Tensor
+    dendrite_terms: Tensor
+    neuron_term_target: Tensor
     # this layer's slices of the other cycle buffers
     dendrite_in: Tensor
     dendrite_out: Tensor
@@ -69,7 +74,7 @@ class LayerIndex:
     neuron_slice: slice
     dendrite_slice: slice
     axon_slice: slice
-    n_exc: int
+    n_inh: int
 
     @property
     def neurons(self) -> Tensor:
@@ -84,21 +89,21 @@ class LayerIndex:
     @property
     def exc_axons(self) -> Tensor:
         """Rows of the excitatory axons into this layer's dendrites."""
-        return self.rows.forward_axons[self.axon_slice][: self.n_exc]
+        return self.rows.forward_axons[self.axon_slice][self.n_inh :]
 
     @property
     def exc_source(self) -> Tensor:
         """Their presynaptic neuron rows."""
-        return self.rows.forward_axon_source[self.axon_slice][: self.n_exc]
+        return self.rows.forward_axon_source[self.axon_slice][self.n_inh :]
 
     @property
     def inh_axons(self) -> Tensor:
         """Rows of the inhibitory axons onto this layer's neurons."""
-        return self.rows.forward_axons[self.axon_slice][self.n_exc :]
+        return self.rows.forward_axons[self.axon_slice][: self.n_inh]
 
     @property
     def inh_source(self) -> Tensor:
-        return self.rows.forward_axon_source[self.axon_slice][self.n_exc :]
+        return self.rows.forward_axon_source[self.axon_slice][: self.n_inh]
 
 
 @dataclass
@@ -116,9 +121,11 @@ class CycleBuffers:
     """Per-topology work space of one cycle: every live row of the tables once, *packed*.
 
     Neurons are packed layer by layer (inputs first), and so are dendrites and the axons of
-    the forward pass (by the layer of their target; excitatory, then inhibitory axons), each
+    the forward pass (by the layer of their target; inhibitory, then excitatory axons), each
     in ascending row order within a layer, so that a layer's share of a buffer is one
-    contiguous slice (a view in its :class:`LayerIndex`). A cycle gathers the state it reads
+    contiguous slice (a view in its :class:`LayerIndex`). ``terms`` holds per layer
+    ``[O_d · w_d | −O_a- · w_a- | O_a+ · w_a+]``: its first two parts are Eq. 4's sum, one
+    op, and its last two the axons' outputs, one op. A cycle gathers the state it reads
     from the tables into these buffers, computes in them, and writes what it changed back:
     the tables stay the only state between cycles.
 
@@ -138,15 +145,16 @@ class CycleBuffers:
     input_potential: Tensor
     input_decay: Tensor
     input_threshold: Tensor
+    input_cap: Tensor  # below θ: what an input keeps after firing (Eq. 5 for inputs)
     hidden_spike: Tensor
     hidden_potential: Tensor
     hidden_decay: Tensor
     # dendrites (packed)
     dendrite_in: Tensor
     dendrite_out: Tensor
-    # axons of the forward pass (packed)
-    axon_out: Tensor
-    axon_weight: Tensor
+    # per layer: dendrites, inhibitory and excitatory axons of the forward pass (packed)
+    terms: Tensor
+    axon_weight: Tensor  # the forward pass's axons (packed), −w for inhibitory ones
     # synapses: learning (views: axon_weight = excitatory and learned inhibitory axons,
     # dendrite_weight; axon_pre, dendrite_pre)
     weight: Tensor
@@ -199,6 +207,7 @@ class Topology:
     owner_count: int  # neuron rows spanned (for normalisation buffers)
     dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
     rows: PackedRows  # table rows of the packed cycle buffers
+    forward_axon_sign: Tensor  # +1 excitatory, −1 inhibitory (Eq. 4 subtracts them)
     learned_axon_rows: Tensor  # excitatory then learned inhibitory axons (learning order)
     learned_axon_source: Tensor
     # synapses (learning): per synapse
@@ -359,6 +368,7 @@ class Network:
         torch.index_select(nt.spike, 0, topo.rows.neurons, out=b.spike)
         torch.index_select(nt.potential, 0, topo.rows.neurons, out=b.potential)
         torch.index_select(at.weight, 0, topo.rows.forward_axons, out=b.axon_weight)
+        b.axon_weight.mul_(topo.forward_axon_sign)  # −w_a-: Eq. 4 in one sum per layer
         torch.index_select(dt.weight, 0, topo.rows.dendrites, out=b.dendrite_weight)
         b.dendrite_in.zero_()
         b.neuron_in.zero_()
@@ -369,6 +379,7 @@ class Network:
             b.input_threshold,
             out=b.input_potential,
             spike_out=b.input_spike,
+            cap=b.input_cap,
         )
         # Eq. 5's leak δ·P does not depend on this cycle's spikes: all layers at once.
         eq.leak(b.hidden_potential, b.hidden_decay, out=b.hidden_potential)
@@ -387,24 +398,17 @@ class Network:
             eq.dendrite_output(
                 li.dendrite_in, k.dendrite_threshold, k.dendrite_steepness, out=li.dendrite_out
             )
-            eq.neuron_input(
-                li.dendrite_out,
-                li.dendrite_weight,
-                li.dendrite_owner_local,
-                li.inh_out,
-                li.inh_target_local,
-                li.neuron_in.numel(),
-                out=li.neuron_in,
-                scratch=li.dendrite_in,  # I_d is not needed after Eq. 3
-            )
+            eq.dendrite_term(li.dendrite_out, li.dendrite_weight, out=li.dendrite_terms)
+            eq.signed_neuron_input(li.neuron_terms, li.neuron_term_target, out=li.neuron_in)
             if noise:
                 li.neuron_in.add_(li.noise)
             eq.fire(li.potential, li.neuron_in, li.threshold, out=li.potential, spike_out=li.spike)
         eq.reset(b.hidden_potential, b.hidden_spike.bool(), out=b.hidden_potential)
         # Write back what changed, then the traces φ_j and φ_d of every row.
-        nt.potential.index_copy_(0, topo.rows.neurons, b.potential)
-        nt.spike.index_copy_(0, topo.rows.neurons, b.spike)
-        dt.output.index_copy_(0, topo.rows.dendrites, b.dendrite_out)
+        # (scatter_ costs less per call than index_copy_; the rows are distinct, so the same)
+        nt.potential.scatter_(0, topo.rows.neurons, b.potential)
+        nt.spike.scatter_(0, topo.rows.neurons, b.spike)
+        dt.output.scatter_(0, topo.rows.dendrites, b.dendrite_out)
         for activity, value, scratch in (
             (topo.activity_rows, topo.spike_rows, b.trace_scratch),
             (topo.dendrite_activity_rows, topo.dendrite_output_rows, b.dendrite_trace_scratch),
@@ -463,8 +467,8 @@ class Network:
             total=b.normalise_total,
             scratch=b.normalise_scratch,
         )
-        at.weight.index_copy_(0, topo.learned_axon_rows, b.learned_axon_weight)
-        dt.weight.index_copy_(0, topo.rows.dendrites, b.dendrite_weight)
+        at.weight.scatter_(0, topo.learned_axon_rows, b.learned_axon_weight)
+        dt.weight.scatter_(0, topo.rows.dendrites, b.dendrite_weight)
         torch.lt(b.weight, topo.synapse_prune_below, out=b.weak)
         # Eq. 10: reward potential.
         rows = topo.non_input_neurons
@@ -479,7 +483,7 @@ class Network:
             out=b.reward_potential,
             scratch=b.growth_reward,
         )
-        nt.reward_potential.index_copy_(0, rows, b.reward_potential)
+        nt.reward_potential.scatter_(0, rows, b.reward_potential)
         torch.ge(b.reward_potential, k.theta_R_positive, out=b.grow)
         torch.le(b.reward_potential, k.minus_theta_R_negative, out=b.grow_negative)
         b.grow.logical_or_(b.grow_negative)
@@ -606,12 +610,12 @@ class Network:
             torch.arange(dendrite_rows.numel())
             - (torch.cumsum(dendrite_counts, 0) - dendrite_counts)[dendrite_layer]
         )
-        # Axons, by their target's layer: per layer its excitatory, then its inhibitory axons.
+        # Axons, by their target's layer: per layer its inhibitory, then its excitatory axons.
         ax_alive = at.alive[:na]
         inh = at.inhibitory[:na]
         axon_rows = torch.nonzero(ax_alive).flatten()
         axon_inh = inh[axon_rows]
-        key = layer_id[at.target_neuron[axon_rows]] * 2 + axon_inh
+        key = layer_id[at.target_neuron[axon_rows]] * 2 + ~axon_inh
         sorted_key, order = torch.sort(key, stable=True)
         forward_axons = axon_rows[order]
         forward_inh = axon_inh[order]
@@ -646,7 +650,7 @@ class Network:
         # Per layer: the slices of the packed orders (from the counts, one sync each).
         neuron_counts = neuron_counts.tolist()
         dendrite_counts = dendrite_counts.tolist()
-        exc_counts, inh_counts = counts.t().tolist()
+        inh_counts, exc_counts = counts.t().tolist()
         layers = []
         at_n = at_d = at_e = at_h = 0
         source_packed = packed[forward_source]
@@ -659,17 +663,23 @@ class Network:
             at_n, at_d, at_e, at_h = ns.stop, ds.stop, es.stop, hs.stop
             if layer_list[k] == 0:
                 continue  # the input layer: Eq. 5 for inputs, before the layers
-            axon_out = b.axon_out[fs]
+            # the layer's block of b.terms: [dendrites | inhibitory | excitatory axons]
+            block = b.terms[ds.start + fs.start : ds.stop + fs.stop]
+            nd_k, ni_k = dendrite_counts[k], inh_counts[k]
+            axon_out = block[nd_k:]
+            owner_local = neuron_local[dendrite_owner[ds]]
             layers.append(
                 LayerIndex(
                     axon_source_packed=source_packed[fs],
                     axon_out=axon_out,
                     axon_weight=b.axon_weight[fs],
-                    exc_out=axon_out[: exc_counts[k]],
-                    inh_out=axon_out[exc_counts[k] :],
+                    exc_out=axon_out[ni_k:],
                     exc_dendrite_local=exc_dendrite_local[es],
                     inh_target_local=inh_target_local[hs],
-                    dendrite_owner_local=neuron_local[dendrite_owner[ds]],
+                    dendrite_owner_local=owner_local,
+                    neuron_terms=block[: nd_k + ni_k],
+                    dendrite_terms=block[:nd_k],
+                    neuron_term_target=torch.cat([owner_local, inh_target_local[hs]]),
                     dendrite_in=b.dendrite_in[ds],
                     dendrite_out=b.dendrite_out[ds],
                     dendrite_weight=b.dendrite_weight[ds],
@@ -682,7 +692,7 @@ class Network:
                     neuron_slice=ns,
                     dendrite_slice=ds,
                     axon_slice=fs,
-                    n_exc=exc_counts[k],
+                    n_inh=ni_k,
                 )
             )
         if self._constants is None or self._constants.config is not c:
@@ -704,6 +714,7 @@ class Network:
             owner_count=n,
             dendrite_equal_share=eq.equal_shares(dendrite_owner, n),
             rows=rows,
+            forward_axon_sign=1.0 - 2.0 * forward_inh.to(f32),
             learned_axon_rows=learned_axon_rows,
             learned_axon_source=at.source[learned_axon_rows],
             synapse_post=torch.cat([exc_post, learned_inh_post, dendrite_owner]),
@@ -862,7 +873,7 @@ def _allocate_buffers(
         torch.float32,
         spike=nn, potential=nn, neuron_in=nn, noise=nn,
         dendrite_in=n_dendrites, dendrite_out=n_dendrites,
-        axon_out=n_forward_axons, axon_weight=n_forward_axons,
+        terms=n_dendrites + n_forward_axons, axon_weight=n_forward_axons,
         weight=n_syn, pre=n_syn, post_reward=n_syn, post_activity=n_syn, change=n_syn,
         normalise_total=n_rows, normalise_scratch=n_dendrites,
         phi=n_rows, phi_scratch=n_rows, trace_scratch=n_rows,
@@ -883,6 +894,7 @@ def _allocate_buffers(
         input_potential=potential[:n_inputs],
         input_decay=decay[:n_inputs],
         input_threshold=threshold[:n_inputs],
+        input_cap=eq.input_remainder_cap(threshold[:n_inputs]),
         hidden_spike=spike[n_inputs:],
         hidden_potential=potential[n_inputs:],
         hidden_decay=decay[n_inputs:],

@@ -76,6 +76,25 @@ def test_eq4_weighted_dendrites_minus_inhibitory_axons() -> None:
     out = eq.neuron_input(o_d, w_d, owner, eq.axon_output(inh_spike, inh_w), inh_target, 3)
     # I_0 = .8*.25 + .4*.75 - .5 = .2 + .3 - .5 = 0 ; I_1 = 1 - .2 = .8 ; I_2 = 0
     close(out, [0.0, 0.8, 0.0])
+    # the same sum as one index_add over the signed terms [O_d·w_d | O_a-·(−w_a-)]
+    terms = torch.cat([eq.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
+    signed = eq.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(3))
+    close(signed, [0.0, 0.8, 0.0])
+
+
+def test_eq4_as_one_signed_sum_gives_the_same_bits() -> None:
+    g = torch.Generator().manual_seed(0)
+    o_d, w_d = torch.rand(50, generator=g), torch.rand(50, generator=g)
+    inh_spike = (torch.rand(30, generator=g) < 0.5).float()
+    inh_w = torch.rand(30, generator=g)
+    owner, inh_target = (
+        torch.randint(0, 7, (50,), generator=g),
+        torch.randint(0, 7, (30,), generator=g),
+    )
+    two_sums = eq.neuron_input(o_d, w_d, owner, eq.axon_output(inh_spike, inh_w), inh_target, 7)
+    terms = torch.cat([eq.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
+    one_sum = eq.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(7))
+    assert torch.equal(one_sum, two_sums)
 
 
 # ------------------------------------------------------------------------- Eq. 5
