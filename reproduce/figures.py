@@ -43,7 +43,17 @@ def run_figure(
         run_name = f"{name}-{args.seeds}seeds-{args.cycles}"
         key = reproduction_key(name, jobs, args.out)
         tracker.start(base, cli.args_dict(args), run_name=run_name, key=key)
-        sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
+        label_of = {config.config_hash(): label for label, config in variants.items()}
+        # each run goes to MLflow as soon as it is stored, while the others still run
+        sweep = run_many(
+            jobs,
+            args.out,
+            progress=not args.no_progress,
+            executor=cli.executor(args),
+            on_result=lambda r: tracker.log_result(
+                r, tags={"variant": label_of[r.config.config_hash()]}
+            ),
+        )
         by_variant = {
             label: [r for r in sweep.results if r.config == config]
             for label, config in variants.items()
@@ -57,9 +67,6 @@ def run_figure(
         png, js = args.out / f"{name}.png", args.out / f"{name}.json"
         plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
         cli.write_json(js, doc)
-        for label, runs in by_variant.items():
-            for r in runs:
-                tracker.log_result(r, tags={"variant": label})
         summary = {f"late_reward.{k}.mean": v["mean"] for k, v in doc["late_reward"].items()}
         summary |= {f"test.{k}": doc["test"][k] for k in ("welch_p", "mannwhitney_p", "difference")}
         tracker.log_summary(summary)

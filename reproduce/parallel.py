@@ -307,12 +307,18 @@ def run_many(
     executor: Executor | None = None,
     checkpoint_every: int = 0,
     resume: bool = False,
+    on_result: Callable[[RunResult], None] | None = None,
 ) -> Sweep:
     """Run every (config, seed) not already stored under ``out_dir/runs``; return all results.
 
     ``executor`` runs and stores them (:mod:`reproduce.executors`; default: a
     ``LocalExecutor(workers)``, the spawn process pool of :func:`run_pool`). Whatever the
     executor, the results are read back from ``out_dir/runs`` in job order.
+
+    ``on_result(result)`` is called in this process with every result once: with each run
+    that ran as soon as it is stored (in the order they finish, while the others still run:
+    the reproductions log to MLflow there), then with the runs reused from an earlier
+    invocation, in job order. An exception from it stops the sweep like a failed run.
     """
     from tqdm import tqdm
 
@@ -323,7 +329,8 @@ def run_many(
     if len({(c.config_hash(), s) for c, s in jobs}) != len(jobs):
         raise ValueError("run_many: the same (config, seed) appears twice in the jobs")
     _tidy(runs_dir, jobs)
-    todo = [(c, s) for c, s in jobs if not is_finished(runs_dir, c, s)]
+    running = [i for i, (c, s) in enumerate(jobs) if not is_finished(runs_dir, c, s)]
+    todo = [jobs[i] for i in running]
     skipped = len(jobs) - len(todo)
     if executor is None:
         executor = LocalExecutor(workers, checkpoint_every=checkpoint_every, resume=resume)
@@ -335,12 +342,30 @@ def run_many(
         disable=not progress,
         file=sys.stderr,
     )
+    loaded: dict[int, RunResult] = {}  # job index -> result, as on_result got it
+
+    def load(i: int) -> RunResult:
+        config, seed = jobs[i]
+        result = load_result(result_path(runs_dir, config, seed), network=load_networks)
+        if on_result is not None:
+            on_result(result)
+            loaded[i] = result
+        return result
+
+    def stored() -> None:
+        """The executor stored one more run: hand the new result(s) to on_result."""
+        bar.update()
+        if on_result is not None:
+            for i in [i for i in running if is_finished(runs_dir, *jobs[i])]:
+                running.remove(i)
+                load(i)
+
     try:
         if todo:
-            executor.map_runs(todo, runs_dir, bar.update)
+            executor.map_runs(todo, runs_dir, stored)
     finally:
         bar.close()
-    results = [load_result(result_path(runs_dir, c, s), network=load_networks) for c, s in jobs]
+    results = [loaded[i] if i in loaded else load(i) for i in range(len(jobs))]
     return Sweep(results=results, ran=len(todo), skipped=skipped)
 
 

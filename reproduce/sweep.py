@@ -279,8 +279,18 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     with tracker:
         name = f"sweep-{len(points)}x{args.seeds}x{args.cycles}"
         tracker.start(base, cli.args_dict(args), run_name=name, tags={"grid": json.dumps(grid)})
+        tags_of = {}  # config hash -> the tags of its runs: the grid point's values
+        for values, config in points:
+            tags = {f"grid.{k}": value_text(v) for k, v in values.items()}
+            tags_of[config.config_hash()] = tags | {"variant": point_label(values)}
+        # each run goes to MLflow as soon as it is stored, while the others still run
         sweep = run_many(
-            jobs, args.out, progress=not args.no_progress, desc="sweep", executor=cli.executor(args)
+            jobs,
+            args.out,
+            progress=not args.no_progress,
+            desc="sweep",
+            executor=cli.executor(args),
+            on_result=lambda r: tracker.log_result(r, tags=tags_of[r.config.config_hash()]),
         )
         results = [sweep.results[i : i + len(seeds)] for i in range(0, len(jobs), len(seeds))]
         doc = build_doc(args, base, grid, points, results)
@@ -293,11 +303,6 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         cli.write_json(paths[0], doc)
         paths[1].write_text(render_markdown(doc), encoding="utf-8")
         plot_sweep(curves, doc, paths[2])
-        for p, runs in zip(doc["points"], results, strict=True):
-            tags = {f"grid.{k}": value_text(v) for k, v in p["values"].items()}
-            tags["variant"] = p["label"]
-            for r in runs:
-                tracker.log_result(r, tags=tags)
         tracker.log_summary(
             {
                 f"{p['label']}.{row}.{stat}": p["summary"][row][stat]

@@ -203,7 +203,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         key = reproduction_key("table1", jobs, args.out)
         name = f"table1-{args.runs}x{args.cycles}"
         tracker.start(config, cli.args_dict(args), run_name=name, key=key)
-        sweep = run_many(jobs, args.out, progress=not args.no_progress, executor=cli.executor(args))
+        # each run goes to MLflow as soon as it is stored, while the others still run
+        sweep = run_many(
+            jobs,
+            args.out,
+            progress=not args.no_progress,
+            executor=cli.executor(args),
+            on_result=lambda r: tracker.log_result(r, tags={"variant": r.config.controller}),
+        )
         results = [r for r in sweep.results if r.config == config]
         baselines = {
             b: (bc, [r for r in sweep.results if r.config == bc])
@@ -216,8 +223,6 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         cli.write_json(paths[0], doc)
         paths[1].write_text(render_markdown(doc), encoding="utf-8")
         paths[2].write_text(render_csv(doc), encoding="utf-8")
-        for r in sweep.results:
-            tracker.log_result(r, tags={"variant": r.config.controller})
         summary = {f"{k}.{s}": v for k, row in doc["rows"].items() for s, v in row.items()}
         summary |= {f"learning.{k}": v for k, v in doc["learning"].items()}
         tracker.log_summary(summary)

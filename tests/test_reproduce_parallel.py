@@ -82,3 +82,21 @@ def test_failures_propagate_and_duplicates_are_refused(tmp_path):
         run_many([(missing, 0)], tmp_path, workers=1, progress=False)
     with pytest.raises(ValueError, match="twice"):
         run_many([(CFG, 0), (CFG, 0)], tmp_path, workers=1, progress=False)
+
+
+def test_on_result_gets_each_run_once_as_it_is_stored(tmp_path):
+    """Runs that ran reach on_result while the sweep goes on (the reproductions log them to
+    MLflow there), reused ones after it; each result once, the same objects as returned."""
+    jobs = [(CFG, s) for s in range(3)]
+    run_many(jobs[1:2], tmp_path, workers=1, progress=False)  # seed 1 is reused
+    got, stored_then = [], []
+
+    def on_result(result):
+        got.append(result)
+        stored_then.append(sum(is_finished(tmp_path / "runs", c, s) for c, s in jobs))
+
+    sweep = run_many(jobs, tmp_path, workers=1, progress=False, on_result=on_result)
+    assert [r.seed for r in got] == [0, 2, 1]  # ran (in the order they finished), then reused
+    assert stored_then[0] == 2  # seed 0 was logged before seed 2 had run
+    assert sorted(map(id, got)) == sorted(map(id, sweep.results))
+    assert [r.seed for r in sweep.results] == [0, 1, 2] and (sweep.ran, sweep.skipped) == (2, 1)
