@@ -25,10 +25,10 @@ none). Figures:
   ``--quick``); ``tracking_overhead_in_run``: the tracked run against itself minus the time
   spent in the reporter's hooks;
 - ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
-  baseline runs on ``os.cpu_count()`` workers, then the parent's MLflow logging of the 60
-  runs), *estimated* from this bench's closed-loop run (scaled to 20000 cycles in
-  ``--quick``), its physics floor (for the baselines) and the tracked run's hook time, not
-  timed.
+  baseline runs on ``os.cpu_count()`` workers, and the parent's MLflow logging of the 60
+  runs, which overlaps them), *estimated* from this bench's closed-loop run (scaled to 20000
+  cycles in ``--quick``), its physics floor (for the baselines) and the tracked run's hook
+  time, not timed.
 
 The closed-loop run happens in a child process (``--worker``) so its memory is its own.
 Timings are single-threaded torch; nothing here asserts a speed.
@@ -304,13 +304,14 @@ def table1_estimate(
     loop: dict, floor_ms: float, log_s: float, cycles: int = 20000
 ) -> tuple[dict, dict]:
     """Minutes for ``python reproduce/table1.py``: 50 growsnn runs at this bench's measured
-    wall time per cycle and 10 baseline runs at the physics floor, spread over the cores,
-    then the parent's MLflow logging of the 60 runs one after the other (``log_s`` per run:
-    the tracked run's hook time, an upper bound for the lighter baseline runs)."""
+    wall time per cycle and 10 baseline runs at the physics floor, and the parent's MLflow
+    logging of the 60 runs (``log_s`` per run: the tracked run's hook time, an upper bound for
+    the lighter baseline runs), spread over the cores: the parent logs each run as soon as it
+    is stored, on the cores the workers use, so only the last run's logging comes after."""
     workers = os.cpu_count() or 1
     growsnn_s = loop["per_cycle_ms"] / 1e3 * cycles
     baseline_s = floor_ms / 1e3 * cycles
-    total_s = (50 * growsnn_s + 10 * baseline_s) / workers + 60 * log_s
+    total_s = (50 * growsnn_s + 10 * baseline_s + 60 * log_s) / workers + log_s
     info = {
         "workers": workers,
         "growsnn_run_s": growsnn_s,
