@@ -249,9 +249,13 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self.ramp = rb.VelocityRamp(config.drive)
         self._substeps = config.physics_hz // 10
         self._dt_sub = 1.0 / config.physics_hz
-        self._ray_from_local, self._ray_to_local = sonar_rays(config.rays_per_sonar)
-        self._ray_buf_from = np.full_like(self._ray_from_local, rb.SONAR_HEIGHT_M)
-        self._ray_buf_to = np.full_like(self._ray_to_local, rb.SONAR_HEIGHT_M)
+        # all ray starts then all ray ends, as one array: two numpy expressions per cycle
+        ray_from, ray_to = sonar_rays(config.rays_per_sonar)
+        self._n_rays = len(ray_from)
+        local = np.concatenate([ray_from, ray_to])
+        self._ray_local_x = local[:, 0].copy()
+        self._ray_local_y = local[:, 1].copy()
+        self._ray_buf = np.full_like(local, rb.SONAR_HEIGHT_M)
         self._urdf = str(resources.files("sim") / "peoplebot.urdf")
         self._client = p.connect(p.GUI if render_mode == "human" else p.DIRECT)
         self._renderer: Any = None
@@ -351,14 +355,12 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
     def _sonar(self) -> np.ndarray:
         x, y, yaw = self._pose
         cs, sn = math.cos(yaw), math.sin(yaw)
-        lf, lt = self._ray_from_local, self._ray_to_local
-        fr = self._ray_buf_from
-        to = self._ray_buf_to
-        fr[:, 0] = x + cs * lf[:, 0] - sn * lf[:, 1]
-        fr[:, 1] = y + sn * lf[:, 0] + cs * lf[:, 1]
-        to[:, 0] = x + cs * lt[:, 0] - sn * lt[:, 1]
-        to[:, 1] = y + sn * lt[:, 0] + cs * lt[:, 1]
-        hits = p.rayTestBatch(fr.tolist(), to.tolist(), physicsClientId=self._client)
+        lx, ly, buf = self._ray_local_x, self._ray_local_y, self._ray_buf
+        buf[:, 0] = x + cs * lx - sn * ly
+        buf[:, 1] = y + sn * lx + cs * ly
+        points = buf.tolist()
+        n = self._n_rays
+        hits = p.rayTestBatch(points[:n], points[n:], physicsClientId=self._client)
         # per-sonar post-processing on six Python floats (numpy's per-call cost on 6 values
         # was more than the arithmetic); the same float64 operations as array code
         k = self.config.rays_per_sonar
