@@ -97,12 +97,14 @@ class EventLog:
     ) -> EventLog:
         """Rebuild a log from :meth:`to_records` (and :meth:`dropped_counts`)."""
         log = cls(max_events)
-        log.max_events = None  # the kept events are restored as they were, whatever the limit
-        for r in records:
-            log.record(
+        # the kept events are restored as they were, whatever the limit
+        log._events = [
+            GrowthEvent(
                 int(r["cycle"]), r["kind"], str(r["reason"]), tuple(int(u) for u in r["uids"])
             )
-        log.max_events = max_events
+            for r in records
+        ]
+        log.total = len(log._events)
         for kind, reason, n in dropped or ():
             log._dropped[(str(kind), str(reason))] += int(n)
             log.total += int(n)
