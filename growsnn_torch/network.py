@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -584,76 +585,92 @@ class Network:
         a.compact()
 
     def _compile(self) -> Topology:
+        """Compile the tables into a :class:`Topology` (after every structural change).
+
+        The index arithmetic (which rows are alive, the layer-by-layer packing, Eq. 6's
+        edges) runs on numpy views of the table columns: the same integer operations as in
+        torch, at ~0.1–1 µs a call on these small arrays against ~1–3 µs for torch's (a
+        compile makes about a hundred). The results become torch tensors
+        (``torch.from_numpy``, no copy). The float arithmetic (Eq. 6's gain, the equal shares,
+        the inputs' cap) is still torch's; numpy only makes float32 constants (±1, the rates
+        and thresholds per synapse), rounding each float as torch does.
+        """
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
         n, nd, na = nt.n, dt.n, at.n
-        i64 = torch.int64
-        layer = nt.layer[:n]
-        alive_n = nt.alive[:n]
+        layer = nt.layer[:n].numpy()
+        alive_n = nt.alive[:n].numpy()
         # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
-        alive_rows = torch.nonzero(alive_n).flatten()
-        sorted_layer, order = torch.sort(layer[alive_rows], stable=True)
-        neuron_rows = alive_rows[order]
-        layer_values, neuron_counts = torch.unique_consecutive(sorted_layer, return_counts=True)
-        n_layers = layer_values.numel()
-        layer_id = torch.full((n,), -1, dtype=i64)  # per row: index into layer_values
-        layer_id[neuron_rows] = torch.repeat_interleave(torch.arange(n_layers), neuron_counts)
-        packed = torch.full((n,), -1, dtype=i64)  # per row: position in the neuron buffers
-        packed[neuron_rows] = torch.arange(neuron_rows.numel())
-        neuron_local = packed - (torch.cumsum(neuron_counts, 0) - neuron_counts)[layer_id]
+        alive_rows = np.flatnonzero(alive_n)
+        neuron_rows = alive_rows[np.argsort(layer[alive_rows], kind="stable")]
+        layer_values, neuron_counts = _runs(layer[neuron_rows])
+        n_layers = layer_values.size
+        layer_id = np.full(n, -1, dtype=np.int64)  # per row: index into layer_values
+        layer_id[neuron_rows] = np.repeat(np.arange(n_layers), neuron_counts)
+        packed = np.full(n, -1, dtype=np.int64)  # per row: position in the neuron buffers
+        packed[neuron_rows] = np.arange(neuron_rows.size)
+        neuron_local = packed - _starts(neuron_counts)[layer_id]
         # Dendrites, by their owner's layer.
-        dendrite_rows, dendrite_layer = _by_layer(torch.nonzero(dt.alive[:nd]), dt.owner, layer_id)
-        dendrite_owner = dt.owner[dendrite_rows]
-        dendrite_counts = torch.bincount(dendrite_layer, minlength=n_layers)
-        dendrite_local = torch.full((nd,), -1, dtype=i64)  # per row: index within its layer
+        owner = dt.owner[:nd].numpy()
+        dendrite_rows, dendrite_layer = _by_layer(dt.alive[:nd].numpy(), owner, layer_id)
+        dendrite_owner = owner[dendrite_rows]
+        dendrite_counts = np.bincount(dendrite_layer, minlength=n_layers)
+        dendrite_local = np.full(nd, -1, dtype=np.int64)  # per row: index within its layer
         dendrite_local[dendrite_rows] = (
-            torch.arange(dendrite_rows.numel())
-            - (torch.cumsum(dendrite_counts, 0) - dendrite_counts)[dendrite_layer]
+            np.arange(dendrite_rows.size) - _starts(dendrite_counts)[dendrite_layer]
         )
         # Axons, by their target's layer: per layer its inhibitory, then its excitatory axons.
-        ax_alive = at.alive[:na]
-        inh = at.inhibitory[:na]
-        axon_rows = torch.nonzero(ax_alive).flatten()
+        ax_alive = at.alive[:na].numpy()
+        inh = at.inhibitory[:na].numpy()
+        source = at.source[:na].numpy()
+        target_neuron = at.target_neuron[:na].numpy()
+        axon_rows = np.flatnonzero(ax_alive)
         axon_inh = inh[axon_rows]
-        key = layer_id[at.target_neuron[axon_rows]] * 2 + ~axon_inh
-        sorted_key, order = torch.sort(key, stable=True)
+        key = layer_id[target_neuron[axon_rows]] * 2 + ~axon_inh
+        order = np.argsort(key, kind="stable")
         forward_axons = axon_rows[order]
         forward_inh = axon_inh[order]
-        forward_source = at.source[forward_axons]
-        counts = torch.bincount(sorted_key, minlength=2 * n_layers).view(n_layers, 2)
+        forward_source = source[forward_axons]
+        counts = np.bincount(key[order], minlength=2 * n_layers).reshape(n_layers, 2)
         exc_rows = forward_axons[~forward_inh]
         inh_rows = forward_axons[forward_inh]
-        exc_post = at.target_neuron[exc_rows]
-        exc_dendrite_local = dendrite_local[at.target_dendrite[exc_rows]]
-        inh_target_local = neuron_local[at.target_neuron[inh_rows]]
-        learned_inh = torch.nonzero(ax_alive & inh & ~at.local[:na]).flatten()
-        learned_axon_rows = torch.cat([exc_rows, learned_inh])
+        exc_post = target_neuron[exc_rows]
+        exc_dendrite_local = dendrite_local[at.target_dendrite[:na].numpy()[exc_rows]]
+        inh_target_local = neuron_local[target_neuron[inh_rows]]
+        learned_inh = np.flatnonzero(ax_alive & inh & ~at.local[:na].numpy())
+        learned_axon_rows = np.concatenate([exc_rows, learned_inh])
+        learned_inh_post = target_neuron[learned_inh]
         # Synapses (learning): excitatory axons, learned inhibitory axons, dendrites.
-        ne, ni, ndl = exc_rows.numel(), learned_inh.numel(), dendrite_rows.numel()
-        parts = torch.tensor([ne, ni, ndl])
-        f32 = torch.float32
-        synapse_rate = torch.tensor([c.eta_a, -c.eta_a, c.eta_d], dtype=f32)
-        frozen_below = torch.tensor([-math.inf, 0.0, -math.inf], dtype=f32)
-        prune_below = torch.tensor(
-            [c.prune_threshold, c.prune_threshold, c.dendrite_prune_threshold], dtype=f32
-        )
+        ne, ni, ndl = exc_rows.size, learned_inh.size, dendrite_rows.size
+        parts = [ne, ni, ndl]
+
+        def per_synapse(*values: float) -> Tensor:
+            # one float32 constant per part (numpy rounds a float to float32 as torch does)
+            return torch.from_numpy(np.repeat(np.array(values, dtype=np.float32), parts))
+
         layer_list = layer_values.tolist()
-        reward_layers = self._compile_reward_edges(exc_rows, learned_inh, layer, layer_list)
+        reward_layers = self._compile_reward_edges(
+            source, target_neuron, exc_rows, learned_inh, layer, layer_list
+        )
         reward_gain = self._reward_gain(reward_layers)
-        non_input = torch.nonzero(alive_n & (nt.kind[:n] != INPUT)).flatten()
+        non_input = np.flatnonzero(alive_n & (nt.kind[:n].numpy() != INPUT))
         noise = c.neuron_noise_std > 0.0
+        t = torch.from_numpy
+        rows = PackedRows(t(neuron_rows), t(dendrite_rows), t(forward_axons), t(forward_source))
         b = _allocate_buffers(
-            nt, neuron_rows, c.n_inputs, forward_axons.numel(), ne + ni, ndl, n, nd,
-            non_input.numel(),
+            nt, rows.neurons, c.n_inputs, forward_axons.size, ne + ni, ndl, n, nd,
+            non_input.size,
         )  # fmt: skip
-        rows = PackedRows(neuron_rows, dendrite_rows, forward_axons, forward_source)
-        # Per layer: the slices of the packed orders (from the counts, one sync each).
+        # Per layer: the slices of the packed orders.
+        source_packed = t(packed[forward_source])
+        exc_dendrite_local_t = t(exc_dendrite_local)
+        inh_target_local_t = t(inh_target_local)
+        dendrite_owner_local = t(neuron_local[dendrite_owner])
         neuron_counts = neuron_counts.tolist()
         dendrite_counts = dendrite_counts.tolist()
-        inh_counts, exc_counts = counts.t().tolist()
+        inh_counts, exc_counts = counts.T.tolist()
         layers = []
         at_n = at_d = at_e = at_h = 0
-        source_packed = packed[forward_source]
         for k in range(n_layers):
             ns = slice(at_n, at_n + neuron_counts[k])
             ds = slice(at_d, at_d + dendrite_counts[k])
@@ -667,19 +684,19 @@ class Network:
             block = b.terms[ds.start + fs.start : ds.stop + fs.stop]
             nd_k, ni_k = dendrite_counts[k], inh_counts[k]
             axon_out = block[nd_k:]
-            owner_local = neuron_local[dendrite_owner[ds]]
+            owner_local = dendrite_owner_local[ds]
             layers.append(
                 LayerIndex(
                     axon_source_packed=source_packed[fs],
                     axon_out=axon_out,
                     axon_weight=b.axon_weight[fs],
                     exc_out=axon_out[ni_k:],
-                    exc_dendrite_local=exc_dendrite_local[es],
-                    inh_target_local=inh_target_local[hs],
+                    exc_dendrite_local=exc_dendrite_local_t[es],
+                    inh_target_local=inh_target_local_t[hs],
                     dendrite_owner_local=owner_local,
                     neuron_terms=block[: nd_k + ni_k],
                     dendrite_terms=block[:nd_k],
-                    neuron_term_target=torch.cat([owner_local, inh_target_local[hs]]),
+                    neuron_term_target=torch.cat([owner_local, inh_target_local_t[hs]]),
                     dendrite_in=b.dendrite_in[ds],
                     dendrite_out=b.dendrite_out[ds],
                     dendrite_weight=b.dendrite_weight[ds],
@@ -697,31 +714,35 @@ class Network:
             )
         if self._constants is None or self._constants.config is not c:
             self._constants = _Constants.of(c)
-        learned_inh_post = at.target_neuron[learned_inh]
+        dendrite_owner_t = t(dendrite_owner)
+        exc_post_t, learned_inh_post_t = t(exc_post), t(learned_inh_post)
+        non_input_t = t(non_input)
         return Topology(
             layers=layers,
             reward_layers=reward_layers,
-            exc_axons=exc_rows,
-            exc_source=at.source[exc_rows],
-            exc_post=exc_post,
-            learned_inh_axons=learned_inh,
-            learned_inh_source=at.source[learned_inh],
-            learned_inh_post=learned_inh_post,
-            dendrites=dendrite_rows,
-            dendrite_owner=dendrite_owner,
-            non_input_neurons=non_input,
+            exc_axons=t(exc_rows),
+            exc_source=t(source[exc_rows]),
+            exc_post=exc_post_t,
+            learned_inh_axons=t(learned_inh),
+            learned_inh_source=t(source[learned_inh]),
+            learned_inh_post=learned_inh_post_t,
+            dendrites=rows.dendrites,
+            dendrite_owner=dendrite_owner_t,
+            non_input_neurons=non_input_t,
             reward_gain=reward_gain,
             owner_count=n,
-            dendrite_equal_share=eq.equal_shares(dendrite_owner, n),
+            dendrite_equal_share=eq.equal_shares(dendrite_owner_t, n),
             rows=rows,
-            forward_axon_sign=1.0 - 2.0 * forward_inh.to(f32),
-            learned_axon_rows=learned_axon_rows,
-            learned_axon_source=at.source[learned_axon_rows],
-            synapse_post=torch.cat([exc_post, learned_inh_post, dendrite_owner]),
-            synapse_rate=synapse_rate.repeat_interleave(parts),
-            synapse_frozen_below=frozen_below.repeat_interleave(parts),
-            synapse_prune_below=prune_below.repeat_interleave(parts),
-            reward_gain_non_input=reward_gain[non_input],
+            forward_axon_sign=t(np.where(forward_inh, np.float32(-1), np.float32(1))),
+            learned_axon_rows=t(learned_axon_rows),
+            learned_axon_source=t(source[learned_axon_rows]),
+            synapse_post=torch.cat([exc_post_t, learned_inh_post_t, dendrite_owner_t]),
+            synapse_rate=per_synapse(c.eta_a, -c.eta_a, c.eta_d),
+            synapse_frozen_below=per_synapse(-math.inf, 0.0, -math.inf),
+            synapse_prune_below=per_synapse(
+                c.prune_threshold, c.prune_threshold, c.dendrite_prune_threshold
+            ),
+            reward_gain_non_input=reward_gain[non_input_t],
             buffers=b,
             constants=self._constants,
             config=c,
@@ -734,39 +755,46 @@ class Network:
         )
 
     def _compile_reward_edges(
-        self, exc_rows: Tensor, inh_rows: Tensor, layer: Tensor, layer_values: list[int]
+        self,
+        source: np.ndarray,
+        target_neuron: np.ndarray,
+        exc_rows: np.ndarray,
+        inh_rows: np.ndarray,
+        layer: np.ndarray,
+        layer_values: list[int],
     ) -> list[RewardEdges]:
-        at = self.axons
+        """Eq. 6's edges by the layer of their source (numpy columns and rows, as in
+        :meth:`_compile`)."""
         n = max(self.neurons.n, 1)
-        src = torch.cat([at.source[exc_rows], at.source[inh_rows]])
-        post = torch.cat([at.target_neuron[exc_rows], at.target_neuron[inh_rows]])
-        neg = torch.cat(
-            [
-                torch.zeros(exc_rows.numel(), dtype=torch.int64),
-                torch.ones(inh_rows.numel(), dtype=torch.int64),
-            ]
+        src = np.concatenate([source[exc_rows], source[inh_rows]])
+        post = np.concatenate([target_neuron[exc_rows], target_neuron[inh_rows]])
+        neg = np.concatenate(
+            [np.zeros(exc_rows.size, dtype=np.int64), np.ones(inh_rows.size, dtype=np.int64)]
         )
         # Eq. 6 counts postsynaptic *neurons*: one edge per (source, post, sign).
-        key = torch.unique((src * n + post) * 2 + neg)
+        key = np.sort((src * n + post) * 2 + neg)
+        key = key[_first_of_runs(key)]
         src_u = (key // 2) // n
         # Edges by the layer of their source, the layer before the outputs first (stable:
         # within a layer the edges stay in key order, so sources ascend). Rank r is layer
         # output_layer - 1 - r; sources in the output layer come last and are left out.
-        output_layer = int(self.neurons.layer[self.output_rows].max())
+        output_layer = int(layer[self.output_rows].max())
 
-        def rank(of: Tensor) -> Tensor:
-            return torch.where(of < output_layer, output_layer - 1 - of, output_layer)
+        def rank(of: np.ndarray) -> np.ndarray:
+            return np.where(of < output_layer, output_layer - 1 - of, output_layer)
 
-        edge_rank, order = torch.sort(rank(layer[src_u]), stable=True)
-        key = key[order]
-        sources, inverse = torch.unique_consecutive(src_u[order], return_inverse=True)
-        edge_sign = 1.0 - 2.0 * (key % 2).to(torch.float32)
+        edge_rank = rank(layer[src_u])
+        order = np.argsort(edge_rank, kind="stable")
+        edge_rank, key = edge_rank[order], key[order]
+        sources, inverse = _unique_consecutive(src_u[order])
+        edge_sign = np.where(key % 2 == 1, np.float32(-1), np.float32(1))
         edge_post = (key // 2) % n
-        edge_counts = torch.bincount(edge_rank, minlength=output_layer + 1)
-        source_counts = torch.bincount(rank(layer[sources]), minlength=output_layer + 1)
-        edge_start = (torch.cumsum(edge_counts, 0) - edge_counts).tolist()
-        source_start = (torch.cumsum(source_counts, 0) - source_counts).tolist()
+        edge_counts = np.bincount(edge_rank, minlength=output_layer + 1)
+        source_counts = np.bincount(rank(layer[sources]), minlength=output_layer + 1)
+        edge_start = _starts(edge_counts).tolist()
+        source_start = _starts(source_counts).tolist()
         edge_counts, source_counts = edge_counts.tolist(), source_counts.tolist()
+        t = torch.from_numpy
         out: list[RewardEdges] = []
         for value in sorted(layer_values, reverse=True):
             if value >= output_layer:
@@ -776,10 +804,10 @@ class Network:
             s0 = source_start[r]
             out.append(
                 RewardEdges(
-                    sources=sources[s0 : s0 + source_counts[r]],
-                    edge_source_local=inverse[e] - s0,
-                    edge_post=edge_post[e],
-                    edge_sign=edge_sign[e],
+                    sources=t(sources[s0 : s0 + source_counts[r]]),
+                    edge_source_local=t(inverse[e] - s0),
+                    edge_post=t(edge_post[e]),
+                    edge_sign=t(edge_sign[e]),
                 )
             )
         return out
@@ -807,12 +835,41 @@ class Network:
         return self.neurons.spike[self.output_rows]
 
 
-def _by_layer(rows: Tensor, target: Tensor, layer_id: Tensor) -> tuple[Tensor, Tensor]:
-    """``rows`` (a nonzero() result, ascending) ordered by the layer of ``target[row]``,
-    ascending rows within a layer; returns them and their layer indices."""
-    rows = rows.flatten()
-    layer_of, order = torch.sort(layer_id[target[rows]], stable=True)
-    return rows[order], layer_of
+def _by_layer(
+    alive: np.ndarray, target: np.ndarray, layer_id: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The live rows, ordered by the layer of ``target[row]`` (ascending rows within a
+    layer); returns them and their layer indices."""
+    rows = np.flatnonzero(alive)
+    layer_of = layer_id[target[rows]]
+    order = np.argsort(layer_of, kind="stable")
+    return rows[order], layer_of[order]
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Where each group of ``counts`` starts in their concatenation (exclusive cumsum)."""
+    return np.cumsum(counts) - counts
+
+
+def _first_of_runs(x: np.ndarray) -> np.ndarray:
+    """Per element of ``x``: whether it starts a run of equal values."""
+    first = np.ones(x.size, dtype=bool)
+    first[1:] = x[1:] != x[:-1]
+    return first
+
+
+def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``torch.unique_consecutive(x, return_counts=True)`` in numpy: the value of each run
+    of equal values and its length."""
+    first = _first_of_runs(x)
+    return x[first], np.bincount(np.cumsum(first) - 1)
+
+
+def _unique_consecutive(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``torch.unique_consecutive(x, return_inverse=True)`` in numpy: the value of each run
+    of equal values, and per element the index of its run."""
+    first = _first_of_runs(x)
+    return x[first], np.cumsum(first) - 1
 
 
 @dataclass(frozen=True)
