@@ -3,12 +3,18 @@
 These functions run only when a per-cycle tensor test in :meth:`Network.step` finds
 something to do (a weak connection, a reward potential over θ_R, the next occasional class
 axon), so they may walk rows in Python; each change is recorded in ``net.events``.
+
+Their row queries (which rows are alive, in a layer, on a dendrite) read the table columns
+through numpy views (:meth:`Table.view`): on these small tables a numpy call costs ~0.1–1 µs
+against ~1–3 µs for torch's, and a growth call makes dozens. The float tests and every
+random draw stay torch operations (the same values, the same draws from the generator).
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -100,14 +106,12 @@ def _renormalise(net: Network, owner: int) -> None:
 def _predecessor_candidates(net: Network, row: int, previous_only: bool) -> Tensor:
     """Live neurons in the layer before ``row``'s (or in all earlier layers)."""
     nt = net.neurons
-    alive = nt.alive[: nt.n]
-    layer = nt.layer[: nt.n]
-    mine = int(layer[row])
-    earlier = alive & (layer < mine)
-    if previous_only and bool(earlier.any()):
-        prev = int(layer[earlier].max())
-        earlier = alive & (layer == prev)
-    return torch.nonzero(earlier).flatten()
+    alive = nt.view("alive")
+    layer = nt.view("layer")
+    earlier = alive & (layer < layer[row])
+    if previous_only and earlier.any():
+        earlier = alive & (layer == layer[earlier].max())
+    return torch.from_numpy(np.flatnonzero(earlier))
 
 
 # ---------------------------------------------------------------------- growth rules
@@ -118,11 +122,9 @@ def connect_inputless(net: Network) -> int:
     Returns the number of neurons connected.
     """
     nt, dt = net.neurons, net.dendrites
-    n = nt.n
-    has_input = torch.zeros(n, dtype=torch.bool)
-    owners = dt.owner[: dt.n][dt.alive[: dt.n]]
-    has_input[owners] = True
-    needy = torch.nonzero(nt.alive[:n] & (nt.kind[:n] != INPUT) & ~has_input).flatten()
+    has_input = np.zeros(nt.n, dtype=bool)
+    has_input[dt.view("owner")[dt.view("alive")]] = True
+    needy = np.flatnonzero(nt.view("alive") & (nt.view("kind") != INPUT) & ~has_input)
     done = 0
     for row in needy.tolist():
         candidates = _predecessor_candidates(net, row, previous_only=True)
@@ -145,16 +147,15 @@ def add_class_axon(net: Network) -> bool:
     relative position). Returns whether an axon was added.
     """
     dt, at = net.dendrites, net.axons
-    dens = torch.nonzero(dt.alive[: dt.n] & ~dt.combination[: dt.n]).flatten()
-    if dens.numel() == 0 or _at_ceiling(net, 0, 1):
+    dens = np.flatnonzero(dt.view("alive") & ~dt.view("combination"))
+    if dens.size == 0 or _at_ceiling(net, 0, 1):
         return False
-    pick = int(torch.randint(dens.numel(), (), generator=net.generator))
+    pick = int(torch.randint(dens.size, (), generator=net.generator))
     den = int(dens[pick])
     owner = int(dt.owner[den])
     candidates = _predecessor_candidates(net, owner, previous_only=False)
-    in_class = at.source[: at.n][at.alive[: at.n] & (at.target_dendrite[: at.n] == den)]
-    keep = ~torch.isin(candidates, in_class)
-    candidates = candidates[keep]
+    in_class = at.view("source")[at.view("alive") & (at.view("target_dendrite") == den)]
+    candidates = candidates[~torch.isin(candidates, torch.from_numpy(in_class))]
     if candidates.numel() == 0:
         return False
     src = _prefer_position(net, candidates, float(net.neurons.position[owner]))
@@ -169,14 +170,14 @@ def _stored_combinations(net: Network) -> dict[frozenset[int], int]:
     Maps the set of source rows to the neuron row (Sect. 5: "if this combination is not yet
     stored in an existing preceding neuron").
     """
-    at, nt = net.axons, net.neurons
-    exc = torch.nonzero(at.alive[: at.n] & ~at.inhibitory[: at.n]).flatten()
+    at, nt, dt = net.axons, net.neurons, net.dendrites
+    exc = np.flatnonzero(at.view("alive") & ~at.view("inhibitory"))
     per_dendrite: dict[int, list[int]] = {}
     owner_of: dict[int, int] = {}
     for d, s, o in zip(
-        at.target_dendrite[exc].tolist(),
-        at.source[exc].tolist(),
-        at.target_neuron[exc].tolist(),
+        at.view("target_dendrite")[exc].tolist(),
+        at.view("source")[exc].tolist(),
+        at.view("target_neuron")[exc].tolist(),
         strict=True,
     ):
         per_dendrite.setdefault(d, []).append(s)
@@ -185,14 +186,12 @@ def _stored_combinations(net: Network) -> dict[frozenset[int], int]:
     for d, sources in per_dendrite.items():
         per_neuron.setdefault(owner_of[d], []).append(sources)
     out: dict[frozenset[int], int] = {}
-    combination_dendrite = net.dendrites.combination
+    kind = nt.view("kind")
+    d_alive, d_owner, d_combination = dt.view("alive"), dt.view("owner"), dt.view("combination")
     for neuron, dens in per_neuron.items():
-        if int(nt.kind[neuron]) != HIDDEN or any(len(s) != 1 for s in dens):
+        if kind[neuron] != HIDDEN or any(len(s) != 1 for s in dens):
             continue
-        own = net.dendrites.alive[: net.dendrites.n] & (
-            net.dendrites.owner[: net.dendrites.n] == neuron
-        )
-        if not bool(combination_dendrite[: net.dendrites.n][own].all()):
+        if not d_combination[d_alive & (d_owner == neuron)].all():
             continue
         out.setdefault(frozenset(s[0] for s in dens), neuron)
     return out
@@ -221,7 +220,7 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
     nt, dt, at = net.neurons, net.dendrites, net.axons
     positive = float(nt.reward_potential[row]) > 0
     nt.reward_potential[row] = 0.0
-    dens = torch.nonzero(dt.alive[: dt.n] & (dt.owner[: dt.n] == row)).flatten()
+    dens = torch.from_numpy(np.flatnonzero(dt.view("alive") & (dt.view("owner") == row)))
     active = dt.activity[dens] >= c.dendrite_active_threshold
     mature = (net.cycle - dt.born[dens]) >= c.young_cycles
     dens = dens[active & mature]
@@ -233,9 +232,8 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
     for den in dens.tolist():
         # The class members of the dendrite; axons that join earlier combination neurons to
         # it are its memory of what was already stored, not members.
-        ax = torch.nonzero(
-            at.alive[: at.n] & ~at.joins[: at.n] & (at.target_dendrite[: at.n] == den)
-        ).flatten()
+        member = at.view("alive") & ~at.view("joins") & (at.view("target_dendrite") == den)
+        ax = torch.from_numpy(np.flatnonzero(member))
         src = at.source[ax]
         influential = nt.activity[src] > c.activity_pivot
         ax, src = ax[influential], src[influential]
@@ -263,16 +261,15 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
 def _join(net: Network, src: int, dst: int, dendrite: int) -> None:
     """Connect a combination neuron to the evaluated neuron unless already connected."""
     at = net.axons
-    alive = at.alive[: at.n]
-    same = alive & (at.source[: at.n] == src) & (at.target_neuron[: at.n] == dst)
+    same = at.view("alive") & (at.view("source") == src) & (at.view("target_neuron") == dst)
     if dendrite >= 0:
-        if bool((same & (at.target_dendrite[: at.n] == dendrite)).any()):
+        if (same & (at.view("target_dendrite") == dendrite)).any():
             return
         _add_excitatory(
             net, src, dendrite, net.config.new_connection_weight, "reward_positive", joins=True
         )
     else:
-        if bool((same & at.inhibitory[: at.n]).any()):
+        if (same & at.view("inhibitory")).any():
             return
         net._add_inhibitory(src, dst, local=False, reason="reward_negative")
 
@@ -286,14 +283,11 @@ def _create_combination_neuron(
     """
     c = net.config
     nt = net.neurons
-    mine = int(nt.layer[evaluated])
-    alive = nt.alive[: nt.n]
-    earlier = alive & (nt.layer[: nt.n] < mine)
-    previous = int(nt.layer[: nt.n][earlier].max())
-    src_layers = nt.layer[sources]
-    if previous == 0 or bool((src_layers == previous).any()):
-        shift = alive & (nt.layer[: nt.n] >= mine)
-        nt.layer[: nt.n][shift] += 1
+    layer, alive = nt.view("layer"), nt.view("alive")
+    mine = int(layer[evaluated])
+    previous = int(layer[alive & (layer < mine)].max())
+    if previous == 0 or (layer[sources.numpy()] == previous).any():
+        layer[alive & (layer >= mine)] += 1  # through the view: the table's column
         target = mine
         net.events.record(net.cycle, "layer_created", "source_in_previous_layer", (target,))
     else:
@@ -316,7 +310,7 @@ def _create_combination_neuron(
         den = _add_dendrite(net, row, 1.0 / k, "combination", combination=True)
         _add_excitatory(net, s, den, float(w), "combination")
     if c.local_inhibition:
-        peers = torch.nonzero(nt.alive[: nt.n] & (nt.layer[: nt.n] == target)).flatten()
+        peers = np.flatnonzero(nt.view("alive") & (nt.view("layer") == target))
         for peer in peers.tolist():
             if peer == row:
                 continue
@@ -339,20 +333,17 @@ def prune(net: Network) -> None:
     _remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
     while True:
         # dendrites that lost all axons
-        d_alive = dt.alive[: dt.n]
-        fed = torch.zeros(dt.n, dtype=torch.bool)
-        exc = at.alive[: at.n] & ~at.inhibitory[: at.n]
-        fed[at.target_dendrite[: at.n][exc]] = True
-        empty = torch.nonzero(d_alive & ~fed).flatten()
-        _remove_dendrites(net, empty, "no_axons")
+        fed = np.zeros(dt.n, dtype=bool)
+        fed[at.view("target_dendrite")[at.view("alive") & ~at.view("inhibitory")]] = True
+        empty = np.flatnonzero(dt.view("alive") & ~fed)
+        _remove_dendrites(net, torch.from_numpy(empty), "no_axons")
         # hidden neurons whose every outgoing (non-local) axon is gone
-        live = at.alive[: at.n] & ~at.local[: at.n]
-        has_out = torch.zeros(nt.n, dtype=torch.bool)
-        has_out[at.source[: at.n][live]] = True
-        useless = torch.nonzero(nt.alive[: nt.n] & (nt.kind[: nt.n] == HIDDEN) & ~has_out).flatten()
-        if useless.numel() == 0:
+        has_out = np.zeros(nt.n, dtype=bool)
+        has_out[at.view("source")[at.view("alive") & ~at.view("local")]] = True
+        useless = np.flatnonzero(nt.view("alive") & (nt.view("kind") == HIDDEN) & ~has_out)
+        if useless.size == 0:
             break
-        _remove_neurons(net, useless, "no_output")
+        _remove_neurons(net, torch.from_numpy(useless), "no_output")
     net._topology = None
 
 
