@@ -102,6 +102,9 @@ class RewardConfig:
     punish_recovering: bool = False
     """Punish every recovery cycle that does not back away (off: the paper's single -1)."""
     recovering_value: float = -1.0
+    away_speed: float = 0.05
+    """|v| (normalised) a pressed robot must reach moving away from the pressed side for the
+    contact to count as recovery rather than held; with both bumpers pressed nothing is away."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -215,7 +218,9 @@ class Run1Reward(RewardFunction):
         if v < 0:
             backward = c.backward_recover_gain * -v if self.recovering else -c.backward_penalty * -v
         # moving away from the pressed side counts as recovery, otherwise a held bumper is bad
-        away = (inp.bumper_front and v < 0) or (inp.bumper_rear and v > 0)
+        away = (inp.bumper_front and not inp.bumper_rear and v <= -c.away_speed) or (
+            inp.bumper_rear and not inp.bumper_front and v >= c.away_speed
+        )
         held = pressed and not inp.crash and not away
         if inp.crash:
             base = c.crash_value

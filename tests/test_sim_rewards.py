@@ -218,3 +218,24 @@ def test_punish_recovering_keeps_the_collision_punished_until_the_robot_backs_of
     for _ in range(10):  # after recover_distance_m the window closes: forward pays again
         strict(inp(v=-0.4))
     assert strict(inp(v=0.5)).value > 0
+
+
+@pytest.mark.parametrize("name", ["run1", "run2", "run3"])
+def test_a_contact_is_held_unless_the_robot_really_moves_away_from_it(name: str) -> None:
+    """A robot stalled against a wall measures a speed of a few mm/s of either sign, and one
+    wedged with both bumpers pressed (diagonally in a corner, or scraping a wall sideways)
+    cannot move away from both: neither is recovery, both are a held contact. Counting them
+    as recovery left wedged robots at a reward of 0 for the rest of the run (no learning)."""
+    c = RewardConfig()
+    r = make_reward(name, c)
+    r(inp(v=0.5, crash=True))
+    jitter = -0.5 * c.away_speed  # ~ -19 mm/s: the wheels bounce, the robot does not leave
+    assert r(inp(v=jitter, front=True)).terms["held"] == c.pressed_value
+    assert r(inp(v=jitter, front=True)).value == c.pressed_value
+    for v in (-0.6, 0.0, 0.6):  # both bumpers pressed: every direction is into a contact
+        out = r(inp(v=v, front=True, rear=True))
+        assert out.value == c.pressed_value and out.terms["held"] == c.pressed_value
+    out = r(inp(v=-0.4, front=True))  # backing off the front contact at a real speed
+    assert out.terms["held"] == 0.0 and out.value == pytest.approx(c.backward_recover_gain * 0.4)
+    out = r(inp(v=0.4, rear=True))  # driving off a rear contact
+    assert out.terms["held"] == 0.0 and out.value > 0
