@@ -187,11 +187,11 @@ def _stored_combinations(net: Network) -> dict[frozenset[int], int]:
         per_neuron.setdefault(owner_of[d], []).append(sources)
     out: dict[frozenset[int], int] = {}
     kind = nt.view("kind")
-    d_alive, d_owner, d_combination = dt.view("alive"), dt.view("owner"), dt.view("combination")
+    # neurons with a live dendrite that records no combination
+    has_plain = np.zeros(nt.n, dtype=bool)
+    has_plain[dt.view("owner")[dt.view("alive") & ~dt.view("combination")]] = True
     for neuron, dens in per_neuron.items():
-        if kind[neuron] != HIDDEN or any(len(s) != 1 for s in dens):
-            continue
-        if not d_combination[d_alive & (d_owner == neuron)].all():
+        if kind[neuron] != HIDDEN or has_plain[neuron] or any(len(s) != 1 for s in dens):
             continue
         out.setdefault(frozenset(s[0] for s in dens), neuron)
     return out
