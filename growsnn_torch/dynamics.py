@@ -51,7 +51,7 @@ def dendrite_output(
 ) -> Tensor:
     """Eq. 3: ``O_d = 1 / (1 + exp(-b (I_d - θ_d)))``."""
     x = torch.sub(dendrite_in, threshold, out=out)
-    return torch.sigmoid(x.mul_(steepness), out=x)
+    return x.mul_(steepness).sigmoid_()  # in place: the kernel of sigmoid(out=x), called cheaper
 
 
 def neuron_input(

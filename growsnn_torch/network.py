@@ -153,6 +153,7 @@ class CycleBuffers:
     # dendrites (packed)
     dendrite_in: Tensor
     dendrite_out: Tensor
+    sums: Tensor  # [neuron_in | dendrite_in], adjacent: a cycle zeroes both in one op
     # per layer: dendrites, inhibitory and excitatory axons of the forward pass (packed)
     terms: Tensor
     axon_weight: Tensor  # the forward pass's axons (packed), −w for inhibitory ones
@@ -371,8 +372,7 @@ class Network:
         torch.index_select(at.weight, 0, topo.rows.forward_axons, out=b.axon_weight)
         b.axon_weight.mul_(topo.forward_axon_sign)  # −w_a-: Eq. 4 in one sum per layer
         torch.index_select(dt.weight, 0, topo.rows.dendrites, out=b.dendrite_weight)
-        b.dendrite_in.zero_()
-        b.neuron_in.zero_()
+        b.sums.zero_()  # neuron_in and dendrite_in: Eqs. 2 and 4 add into them
         eq.integrate_and_fire_input(
             b.input_potential,
             input_current,
@@ -928,8 +928,7 @@ def _allocate_buffers(
     n_syn = n_axon + n_dendrites
     floats = _carve(
         torch.float32,
-        spike=nn, potential=nn, neuron_in=nn, noise=nn,
-        dendrite_in=n_dendrites, dendrite_out=n_dendrites,
+        spike=nn, potential=nn, sums=nn + n_dendrites, noise=nn, dendrite_out=n_dendrites,
         terms=n_dendrites + n_forward_axons, axon_weight=n_forward_axons,
         weight=n_syn, pre=n_syn, post_reward=n_syn, post_activity=n_syn, change=n_syn,
         normalise_total=n_rows, normalise_scratch=n_dendrites,
@@ -942,7 +941,10 @@ def _allocate_buffers(
     threshold = nt.threshold[neuron_rows]
     spike, potential = floats["spike"], floats["potential"]
     weight, pre, due = floats["weight"], floats["pre"], bools["due"]
+    sums = floats["sums"]
     return CycleBuffers(
+        neuron_in=sums[:nn],
+        dendrite_in=sums[nn:],
         **floats,
         **bools,
         decay=decay,
