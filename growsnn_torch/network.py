@@ -339,7 +339,9 @@ class Network:
             )
         if not -1.0 <= reward <= 1.0:
             raise ValueError(f"reward={reward!r}: expected a value in [-1, 1]")
-        current = input_current.to(torch.float32)
+        current = input_current
+        if current.dtype != torch.float32:  # (.to returns the tensor itself, after a dispatch)
+            current = current.to(torch.float32)
         # one reduction instead of isfinite + all: a NaN or ±inf makes the sum non-finite
         # (a sum that overflows is checked element by element)
         if not math.isfinite(float(current.sum())) and not bool(torch.isfinite(current).all()):
