@@ -333,17 +333,20 @@ def prune(net: Network) -> None:
     _remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
     while True:
         # dendrites that lost all axons
-        fed = np.zeros(dt.n, dtype=bool)
-        fed[at.view("target_dendrite")[at.view("alive") & ~at.view("inhibitory")]] = True
-        empty = np.flatnonzero(dt.view("alive") & ~fed)
-        _remove_dendrites(net, torch.from_numpy(empty), "no_axons")
+        d_alive = dt.alive[: dt.n]
+        fed = torch.zeros(dt.n, dtype=torch.bool)
+        exc = at.alive[: at.n] & ~at.inhibitory[: at.n]
+        fed[at.target_dendrite[: at.n][exc]] = True
+        empty = torch.nonzero(d_alive & ~fed).flatten()
+        _remove_dendrites(net, empty, "no_axons")
         # hidden neurons whose every outgoing (non-local) axon is gone
-        has_out = np.zeros(nt.n, dtype=bool)
-        has_out[at.view("source")[at.view("alive") & ~at.view("local")]] = True
-        useless = np.flatnonzero(nt.view("alive") & (nt.view("kind") == HIDDEN) & ~has_out)
-        if useless.size == 0:
+        live = at.alive[: at.n] & ~at.local[: at.n]
+        has_out = torch.zeros(nt.n, dtype=torch.bool)
+        has_out[at.source[: at.n][live]] = True
+        useless = torch.nonzero(nt.alive[: nt.n] & (nt.kind[: nt.n] == HIDDEN) & ~has_out).flatten()
+        if useless.numel() == 0:
             break
-        _remove_neurons(net, torch.from_numpy(useless), "no_output")
+        _remove_neurons(net, useless, "no_output")
     net._topology = None
 
 
