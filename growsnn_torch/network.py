@@ -599,9 +599,9 @@ class Network:
         """
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
-        n, nd, na = nt.n, dt.n, at.n
-        layer = nt.layer[:n].numpy()
-        alive_n = nt.alive[:n].numpy()
+        n, nd = nt.n, dt.n
+        layer = nt.view("layer")
+        alive_n = nt.view("alive")
         # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
         alive_rows = np.flatnonzero(alive_n)
         neuron_rows = alive_rows[np.argsort(layer[alive_rows], kind="stable")]
@@ -613,8 +613,8 @@ class Network:
         packed[neuron_rows] = np.arange(neuron_rows.size)
         neuron_local = packed - _starts(neuron_counts)[layer_id]
         # Dendrites, by their owner's layer.
-        owner = dt.owner[:nd].numpy()
-        dendrite_rows, dendrite_layer = _by_layer(dt.alive[:nd].numpy(), owner, layer_id)
+        owner = dt.view("owner")
+        dendrite_rows, dendrite_layer = _by_layer(dt.view("alive"), owner, layer_id)
         dendrite_owner = owner[dendrite_rows]
         dendrite_counts = np.bincount(dendrite_layer, minlength=n_layers)
         dendrite_local = np.full(nd, -1, dtype=np.int64)  # per row: index within its layer
@@ -622,10 +622,10 @@ class Network:
             np.arange(dendrite_rows.size) - _starts(dendrite_counts)[dendrite_layer]
         )
         # Axons, by their target's layer: per layer its inhibitory, then its excitatory axons.
-        ax_alive = at.alive[:na].numpy()
-        inh = at.inhibitory[:na].numpy()
-        source = at.source[:na].numpy()
-        target_neuron = at.target_neuron[:na].numpy()
+        ax_alive = at.view("alive")
+        inh = at.view("inhibitory")
+        source = at.view("source")
+        target_neuron = at.view("target_neuron")
         axon_rows = np.flatnonzero(ax_alive)
         axon_inh = inh[axon_rows]
         key = layer_id[target_neuron[axon_rows]] * 2 + ~axon_inh
@@ -637,9 +637,9 @@ class Network:
         exc_rows = forward_axons[~forward_inh]
         inh_rows = forward_axons[forward_inh]
         exc_post = target_neuron[exc_rows]
-        exc_dendrite_local = dendrite_local[at.target_dendrite[:na].numpy()[exc_rows]]
+        exc_dendrite_local = dendrite_local[at.view("target_dendrite")[exc_rows]]
         inh_target_local = neuron_local[target_neuron[inh_rows]]
-        learned_inh = np.flatnonzero(ax_alive & inh & ~at.local[:na].numpy())
+        learned_inh = np.flatnonzero(ax_alive & inh & ~at.view("local"))
         learned_axon_rows = np.concatenate([exc_rows, learned_inh])
         learned_inh_post = target_neuron[learned_inh]
         # Synapses (learning): excitatory axons, learned inhibitory axons, dendrites.
@@ -655,7 +655,7 @@ class Network:
             source, target_neuron, exc_rows, learned_inh, layer, layer_list
         )
         reward_gain = self._reward_gain(reward_layers)
-        non_input = np.flatnonzero(alive_n & (nt.kind[:n].numpy() != INPUT))
+        non_input = np.flatnonzero(alive_n & (nt.view("kind") != INPUT))
         noise = c.neuron_noise_std > 0.0
         t = torch.from_numpy
         rows = PackedRows(t(neuron_rows), t(dendrite_rows), t(forward_axons), t(forward_source))
