@@ -32,7 +32,14 @@ def plot_trajectory(result: RunResult, path: str | os.PathLike[str] | None = Non
         f"seed {result.seed}, {len(records)} cycles"
     )
     if path is not None:
-        ax.figure.savefig(path, dpi=100, bbox_inches="tight")
+        # margins fixed in inches instead of bbox_inches="tight", which lays out every text
+        # once more to measure it (~20 ms of the ~100 this figure costs per tracked run)
+        fig = ax.figure
+        width, height = fig.get_size_inches()
+        fig.subplots_adjust(
+            left=0.75 / width, right=1 - 0.2 / width, bottom=0.55 / height, top=1 - 0.35 / height
+        )
+        fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})  # fast zlib: +5 % bytes
     return ax.figure
 
 

@@ -11,10 +11,11 @@ one nested run per (config, seed).
   figures and table files.
 * Nested run (tag ``mlflow.parentRunId``): params = its full config and seed; tags = seed,
   config hash, controller, git commit, paper reference; metrics, logged in batches
-  (``MlflowClient.log_batch``) every ``stride`` cycles: ``reward_smoothed``,
-  ``crashes`` (cumulative), ``speed_mm_s`` (mean |v| over the stride), network size
-  (``neurons``, ``excitatory_axons``, ``excitatory_dendrites``, ``inhibitory_axons_local``,
-  ``inhibitory_axons_learned``), and the run's Table 1 values (``table1.*``) at the last cycle;
+  (``MlflowClient.log_batch``, full batches of 1000) every ``stride`` cycles:
+  ``reward_smoothed``, ``crashes`` (cumulative), ``speed_mm_s`` (mean |v| over the stride);
+  network size (``neurons``, ``excitatory_axons``, ``excitatory_dendrites``,
+  ``inhibitory_axons_local``, ``inhibitory_axons_learned``) on the same stride but only where it
+  changes (see :class:`_StepSeries`); the run's Table 1 values (``table1.*``) at the last cycle;
   artifacts = ``network.safetensors``, ``network.png``, ``events.jsonl``, ``trajectory.png``,
   ``run.json``.
 
@@ -50,6 +51,8 @@ from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
 #: Metric points per nested run and metric (the stride is derived from the run length).
 METRIC_POINTS = 500
+#: MLflow's limit of metrics in one ``log_batch`` call.
+MAX_METRICS_PER_BATCH = 1000
 _SIZE_METRICS = (
     "neurons",
     "excitatory_axons",
@@ -164,12 +167,39 @@ class _Logger:
 
         now = int(time.time() * 1000)
         metrics = [Metric(k, float(v), now, int(step)) for k, v, step in points if _finite(v)]
-        for chunk in _chunks(metrics, 1000):
+        for chunk in _chunks(metrics, MAX_METRICS_PER_BATCH):
             self.client.log_batch(run_id, metrics=chunk)
 
 
 def _finite(v: Any) -> bool:
     return v is not None and not isinstance(v, bool | str) and math.isfinite(float(v))
+
+
+class _StepSeries:
+    """A piecewise-constant metric (a network-size count), sampled on the stride: of each flat
+    stretch only the first and the last point are sent. Joined by straight lines, as MLflow's
+    charts do, the sent points draw the same line as all of them; the value at a step not
+    sent is the one of the sent step before it. Sizes stay flat for hundreds of strides, so
+    this sends ~400 of a 20000-cycle run's 2500 size points."""
+
+    def __init__(self) -> None:
+        self.value: Any = None  # the last value sent
+        self.pending: tuple[Any, int] | None = None  # a later point of that value, not sent
+
+    def add(self, value: Any, cycle: int) -> list[tuple[Any, int]]:
+        """The points to send now for ``value`` at ``cycle``."""
+        if self.value is not None and value == self.value:
+            self.pending = (value, cycle)
+            return []
+        out = [self.pending] if self.pending is not None else []
+        self.value, self.pending = value, None
+        return [*out, (value, cycle)]
+
+    def held(self) -> list[tuple[Any, int]]:
+        """At the run's end: the newest point, if it was not sent."""
+        out = [self.pending] if self.pending is not None else []
+        self.pending = None
+        return out
 
 
 class MlflowReporter(Reporter, _Logger):
@@ -192,6 +222,7 @@ class MlflowReporter(Reporter, _Logger):
         self.window = window
         self.run_id: str | None = None
         self._buffer: list[tuple[str, float, int]] = []
+        self._sizes: dict[str, _StepSeries] = {}
         self._every = 1
         self._step = 1
         self._network = False
@@ -217,6 +248,7 @@ class MlflowReporter(Reporter, _Logger):
         self._network = config.controller == "growsnn"
         self._step = self.stride or max(1, math.ceil(config.cycles / METRIC_POINTS))
         self._buffer = []
+        self._sizes = {m: _StepSeries() for m in _SIZE_METRICS}
 
     def on_cycle_block(self, records: RunRecords, start: int, end: int) -> None:
         step = self._step
@@ -241,20 +273,27 @@ class MlflowReporter(Reporter, _Logger):
             ]
             k = cyc // self._every - 1
             if self._network and 0 <= k < len(records.size["size_cycle"]):
-                self._buffer += [(m, records.size[m][k], cyc) for m in _SIZE_METRICS]
-        if len(self._buffer) >= 1000:
-            self._flush()
+                for m, series in self._sizes.items():
+                    self._buffer += [(m, v, at) for v, at in series.add(records.size[m][k], cyc)]
+        self._flush(full_batches_only=True)
 
-    def _flush(self) -> None:
-        if self._buffer and self.run_id:
-            self.log_metrics(self.run_id, self._buffer)
-        self._buffer = []
+    def _flush(self, full_batches_only: bool = False) -> None:
+        """Send the buffered points; with ``full_batches_only``, only whole batches of
+        :data:`MAX_METRICS_PER_BATCH` (each ``log_batch`` is a database transaction)."""
+        n = len(self._buffer)
+        if full_batches_only:
+            n -= n % MAX_METRICS_PER_BATCH
+        if n and self.run_id:
+            self.log_metrics(self.run_id, self._buffer[:n])
+        self._buffer = self._buffer[n:]
 
     def on_run_end(self, result: RunResult) -> None:
         assert self.run_id is not None, "on_run_end before on_run_start"
         cycles = result.config.cycles
         t1 = {f"table1.{k}": result.table1[k] for k in TABLE1_ROWS}
         t1 |= {f"table1.{k}": v for k, v in result.table1["extra"].items()}
+        for m, series in self._sizes.items():
+            self._buffer += [(m, v, at) for v, at in series.held()]
         self._buffer += [(k, float(v), cycles) for k, v in t1.items() if _finite(v)]
         self._buffer.append(("wall_s", result.wall_s, cycles))
         self._flush()

@@ -34,13 +34,18 @@ def plot_trajectory(
 
         # a bare Figure (Agg canvas), not pyplot: no GUI backend, nothing left open globally
         ax = Figure(figsize=(8, 8 * _aspect(world))).add_subplot()
+    from matplotlib.collections import LineCollection
     from matplotlib.patches import Polygon
 
     xy = np.asarray(poses, np.float64)
     if xy.ndim != 2 or xy.shape[1] < 2:
         raise ValueError(f"poses has shape {xy.shape}; expected (n, 2) or (n, 3)")
-    for w in world.walls:
-        ax.plot([w.x1, w.x2], [w.y1, w.y2], color="0.2", lw=2, solid_capstyle="butt")
+    # the walls as one artist: a map file has hundreds, and a Line2D each cost ~0.35 ms
+    walls = [[(w.x1, w.y1), (w.x2, w.y2)] for w in world.walls]
+    ax.add_collection(
+        LineCollection(walls, colors="0.2", linewidths=2, capstyle="butt", zorder=2)
+    )  # zorder of a line (a collection's is 1): drawn over the boxes, as before
+    ax.autoscale_view()
     for b in world.boxes:
         ax.add_patch(Polygon(b.corners(), closed=True, fc="0.55", ec="0.2"))
     if len(xy):

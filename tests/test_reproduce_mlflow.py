@@ -9,10 +9,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
 
 import growsnn_torch
-from reproduce import fig6, table1
+from reproduce import fig6, table1, tracking
 from reproduce.config import ExperimentConfig, flatten
+from reproduce.runner import replay, run_one
 from reproduce.tracking import param_items
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,11 +72,11 @@ def check_table1_runs(
             assert run.data.params[key] == value, key
     assert growsnn[0].data.params["seed"] == "0"
     assert growsnn[0].data.tags["config_hash"] == config.config_hash()
-    # metrics: histories at a stride, and the Table 1 values
+    # metrics: histories at a stride (network size where it changes), and the Table 1 values
     cid = growsnn[0].info.run_id
     for key in ("reward_smoothed", "crashes", "speed_mm_s", "neurons", "inhibitory_axons_local"):
         history = client.get_metric_history(cid, key)
-        assert len(history) >= 10, key
+        assert len(history) >= (10 if key in ("reward_smoothed", "speed_mm_s") else 1), key
         steps = [m.step for m in history]
         assert steps == sorted(steps) and steps[-1] == cycles
     assert "table1.total_reward" in growsnn[0].data.metrics
@@ -87,6 +91,58 @@ def check_table1_runs(
     baseline = next(c for c in children if c.data.tags["controller"] == "braitenberg")
     assert "network.safetensors" not in artifact_names(client, baseline.info.run_id)
     assert "neurons" not in baseline.data.metrics
+
+
+class _RecordingClient:
+    """Stands in for MlflowClient in MlflowReporter: keeps every log_batch call."""
+
+    def __init__(self) -> None:
+        self.batches: list[list] = []
+
+    def create_run(self, experiment_id, tags=None, run_name=None):
+        return SimpleNamespace(info=SimpleNamespace(run_id="run"))
+
+    def log_batch(self, run_id, metrics=(), params=(), tags=()):
+        if metrics:
+            self.batches.append(list(metrics))
+
+    def log_artifacts(self, run_id, folder):
+        pass
+
+    def set_terminated(self, run_id, status="FINISHED"):
+        pass
+
+
+def test_network_size_is_logged_where_it_changes_and_draws_the_same_line(monkeypatch):
+    """The size metrics keep, of each flat stretch of the per-stride series, its first and
+    last point: filled forward from the kept points, they give every stride's value back.
+    The other metrics keep every stride; batches are full (1000) except the last."""
+    monkeypatch.setattr(tracking, "stage_run_artifacts", lambda result, folder: [])
+    client = _RecordingClient()
+    config = ExperimentConfig(cycles=1500, record_every=3)
+    result = run_one(config, 1)
+    replay(result, [tracking.MlflowReporter(client, "0", stride=3)])
+    assert len(client.batches) >= 2
+    assert [len(b) for b in client.batches[:-1]] == [1000] * (len(client.batches) - 1)
+    points: dict[str, list[tuple[int, float]]] = {}
+    for m in (m for b in client.batches for m in b):
+        points.setdefault(m.key, []).append((m.step, m.value))
+    strides = np.arange(3, config.cycles + 1, 3)
+    for key in ("reward_smoothed", "crashes", "speed_mm_s"):
+        assert [s for s, _ in points[key]] == strides.tolist(), key
+    changes = 0
+    for key in ("neurons", "excitatory_axons", "excitatory_dendrites",
+                "inhibitory_axons_local", "inhibitory_axons_learned"):  # fmt: skip
+        every = result.records.size[key][strides // config.record_every - 1]
+        steps, values = (np.array(v) for v in zip(*points[key], strict=True))
+        assert steps[0] == strides[0] and steps[-1] == config.cycles, key
+        assert np.all(np.diff(steps) > 0) and np.isin(steps, strides).all(), key
+        filled = values[np.searchsorted(steps, strides, side="right") - 1]
+        assert np.array_equal(filled, every), key
+        assert len(steps) <= 2 * (np.count_nonzero(np.diff(every)) + 1), key
+        changes += np.count_nonzero(np.diff(every))
+    assert changes > 0  # the network grew: the test saw a change, not only flat series
+    assert points["wall_s"][0][0] == config.cycles and "table1.total_reward" in points
 
 
 def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
