@@ -23,7 +23,8 @@ none). Figures:
 - ``tracking_overhead``: ``run_one`` with a live MLflow reporter (a temporary sqlite store)
   against the same run with tracking off, alternated, best of each (20000 cycles, 1000 in
   ``--quick``); ``tracking_overhead_in_run``: the tracked run against itself minus the time
-  spent in the reporter's hooks;
+  spent in the reporter's hooks; ``tracking_overhead_in_run_cpu``: the same in process CPU
+  time;
 - ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
   baseline runs on ``os.cpu_count()`` workers, and the parent's MLflow logging of the 60
   runs, which overlaps them), *estimated* from this bench's closed-loop run (scaled to 20000
@@ -37,6 +38,7 @@ Timings are single-threaded torch; nothing here asserts a speed.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -69,6 +71,7 @@ TARGETS = {
     "scaling_1000000_synapses_ms": "value <= 15 ms and ratio <= 1.5x",
     "tracking_overhead": "ratio <= 1.05x",
     "tracking_overhead_in_run": "ratio <= 1.05x",
+    "tracking_overhead_in_run_cpu": "ratio <= 1.05x",
     "table1_wall_min": "value <= 5 min",
 }
 
@@ -229,16 +232,34 @@ def scaling_entries(sizes: list[int], cycles: int, dense_up_to: int) -> tuple[li
 
 # ---------------------------------------------------------------------- tracking
 class _TimedReporter:
-    """Forwards the reporter hooks and adds up the wall time spent in them."""
+    """Forwards the reporter hooks and adds up the wall and process CPU time spent in them,
+    and the wall time of the full (generation 2) garbage collections that ran inside them: a
+    full collection walks the whole heap (~0.1-0.4 s here), and whichever code allocates when
+    one falls due pays for it."""
 
     def __init__(self, inner) -> None:
         self.inner = inner
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
+        self.full_gc_seconds = 0.0
+        self._gc_t0 = 0.0
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if info["generation"] == 2:
+            if phase == "start":
+                self._gc_t0 = time.perf_counter()
+            else:
+                self.full_gc_seconds += time.perf_counter() - self._gc_t0
 
     def _timed(self, hook: str, *args) -> None:
-        t0 = time.perf_counter()
-        getattr(self.inner, hook)(*args)
-        self.seconds += time.perf_counter() - t0
+        gc.callbacks.append(self._on_gc)
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            getattr(self.inner, hook)(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+            self.cpu_seconds += time.process_time() - c0
+            gc.callbacks.remove(self._on_gc)
 
     def on_run_start(self, *args) -> None:
         self._timed("on_run_start", *args)
@@ -256,9 +277,11 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
 
     Also, from the tracked runs alone, the time spent inside the reporter's hooks (all of
     tracking: reporters are called only between blocks of cycles and at the run's start and
-    end): ``tracking_overhead_in_run`` = run time / (run time − hook time), the best run.
-    The two runs of the first figure are seconds apart on a loaded machine; the second is
-    measured within one run."""
+    end): ``tracking_overhead_in_run`` = run time / (run time − hook time), the best run;
+    ``tracking_overhead_in_run_cpu`` the same in process CPU time, which a loaded machine
+    inflates much less. The two runs of the first figure are seconds apart on a loaded
+    machine; the others are measured within one run. The tracked run is the first one this
+    process logs, so its hooks also import matplotlib and load its fonts (once per process)."""
     import tempfile
 
     from reproduce.config import ExperimentConfig
@@ -269,6 +292,9 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
     off: list[float] = []
     on: list[float] = []
     hooks: list[float] = []
+    on_cpu: list[float] = []
+    hooks_cpu: list[float] = []
+    hooks_gc: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         tracker = Tracker("bench", paper="bench", uri=f"sqlite:///{tmp}/mlflow.db")
@@ -279,23 +305,32 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
             run_one(config, seed)
             off.append(time.perf_counter() - t0)
             reporter = _TimedReporter(MlflowReporter(tracker.client, tracker.experiment_id, parent))
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run_one(config, seed, reporters=(reporter,))
             on.append(time.perf_counter() - t0)
+            on_cpu.append(time.process_time() - c0)
             hooks.append(reporter.seconds)
+            hooks_cpu.append(reporter.cpu_seconds)
+            hooks_gc.append(reporter.full_gc_seconds)
         tracker.__exit__(None, None, None)
     in_run = [w / (w - h) for w, h in zip(on, hooks, strict=True)]
+    in_run_cpu = [w / (w - h) for w, h in zip(on_cpu, hooks_cpu, strict=True)]
     info = {
         "cycles": cycles,
         "off_s": off,
         "on_s": on,
         "hook_s": hooks,
+        "on_cpu_s": on_cpu,
+        "hook_cpu_s": hooks_cpu,
+        "hook_full_gc_s": hooks_gc,
         "store_setup_s": setup_s,
     }
     best = int(np.argmin(in_run))
+    cpu = int(np.argmin(in_run_cpu))
     entries = [
         _entry("tracking_overhead", min(on), "s", min(off)),
         _entry("tracking_overhead_in_run", on[best], "s", on[best] - hooks[best]),
+        _entry("tracking_overhead_in_run_cpu", on_cpu[cpu], "s", on_cpu[cpu] - hooks_cpu[cpu]),
     ]
     return entries, info
 

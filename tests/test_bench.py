@@ -40,6 +40,7 @@ EXPECTED = {
     "scaling_loglog_slope",
     "tracking_overhead",
     "tracking_overhead_in_run",
+    "tracking_overhead_in_run_cpu",
     "table1_wall_min",
 }
 
