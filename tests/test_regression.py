@@ -98,15 +98,11 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
     assert lo <= sum(learned) / len(learned) <= hi
 
 
-@pytest.mark.parametrize(
-    ("name", "better", "worse"),
-    [("fig5.json", "Run 3 (run3)", "Run 1 (run1)"), ("fig6.json", "Run 2: local inhibition",
-     "Run 1: no local inhibition")],
-)  # fmt: skip
-def test_stored_figures_support_the_papers_claims(name: str, better: str, worse: str) -> None:
-    """docs/results.md: Fig. 5 (run3 beats run1) and Fig. 6 (local inhibition beats none)
-    hold over 5 seeds at p < 0.05 in the stored full-size data."""
-    doc = _load(name)
+def test_stored_fig6_supports_the_papers_claim() -> None:
+    """docs/results.md: Fig. 6 (local inhibition beats none) holds over 5 seeds at p < 0.05
+    in the stored full-size data."""
+    better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
+    doc = _load("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
@@ -114,3 +110,46 @@ def test_stored_figures_support_the_papers_claims(name: str, better: str, worse:
     assert {better, worse} <= set(doc["runs"]) and all(
         len(doc["runs"][g]) == 5 for g in (better, worse)
     )
+
+
+def test_stored_fig5_orders_the_reward_variants_as_the_paper_and_docs_quote_its_test() -> None:
+    """docs/results.md: in Fig. 5's stored data the late reward rises from Run 1 to Run 2 to
+    Run 3 (the paper's order), but over 5 seeds Run 3 vs Run 1 is not significant at 5 %;
+    the p-value the docs quote is the stored one."""
+    doc = _load("fig5.json")
+    late = {g: v["mean"] for g, v in doc["late_reward"].items()}
+    assert late["Run 3 (run3)"] > late["Run 2 (run2)"] > late["Run 1 (run1)"]
+    test = doc["test"]
+    assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [5, 5]
+    assert test["difference"] > 0
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    assert f"p = **{test['welch_p']:.3f}**" in results, "docs/results.md quotes another p"
+
+
+def test_stored_amroffice_table_shows_learning_to_avoid_in_most_runs() -> None:
+    """docs/results.md: in the paper's own world (AMROffice.map) the defaults learn in most
+    runs: last-quarter reward above the first's, crash rate falling, and more than a third of
+    the runs free of crashes over their last quarter."""
+    doc = _load("table1_amroffice.json")
+    assert doc["config"]["world"].endswith("AMROffice.map")
+    assert len(doc["runs"]) == paper.TABLE1_RUNS
+    assert doc["config"]["cycles"] == paper.TABLE1_CYCLES
+    extra = [r["extra"] for r in doc["runs"]]
+    n = len(extra)
+    assert sum(e["reward_last_quarter"] > e["reward_first_quarter"] for e in extra) > 0.75 * n
+    assert sum(e["crashes_fell"] for e in extra) > 0.65 * n
+    assert sum(e["crashes_per_1000_last_quarter"] == 0 for e in extra) > n / 3
+    assert doc["in_paper_range"]["crashes"] is False  # docs/results.md: still out of band
+
+
+def test_stored_fig5_at_ten_seeds_supports_the_papers_claim_and_docs_quote_it() -> None:
+    """docs/results.md: at 10 seeds (the stored 5 included) Run 3 beats Run 1 at p < 0.05."""
+    doc = _load("fig5_10seeds.json")
+    five = _load("fig5.json")
+    test = doc["test"]
+    assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
+    assert test["difference"] > 0 and test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
+    for group, late in five["late_reward"].items():  # the first 5 seeds are the stored ones
+        assert doc["late_reward"][group]["per_seed"][:5] == late["per_seed"]
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    assert f"Welch p = **{test['welch_p']:.4f}**" in results, "docs/results.md quotes another p"
