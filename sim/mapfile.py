@@ -107,20 +107,41 @@ class MapFile:
             out.append(Box(cx / 1000, cy / 1000, sx / 1000, sy / 1000, th, BOX_HEIGHT_M))
         return tuple(out)
 
-    def to_world(self, wall_thickness: float = 0.05) -> World:
-        """Walls from LINES (DATA points are not used for physics), boxes from Sim.BoxObstacle."""
-        walls = tuple(
+    def to_world(self, wall_thickness: float = 0.05, enclose: bool = True) -> World:
+        """Walls from LINES (DATA points are not used for physics), boxes from Sim.BoxObstacle.
+
+        With ``enclose`` (the default) the four sides of the lines' bounding box are walls too,
+        unless a line already is that side: a building map has doorways to the outside
+        (AMROffice has several), and through one the robot would drive off into free space
+        that never ends — in a 50-run Table 1 34 runs did, and then "learned" to drive
+        straight at top speed with no crash. Enclosed, the robot stays in the building or in
+        the pockets between its outer walls and the box.
+        """
+        walls = [
             Segment(float(a) / 1000, float(b) / 1000, float(c) / 1000, float(d) / 1000)
             for a, b, c, d in self.lines
             if (a, b) != (c, d)
-        )
+        ]
+        if enclose and walls:
+            walls += _enclosure(walls)
         return World(
             name=Path(self.path).name,
-            walls=walls,
+            walls=tuple(walls),
             boxes=self.boxes_m(),
             start_pose=self.start_pose_m(),
             wall_thickness=wall_thickness,
         )
+
+
+def _enclosure(walls: list[Segment]) -> list[Segment]:
+    """The sides of the walls' bounding box that are not walls already."""
+    xs = [v for w in walls for v in (w.x1, w.x2)]
+    ys = [v for w in walls for v in (w.y1, w.y2)]
+    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
+    sides = [Segment(x0, y0, x1, y0), Segment(x1, y0, x1, y1), Segment(x1, y1, x0, y1),
+             Segment(x0, y1, x0, y0)]  # fmt: skip
+    have = {frozenset({(w.x1, w.y1), (w.x2, w.y2)}) for w in walls}
+    return [s for s in sides if frozenset({(s.x1, s.y1), (s.x2, s.y2)}) not in have]
 
 
 def _num(tok: str, where: str) -> float:

@@ -88,7 +88,7 @@ def test_amroffice_map() -> None:
     assert np.all(m.lines[:, [0, 1]].min(axis=0) >= lo - 1)
     assert np.all(np.maximum(m.lines[:, :2], m.lines[:, 2:]).max(axis=0) <= hi + 1)
     world = resolve_world(str(shared_map()))
-    assert len(world.walls) == 243 and len(world.boxes) == 5
+    assert len(world.walls) == 243 + 4 and len(world.boxes) == 5  # + the enclosure
     env = PeoplebotWanderEnv(WanderConfig(world=str(shared_map())))
     obs, info = env.reset(seed=0)
     assert not info["bumper_front"] and not info["bumper_rear"]
@@ -181,3 +181,33 @@ def test_fuzz_parse_or_map_format_error(data: bytes | str) -> None:
         return
     assert m.lines.ndim == 2 and m.lines.shape[1] == 4
     assert np.all(np.isfinite(m.lines)) and np.all(np.abs(m.lines) <= 1e7)
+
+
+def test_a_map_with_a_doorway_to_the_outside_is_enclosed(tmp_path: Path) -> None:
+    """A map's walls are closed by their bounding box (unless a wall already is a side), so a
+    robot cannot leave through a gap into free space that never ends; the small map's four
+    walls are that box already."""
+    m = parse_map(
+        "2D-Map\nLINES\n0 0 4000 0\n4000 0 4000 3000\n4000 3000 2500 3000\n1500 3000 0 3000\n"
+        "0 3000 0 0\n1000 1000 2000 1000\nDATA\n",
+        "door.map",
+    )
+    world = m.to_world()
+    added = world.walls[len(m.lines) :]
+    assert [(w.x1, w.y1, w.x2, w.y2) for w in added] == [(4.0, 3.0, 0.0, 3.0)]  # the top side
+    assert len(m.to_world(enclose=False).walls) == len(m.lines)
+    path = tmp_path / "small.map"
+    path.write_text(SMALL)
+    assert len(load_map(path).to_world().walls) == 4
+    # driving straight at the doorway, the robot stops at the enclosure
+    path = tmp_path / "door.map"
+    path.write_text(
+        '2D-Map\nCairn: RobotHome 2000 2000 90 "" ICON "home"\nLINES\n0 0 4000 0\n'
+        "4000 0 4000 3000\n4000 3000 2500 3000\n1500 3000 0 3000\n0 3000 0 0\nDATA\n"
+    )
+    env = PeoplebotWanderEnv(WanderConfig(world=str(path)))
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, _, _, info = env.step(np.array([1.0, 1.0], dtype=np.float32))
+    assert info["pose"][1] < 3.0 and info["crashes"] >= 1
+    env.close()
