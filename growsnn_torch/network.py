@@ -53,11 +53,10 @@ class LayerIndex:
     axon_weight: Tensor  # w_a, and −w_a for the inhibitory axons
     exc_out: Tensor  # the excitatory part of axon_out (Eq. 2)
     exc_dendrite_local: Tensor  # target dendrite of each excitatory axon, index into `dendrites`
-    inh_target_local: Tensor  # target of each inhibitory axon, index into `neurons`
-    dendrite_owner_local: Tensor  # owner of each dendrite, index into `neurons`
     # Eq. 4's signed terms, [O_d · w_d of the dendrites | −O_a · w_a of the inhibitory axons]
     # (the layer's block of CycleBuffers.terms: the axons' part is axon_out's start), and the
-    # neuron each term goes to: [dendrite_owner_local | inh_target_local]
+    # neuron each term goes to: [dendrite_owner_local | inh_target_local] (indices into
+    # `neurons`; the two parts are properties)
     neuron_terms: Tensor
     dendrite_terms: Tensor
     neuron_term_target: Tensor
@@ -76,6 +75,16 @@ class LayerIndex:
     dendrite_slice: slice
     axon_slice: slice
     n_inh: int
+
+    @property
+    def dendrite_owner_local(self) -> Tensor:
+        """Owner of each dendrite of the layer, index into `neurons`."""
+        return self.neuron_term_target[: self.dendrite_in.numel()]
+
+    @property
+    def inh_target_local(self) -> Tensor:
+        """Target of each inhibitory axon into the layer, index into `neurons`."""
+        return self.neuron_term_target[self.dendrite_in.numel() :]
 
     @property
     def neurons(self) -> Tensor:
@@ -109,12 +118,14 @@ class LayerIndex:
 
 @dataclass
 class RewardEdges:
-    """Unique (presynaptic, postsynaptic) neuron pairs whose source lies in one layer (Eq. 6)."""
+    """Unique (presynaptic, postsynaptic) neuron pairs whose source lies in one layer (Eq. 6).
 
-    sources: Tensor  # distinct source rows in this layer
-    edge_source_local: Tensor  # per edge: index into `sources`
-    edge_post: Tensor  # per edge: postsynaptic neuron row
-    edge_sign: Tensor  # +1 excitatory, -1 inhibitory
+    numpy arrays: only the compile reads them (:meth:`Network._reward_gain`)."""
+
+    sources: np.ndarray  # distinct source rows in this layer
+    edge_source_local: np.ndarray  # per edge: index into `sources`
+    edge_post: np.ndarray  # per edge: postsynaptic neuron row
+    edge_sign: np.ndarray  # float32: +1 excitatory, -1 inhibitory
 
 
 @dataclass
@@ -491,20 +502,25 @@ class Network:
         torch.le(b.reward_potential, k.minus_theta_R_negative, out=b.grow_negative)
         b.grow.logical_or_(b.grow_negative)
 
-    def _reward_gain(self, reward_layers: list[RewardEdges]) -> Tensor:
+    def _reward_gain(self, reward_layers: list[RewardEdges]) -> np.ndarray:
         """Eq. 6 with a global reward of 1: outputs take it, every other neuron averages its
         successors' (minus for inhibitory connections), from the layer before the outputs back
-        to the input layer. Eq. 6 is linear, so each cycle's ρ is this gain times the reward."""
-        gain = torch.zeros(self.neurons.n, dtype=torch.float32)
+        to the input layer. Eq. 6 is linear, so each cycle's ρ is this gain times the reward.
+
+        In numpy float32, the operations of :func:`dynamics.backpropagate_reward` in the same
+        order, so the same bits: each ρ_j · (±1) is exact, ``np.add.at`` adds a source's terms
+        in edge order as ``index_add_`` does, and the mean is one IEEE float32 division by the
+        edge count (an exact integer, at least 1: every source has an edge).
+        ``tests/test_network.py`` checks it against ``backpropagate_reward`` bit for bit.
+        """
+        gain = np.zeros(self.neurons.n, dtype=np.float32)
         gain[self.output_rows] = 1.0
         for edges in reward_layers:
-            value, _ = eq.backpropagate_reward(
-                torch.index_select(gain, 0, edges.edge_post),
-                edges.edge_sign,
-                edges.edge_source_local,
-                edges.sources.numel(),
-            )
-            gain.index_copy_(0, edges.sources, value)
+            k = edges.sources.size
+            total = np.zeros(k, dtype=np.float32)
+            np.add.at(total, edges.edge_source_local, gain[edges.edge_post] * edges.edge_sign)
+            count = np.bincount(edges.edge_source_local, minlength=k).astype(np.float32)
+            gain[edges.sources] = total / count
         return gain
 
     # ------------------------------------------------------------------ structure
@@ -593,8 +609,10 @@ class Network:
         edges) runs on numpy views of the table columns: the same integer operations as in
         torch, at ~0.1–1 µs a call on these small arrays against ~1–3 µs for torch's (a
         compile makes about a hundred). The results become torch tensors
-        (``torch.from_numpy``, no copy). The float arithmetic (Eq. 6's gain, the equal shares,
-        the inputs' cap) is still torch's; numpy only makes float32 constants (±1, the rates
+        (``torch.from_numpy``, no copy). Eq. 6's gain and the equal shares are float32
+        arithmetic in numpy too: the same operations in the same order as torch's, each
+        exactly rounded, so the same bits (:meth:`_reward_gain`, :func:`_equal_shares`). The
+        inputs' cap is torch's; otherwise numpy only makes float32 constants (±1, the rates
         and thresholds per synapse), rounding each float as torch does.
         """
         c = self.config
@@ -666,8 +684,7 @@ class Network:
         # Per layer: the slices of the packed orders.
         source_packed = t(packed[forward_source])
         exc_dendrite_local_t = t(exc_dendrite_local)
-        inh_target_local_t = t(inh_target_local)
-        dendrite_owner_local = t(neuron_local[dendrite_owner])
+        dendrite_owner_local = neuron_local[dendrite_owner]
         neuron_counts = neuron_counts.tolist()
         dendrite_counts = dendrite_counts.tolist()
         inh_counts, exc_counts = counts.T.tolist()
@@ -686,7 +703,6 @@ class Network:
             block = b.terms[ds.start + fs.start : ds.stop + fs.stop]
             nd_k, ni_k = dendrite_counts[k], inh_counts[k]
             axon_out = block[nd_k:]
-            owner_local = dendrite_owner_local[ds]
             layers.append(
                 LayerIndex(
                     axon_source_packed=source_packed[fs],
@@ -694,11 +710,11 @@ class Network:
                     axon_weight=b.axon_weight[fs],
                     exc_out=axon_out[ni_k:],
                     exc_dendrite_local=exc_dendrite_local_t[es],
-                    inh_target_local=inh_target_local_t[hs],
-                    dendrite_owner_local=owner_local,
                     neuron_terms=block[: nd_k + ni_k],
                     dendrite_terms=block[:nd_k],
-                    neuron_term_target=torch.cat([owner_local, inh_target_local_t[hs]]),
+                    neuron_term_target=t(
+                        np.concatenate([dendrite_owner_local[ds], inh_target_local[hs]])
+                    ),
                     dendrite_in=b.dendrite_in[ds],
                     dendrite_out=b.dendrite_out[ds],
                     dendrite_weight=b.dendrite_weight[ds],
@@ -731,20 +747,20 @@ class Network:
             dendrites=rows.dendrites,
             dendrite_owner=dendrite_owner_t,
             non_input_neurons=non_input_t,
-            reward_gain=reward_gain,
+            reward_gain=t(reward_gain),
             owner_count=n,
-            dendrite_equal_share=eq.equal_shares(dendrite_owner_t, n),
+            dendrite_equal_share=t(_equal_shares(dendrite_owner, n)),
             rows=rows,
             forward_axon_sign=t(np.where(forward_inh, np.float32(-1), np.float32(1))),
             learned_axon_rows=t(learned_axon_rows),
             learned_axon_source=t(source[learned_axon_rows]),
-            synapse_post=torch.cat([exc_post_t, learned_inh_post_t, dendrite_owner_t]),
+            synapse_post=t(np.concatenate([exc_post, learned_inh_post, dendrite_owner])),
             synapse_rate=per_synapse(c.eta_a, -c.eta_a, c.eta_d),
             synapse_frozen_below=per_synapse(-math.inf, 0.0, -math.inf),
             synapse_prune_below=per_synapse(
                 c.prune_threshold, c.prune_threshold, c.dendrite_prune_threshold
             ),
-            reward_gain_non_input=reward_gain[non_input_t],
+            reward_gain_non_input=t(reward_gain[non_input]),
             buffers=b,
             constants=self._constants,
             config=c,
@@ -796,7 +812,6 @@ class Network:
         edge_start = _starts(edge_counts).tolist()
         source_start = _starts(source_counts).tolist()
         edge_counts, source_counts = edge_counts.tolist(), source_counts.tolist()
-        t = torch.from_numpy
         out: list[RewardEdges] = []
         for value in sorted(layer_values, reverse=True):
             if value >= output_layer:
@@ -806,10 +821,10 @@ class Network:
             s0 = source_start[r]
             out.append(
                 RewardEdges(
-                    sources=t(sources[s0 : s0 + source_counts[r]]),
-                    edge_source_local=t(inverse[e] - s0),
-                    edge_post=t(edge_post[e]),
-                    edge_sign=t(edge_sign[e]),
+                    sources=sources[s0 : s0 + source_counts[r]],
+                    edge_source_local=inverse[e] - s0,
+                    edge_post=edge_post[e],
+                    edge_sign=edge_sign[e],
                 )
             )
         return out
@@ -865,6 +880,14 @@ def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     of equal values and its length."""
     first = _first_of_runs(x)
     return x[first], np.bincount(np.cumsum(first) - 1)
+
+
+def _equal_shares(owner: np.ndarray, num_owners: int) -> np.ndarray:
+    """:func:`dynamics.equal_shares` in numpy, float32: 1 / (dendrites of the owner) per
+    dendrite. The counts are exact integers and the division is IEEE float32 in both, so
+    the bits are the same."""
+    count = np.bincount(owner, minlength=num_owners)[owner].astype(np.float32)
+    return np.float32(1.0) / count
 
 
 def _unique_consecutive(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

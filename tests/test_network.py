@@ -683,6 +683,60 @@ def test_the_property_inputs_do_grow_prune_and_reach_the_ceiling() -> None:
     assert net.events.count("ceiling_reached") == 1
 
 
+# ---------------------------------------------------------------------- compiled topology
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"local_inhibition": False},
+        {"theta_R_positive": 0.5, "theta_R_negative": 3.0, "max_neurons": 40},
+    ],
+)
+def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_bit(
+    changes, monkeypatch
+) -> None:
+    """_compile computes Eq. 6's gain and the equal shares in numpy float32: at every compile
+    of growing runs they have the bits of dynamics.backpropagate_reward (layer by layer, as
+    the docs describe) and of dynamics.equal_shares on the compiled edges and owners."""
+    import growsnn_torch.dynamics as eq
+
+    def bits(x: torch.Tensor) -> torch.Tensor:
+        return x.view(torch.int32)  # tells -0.0 from 0.0, unlike torch.equal
+
+    original = Network._compile
+    checked = []
+
+    def compile_and_check(net: Network):
+        topo = original(net)
+        gain = torch.zeros(net.neurons.n)
+        gain[net.output_rows] = 1.0
+        for e in topo.reward_layers:
+            value, has_post = eq.backpropagate_reward(
+                torch.index_select(gain, 0, torch.from_numpy(e.edge_post)),
+                torch.from_numpy(e.edge_sign),
+                torch.from_numpy(e.edge_source_local),
+                e.sources.size,
+            )
+            assert bool(has_post.all())  # every source has an edge: the count is never 0
+            gain.index_copy_(0, torch.from_numpy(e.sources), value)
+        assert torch.equal(bits(topo.reward_gain), bits(gain))
+        assert torch.equal(bits(topo.reward_gain_non_input), bits(gain[topo.non_input_neurons]))
+        shares = eq.equal_shares(topo.dendrite_owner, topo.owner_count)
+        assert torch.equal(bits(topo.dendrite_equal_share), bits(shares))
+        checked.append(len(topo.reward_layers))
+        return topo
+
+    monkeypatch.setattr(Network, "_compile", compile_and_check)
+    for seed in (0, 1):
+        base = {"theta_R_positive": 1.0, "theta_R_negative": 1.0, "class_axon_rate": 0.05}
+        cfg = NetworkConfig(young_cycles=20, **(base | changes))
+        net = Network.initial(cfg, seed=seed)
+        gen = torch.Generator().manual_seed(seed)
+        for _ in range(600):
+            net.step(torch.rand(12, generator=gen), float(torch.rand((), generator=gen)) * 2 - 1)
+    assert len(checked) >= 20 and max(checked) >= 2  # recompiled often, with hidden layers
+
+
 # ---------------------------------------------------------------------- determinism
 def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500):
     cfg = NetworkConfig(
