@@ -28,18 +28,27 @@ class Table:
     next_uid: int = 0
     uid: Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.int64))
     alive: Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.bool))
+    # per column: (the column tensor, its numpy array over the whole capacity); see _array
+    _arrays: dict[str, tuple[Tensor, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if self.uid.numel() == 0:
             for name, dtype in self.column_dtypes().items():
                 setattr(self, name, torch.zeros(self.capacity, dtype=dtype))
 
+    def __getstate__(self) -> dict:
+        # A copy (copy.deepcopy, pickle) makes new column tensors; arrays cached for the old
+        # ones would not share their memory, so the copy starts without any.
+        return {**self.__dict__, "_arrays": {}}
+
     @classmethod
     def column_dtypes(cls) -> dict[str, torch.dtype]:
         """Name → dtype of every per-row column, in declaration order."""
         out: dict[str, torch.dtype] = {"uid": torch.int64, "alive": torch.bool}
         for f in fields(cls):
-            if f.name in ("capacity", "n", "next_uid", "uid", "alive"):
+            if f.name in ("capacity", "n", "next_uid", "uid", "alive", "_arrays"):
                 continue
             out[f.name] = _COLUMN_DTYPES[f.name]
         return out
@@ -56,7 +65,21 @@ class Table:
         """The live part (rows ``[0, n)``) of column ``name`` as a numpy array sharing its
         memory: for row queries in Python, where numpy's calls cost less than torch's.
         (Sliced in numpy: ~0.1 µs, against ~0.9 µs for a torch slice.)"""
-        return getattr(self, name).numpy()[: self.n]
+        return self._array(name)[: self.n]
+
+    def _array(self, name: str) -> np.ndarray:
+        """Column ``name`` over its whole capacity as a numpy array sharing its memory.
+
+        ``Tensor.numpy()`` costs ~0.6 µs hot and several µs in the control loop, and a
+        structural cycle asks for dozens, so the array is kept with the tensor it was made
+        from and made again only when the column is another tensor (``_reserve`` replaces
+        the columns when the table grows; nothing resizes a column in place)."""
+        column = getattr(self, name)
+        cached = self._arrays.get(name)
+        if cached is None or cached[0] is not column:
+            cached = (column, column.numpy())
+            self._arrays[name] = cached
+        return cached[1]
 
     def alive_rows(self) -> Tensor:
         """Row indices of the live rows, ascending."""
@@ -99,7 +122,7 @@ class Table:
         row = self.n
         values = {"uid": self.next_uid, "alive": True, **values}
         for name in _column_names(type(self)):
-            getattr(self, name).numpy()[row] = values.get(name, 0)
+            self._array(name)[row] = values.get(name, 0)
         self.n += 1
         self.next_uid += 1
         return row

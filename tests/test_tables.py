@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -120,3 +121,21 @@ def test_network_compaction_after_many_prunes_remaps_every_reference() -> None:
     for _ in range(50):
         net.step(torch.rand(2), 0.5)
     check_invariants(net)
+
+
+def test_numpy_views_share_the_columns_memory_after_growth_and_in_copies() -> None:
+    """Table.view keeps each column's numpy array: it must follow the column when the table
+    grows (new tensors) and not leak into a copy (whose columns are other tensors)."""
+    t = AxonTable()
+    row = {"target_neuron": 2, "target_dendrite": 0, "weight": 0.5, "inhibitory": False}
+    t.add(source=1, local=False, born=0, **row)
+    assert t.view("source").tolist() == [1]
+    for k in range(40):  # past the first capacity: the columns are replaced
+        t.add(source=k, local=False, born=0, **row)
+    assert t.capacity > 16
+    t.view("source")[0] = 7  # writes the column itself
+    assert int(t.source[0]) == 7 and t.view("source").tolist() == t.source[: t.n].tolist()
+    clone = copy.deepcopy(t)
+    clone.view("source")[0] = 9
+    assert int(clone.source[0]) == 9 and int(t.source[0]) == 7
+    assert "_arrays" not in repr(t)
