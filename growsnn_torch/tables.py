@@ -43,6 +43,10 @@ class Table:
         # ones would not share their memory, so the copy starts without any.
         return {**self.__dict__, "_arrays": {}}
 
+    def __setstate__(self, state: dict) -> None:
+        # (a table pickled before the cache existed has no "_arrays")
+        self.__dict__.update({"_arrays": {}, **state})
+
     @classmethod
     def column_dtypes(cls) -> dict[str, torch.dtype]:
         """Name → dtype of every per-row column, in declaration order."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import pickle
 
 import torch
 from netkit import combination_neuron, dendrites_of, small_net, wire
@@ -138,4 +139,8 @@ def test_numpy_views_share_the_columns_memory_after_growth_and_in_copies() -> No
     clone = copy.deepcopy(t)
     clone.view("source")[0] = 9
     assert int(clone.source[0]) == 9 and int(t.source[0]) == 7
+    assert pickle.loads(pickle.dumps(t)).view("source").tolist() == t.source[: t.n].tolist()
+    unpickled = AxonTable.__new__(AxonTable)  # a table pickled before the cache existed
+    unpickled.__setstate__({k: v for k, v in t.__dict__.items() if k != "_arrays"})
+    assert unpickled.view("source").tolist() == t.source[: t.n].tolist()
     assert "_arrays" not in repr(t)
