@@ -126,20 +126,40 @@ def test_stored_fig5_orders_the_reward_variants_as_the_paper_and_docs_quote_its_
     assert f"p = **{test['welch_p']:.3f}**" in results, "docs/results.md quotes another p"
 
 
-def test_stored_amroffice_table_shows_learning_to_avoid_in_most_runs() -> None:
-    """docs/results.md: in the paper's own world (AMROffice.map) the defaults learn in most
-    runs: last-quarter reward above the first's, crash rate falling, and more than a third of
-    the runs free of crashes over their last quarter."""
+AMROFFICE_IN_BAND = {
+    "max_speed",
+    "average_speed",
+    "neurons",
+    "excitatory_axons",
+    "excitatory_dendrites",
+}
+
+
+@pytest.mark.parametrize("row", TABLE1_ROWS)
+def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
+    """docs/results.md: in the paper's own world (AMROffice.map, enclosed) the defaults do not
+    learn the task — reward and crash rows out of band, speeds and topology in."""
     doc = _load("table1_amroffice.json")
     assert doc["config"]["world"].endswith("AMROffice.map")
     assert len(doc["runs"]) == paper.TABLE1_RUNS
     assert doc["config"]["cycles"] == paper.TABLE1_CYCLES
-    extra = [r["extra"] for r in doc["runs"]]
-    n = len(extra)
-    assert sum(e["reward_last_quarter"] > e["reward_first_quarter"] for e in extra) > 0.75 * n
-    assert sum(e["crashes_fell"] for e in extra) > 0.65 * n
-    assert sum(e["crashes_per_1000_last_quarter"] == 0 for e in extra) > n / 3
-    assert doc["in_paper_range"]["crashes"] is False  # docs/results.md: still out of band
+    lo, hi, _ = paper.TABLE1[row]
+    avg = doc["rows"][row]["avg"]
+    assert (lo <= avg <= hi) == (row in AMROFFICE_IN_BAND), f"{row}: {avg:.2f} vs [{lo}, {hi}]"
+
+
+def test_stored_amroffice_table_is_not_learning_and_docs_say_so() -> None:
+    doc = _load("table1_amroffice.json")
+    learning = doc["learning"]
+    assert learning["reward_improved"] < len(doc["runs"]) / 2
+    assert learning["crash_rate_fell"] < len(doc["runs"]) / 2
+    ours = doc["rows"]["average_reward"]["avg"]
+    assert ours > doc["baselines"]["random"]["rows"]["average_reward"]["avg"]
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    assert f"reward improving in only {learning['reward_improved']}/50" in (
+        REFERENCE.parent.parent / "README.md"
+    ).read_text(encoding="utf-8")
+    assert f"only {learning['reward_improved']}/50 runs" in results
 
 
 def test_stored_fig5_at_ten_seeds_supports_the_papers_claim_and_docs_quote_it() -> None:
