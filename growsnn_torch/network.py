@@ -613,7 +613,10 @@ class Network:
         arithmetic in numpy too: the same operations in the same order as torch's, each
         exactly rounded, so the same bits (:meth:`_reward_gain`, :func:`_equal_shares`). The
         inputs' cap is torch's; otherwise numpy only makes float32 constants (±1, the rates
-        and thresholds per synapse), rounding each float as torch does.
+        and thresholds per synapse), rounding each float as torch does. Array methods
+        (``x.cumsum()``, ``x.argsort()``) stand for numpy's functions, and
+        ``split_with_sizes`` for ``Tensor.split``: the same calls without a Python wrapper
+        (~0.5–2 µs each).
         """
         c = self.config
         nt, dt, at = self.neurons, self.dendrites, self.axons
@@ -622,11 +625,11 @@ class Network:
         alive_n = nt.view("alive")
         # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
         alive_rows = np.flatnonzero(alive_n)
-        neuron_rows = alive_rows[np.argsort(layer[alive_rows], kind="stable")]
+        neuron_rows = alive_rows[layer[alive_rows].argsort(kind="stable")]
         layer_values, neuron_counts = _runs(layer[neuron_rows])
         n_layers = layer_values.size
         layer_id = np.full(n, -1, dtype=np.int64)  # per row: index into layer_values
-        layer_id[neuron_rows] = np.repeat(np.arange(n_layers), neuron_counts)
+        layer_id[neuron_rows] = np.arange(n_layers).repeat(neuron_counts)
         packed = np.full(n, -1, dtype=np.int64)  # per row: position in the neuron buffers
         packed[neuron_rows] = np.arange(neuron_rows.size)
         neuron_local = packed - _starts(neuron_counts)[layer_id]
@@ -647,7 +650,7 @@ class Network:
         axon_rows = np.flatnonzero(ax_alive)
         axon_inh = inh[axon_rows]
         key = layer_id[target_neuron[axon_rows]] * 2 + ~axon_inh
-        order = np.argsort(key, kind="stable")
+        order = key.argsort(kind="stable")
         forward_axons = axon_rows[order]
         forward_inh = axon_inh[order]
         forward_source = source[forward_axons]
@@ -666,7 +669,7 @@ class Network:
 
         def per_synapse(*values: float) -> Tensor:
             # one float32 constant per part (numpy rounds a float to float32 as torch does)
-            return torch.from_numpy(np.repeat(np.array(values, dtype=np.float32), parts))
+            return torch.from_numpy(np.array(values, dtype=np.float32).repeat(parts))
 
         layer_list = layer_values.tolist()
         reward_layers = self._compile_reward_edges(
@@ -678,7 +681,7 @@ class Network:
         t = torch.from_numpy
         rows = PackedRows(t(neuron_rows), t(dendrite_rows), t(forward_axons), t(forward_source))
         b = _allocate_buffers(
-            nt, rows.neurons, c.n_inputs, forward_axons.size, ne + ni, ndl, n, nd,
+            nt, neuron_rows, c.n_inputs, forward_axons.size, ne + ni, ndl, n, nd,
             non_input.size,
         )  # fmt: skip
         # Per layer: the slices of the packed orders.
@@ -802,7 +805,7 @@ class Network:
             return np.where(of < output_layer, output_layer - 1 - of, output_layer)
 
         edge_rank = rank(layer[src_u])
-        order = np.argsort(edge_rank, kind="stable")
+        order = edge_rank.argsort(kind="stable")
         edge_rank, key = edge_rank[order], key[order]
         sources, inverse = _unique_consecutive(src_u[order])
         edge_sign = np.where(key % 2 == 1, np.float32(-1), np.float32(1))
@@ -859,13 +862,13 @@ def _by_layer(
     layer); returns them and their layer indices."""
     rows = np.flatnonzero(alive)
     layer_of = layer_id[target[rows]]
-    order = np.argsort(layer_of, kind="stable")
+    order = layer_of.argsort(kind="stable")
     return rows[order], layer_of[order]
 
 
 def _starts(counts: np.ndarray) -> np.ndarray:
     """Where each group of ``counts`` starts in their concatenation (exclusive cumsum)."""
-    return np.cumsum(counts) - counts
+    return counts.cumsum() - counts
 
 
 def _first_of_runs(x: np.ndarray) -> np.ndarray:
@@ -879,7 +882,7 @@ def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``torch.unique_consecutive(x, return_counts=True)`` in numpy: the value of each run
     of equal values and its length."""
     first = _first_of_runs(x)
-    return x[first], np.bincount(np.cumsum(first) - 1)
+    return x[first], np.bincount(first.cumsum() - 1)
 
 
 def _equal_shares(owner: np.ndarray, num_owners: int) -> np.ndarray:
@@ -894,7 +897,7 @@ def _unique_consecutive(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``torch.unique_consecutive(x, return_inverse=True)`` in numpy: the value of each run
     of equal values, and per element the index of its run."""
     first = _first_of_runs(x)
-    return x[first], np.cumsum(first) - 1
+    return x[first], first.cumsum() - 1
 
 
 @dataclass(frozen=True)
@@ -939,7 +942,7 @@ class _Constants:
 
 def _allocate_buffers(
     nt: NeuronTable,
-    neuron_rows: Tensor,
+    neuron_rows: np.ndarray,
     n_inputs: int,
     n_forward_axons: int,
     n_axon: int,
@@ -949,7 +952,7 @@ def _allocate_buffers(
     n_non_input: int,
 ) -> CycleBuffers:
     """The buffers of :class:`CycleBuffers`, carved out of one float and one bool block."""
-    nn = neuron_rows.numel()
+    nn = neuron_rows.size
     n_syn = n_axon + n_dendrites
     floats = _carve(
         torch.float32,
@@ -962,8 +965,9 @@ def _allocate_buffers(
         reward_potential=n_non_input, activity=n_non_input, growth_reward=n_non_input,
     )  # fmt: skip
     bools = _carve(torch.bool, frozen=n_syn, due=n_syn + n_non_input, grow_negative=n_non_input)
-    decay = nt.decay[neuron_rows]  # δ and θ are set when a neuron is created
-    threshold = nt.threshold[neuron_rows]
+    # δ and θ are set when a neuron is created: gathered (copied) once per compile
+    decay = torch.from_numpy(nt.view("decay")[neuron_rows])
+    threshold = torch.from_numpy(nt.view("threshold")[neuron_rows])
     spike, potential = floats["spike"], floats["potential"]
     weight, pre, due = floats["weight"], floats["pre"], bools["due"]
     sums = floats["sums"]
@@ -994,7 +998,7 @@ def _allocate_buffers(
 def _carve(dtype: torch.dtype, **sizes: int) -> dict[str, Tensor]:
     """Zeroed 1-D tensors of the given sizes, as views of one block (one allocation)."""
     block = torch.zeros(sum(sizes.values()), dtype=dtype)
-    return dict(zip(sizes, block.split(list(sizes.values())), strict=True))
+    return dict(zip(sizes, block.split_with_sizes(list(sizes.values())), strict=True))
 
 
 def _warm_up(config: NetworkConfig) -> None:
