@@ -792,26 +792,23 @@ class Network:
         neg = np.concatenate(
             [np.zeros(exc_rows.size, dtype=np.int64), np.ones(inh_rows.size, dtype=np.int64)]
         )
-        # Eq. 6 counts postsynaptic *neurons*: one edge per (source, post, sign).
-        key = np.sort((src * n + post) * 2 + neg)
-        key = key[_first_of_runs(key)]
-        src_u = (key // 2) // n
-        # Edges by the layer of their source, the layer before the outputs first (stable:
-        # within a layer the edges stay in key order, so sources ascend). Rank r is layer
-        # output_layer - 1 - r; sources in the output layer come last and are left out.
+        # Edges by the layer of their source, the layer before the outputs first: rank r is
+        # layer output_layer - 1 - r; sources in the output layer rank last and are left out.
         output_layer = int(layer[self.output_rows].max())
-
-        def rank(of: np.ndarray) -> np.ndarray:
-            return np.where(of < output_layer, output_layer - 1 - of, output_layer)
-
-        edge_rank = rank(layer[src_u])
-        order = edge_rank.argsort(kind="stable")
-        edge_rank, key = edge_rank[order], key[order]
-        sources, inverse = _unique_consecutive(src_u[order])
+        src_layer = layer[src]
+        rank = np.where(src_layer < output_layer, output_layer - 1 - src_layer, output_layer)
+        # Eq. 6 counts postsynaptic *neurons*: one edge per (source, post, sign). One sort by
+        # (rank, source, post, sign) puts each rank's edges in one run, sources ascending.
+        key = np.sort(((rank * n + src) * n + post) * 2 + neg)
+        key = key[_first_of_runs(key)]
         edge_sign = np.where(key % 2 == 1, np.float32(-1), np.float32(1))
         edge_post = (key // 2) % n
+        src_u = (key // 2 // n) % n
+        edge_rank = key // 2 // n // n
+        first = _first_of_runs(src_u)  # (a source has one rank: its runs do not span two)
+        sources, inverse = src_u[first], first.cumsum() - 1
         edge_counts = np.bincount(edge_rank, minlength=output_layer + 1)
-        source_counts = np.bincount(rank(layer[sources]), minlength=output_layer + 1)
+        source_counts = np.bincount(edge_rank[first], minlength=output_layer + 1)
         edge_start = _starts(edge_counts).tolist()
         source_start = _starts(source_counts).tolist()
         edge_counts, source_counts = edge_counts.tolist(), source_counts.tolist()
@@ -891,13 +888,6 @@ def _equal_shares(owner: np.ndarray, num_owners: int) -> np.ndarray:
     the bits are the same."""
     count = np.bincount(owner, minlength=num_owners)[owner].astype(np.float32)
     return np.float32(1.0) / count
-
-
-def _unique_consecutive(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``torch.unique_consecutive(x, return_inverse=True)`` in numpy: the value of each run
-    of equal values, and per element the index of its run."""
-    first = _first_of_runs(x)
-    return x[first], first.cumsum() - 1
 
 
 @dataclass(frozen=True)
