@@ -220,11 +220,12 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
     nt, dt, at = net.neurons, net.dendrites, net.axons
     positive = float(nt.reward_potential[row]) > 0
     nt.reward_potential[row] = 0.0
-    dens = torch.from_numpy(np.flatnonzero(dt.view("alive") & (dt.view("owner") == row)))
-    active = dt.activity[dens] >= c.dendrite_active_threshold
-    mature = (net.cycle - dt.born[dens]) >= c.young_cycles
+    # (rows and integer tests in numpy, the float tests in torch: see the module's docstring)
+    dens = np.flatnonzero(dt.view("alive") & (dt.view("owner") == row))
+    active = (dt.activity[torch.from_numpy(dens)] >= c.dendrite_active_threshold).numpy()
+    mature = (net.cycle - dt.view("born")[dens]) >= c.young_cycles
     dens = dens[active & mature]
-    if dens.numel() == 0:
+    if dens.size == 0:
         return 0
     stored = _stored_combinations(net)
     stored_by_neuron = {neuron: combo for combo, neuron in stored.items()}
@@ -233,23 +234,24 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
         # The class members of the dendrite; axons that join earlier combination neurons to
         # it are its memory of what was already stored, not members.
         member = at.view("alive") & ~at.view("joins") & (at.view("target_dendrite") == den)
-        ax = torch.from_numpy(np.flatnonzero(member))
-        src = at.source[ax]
-        influential = nt.activity[src] > c.activity_pivot
+        ax = np.flatnonzero(member)
+        src = at.view("source")[ax]
+        influential = (nt.activity[torch.from_numpy(src)] > c.activity_pivot).numpy()
         ax, src = ax[influential], src[influential]
         combo = _reduce(frozenset(src.tolist()), stored_by_neuron)
-        keep = torch.tensor([s in combo for s in src.tolist()], dtype=torch.bool)
+        keep = np.array([s in combo for s in src.tolist()], dtype=bool)
         ax, src = ax[keep], src[keep]
         # A single axon is only worth remembering after bad feedback (Sect. 5).
-        if src.numel() < (2 if positive else 1):
+        if src.size < (2 if positive else 1):
             continue
         existing = stored.get(combo)
         if existing is not None and int(nt.layer[existing]) >= int(nt.layer[row]):
             continue
         if existing is None:
-            if _at_ceiling(net, 1, 2 * src.numel() + 1):
+            if _at_ceiling(net, 1, 2 * src.size + 1):
                 return created
-            existing = _create_combination_neuron(net, row, src, at.weight[ax])
+            weights = at.weight[torch.from_numpy(ax)]
+            existing = _create_combination_neuron(net, row, torch.from_numpy(src), weights)
             stored[combo] = existing
             stored_by_neuron[existing] = combo
             created += 1
