@@ -14,7 +14,9 @@ none). Figures:
   same world and cycles, fixed wheel commands, no controller); ``closed_loop_cycle_cpu_ms``:
   the same in process CPU time (a loaded machine inflates wall time, much less CPU time);
 - ``controller_latency_{p50,p99,p99.9,max}_us``: ``controller.step`` latencies over that
-  learning run (growth and pruning cycles included);
+  learning run (growth and pruning cycles included); ``controller_latency_cpu_*_us``: the
+  same in the thread's CPU time (on a shared machine a step's wall time includes waiting
+  for a core);
 - ``peak_rss_mb``: peak resident memory of the worker process that did that run;
 - ``scaling_<N>_synapses_ms``: median ms of ``Network.step`` on networks built to N synapses
   (10 per neuron, ``bench/scaling.py``) against the numpy reference on the same network, and
@@ -120,17 +122,19 @@ def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dic
 
 # ---------------------------------------------------------------------- (b–d) closed loop
 class _TimedController:
-    """Wraps a controller and records the wall time of every ``step``."""
+    """Wraps a controller and records the wall and the thread CPU time of every ``step``."""
 
     def __init__(self, inner) -> None:
         self.inner = inner
         self.network = inner.network
         self.times: list[float] = []
+        self.cpu_times: list[float] = []
 
     def step(self, observation, reward):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         action = self.inner.step(observation, reward)
         self.times.append(time.perf_counter() - t0)
+        self.cpu_times.append(time.thread_time() - c0)
         return action
 
 
@@ -155,6 +159,7 @@ def worker(cycles: int, seed: int = 0) -> dict:
     finally:
         runner.make_controller = original
     lat_us = np.asarray(made[0].times) * 1e6
+    cpu_us = np.asarray(made[0].cpu_times) * 1e6
     s = result.network.summary()
     return {
         "cycles": cycles,
@@ -168,6 +173,12 @@ def worker(cycles: int, seed: int = 0) -> dict:
             "p99.9": float(np.percentile(lat_us, 99.9)),
             "max": float(lat_us.max()),
             "mean": float(lat_us.mean()),
+        },
+        "latency_cpu_us": {
+            "p50": float(np.percentile(cpu_us, 50)),
+            "p99": float(np.percentile(cpu_us, 99)),
+            "p99.9": float(np.percentile(cpu_us, 99.9)),
+            "max": float(cpu_us.max()),
         },
         "controller_share": float(lat_us.sum() / 1e6 / result.wall_s),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -206,9 +217,13 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
         _entry("controller_latency_p99_us", lat["p99"], "us"),
         _entry("controller_latency_p99.9_us", lat["p99.9"], "us"),
         _entry("controller_latency_max_us", lat["max"], "us"),
+        *(
+            _entry(f"controller_latency_cpu_{q}_us", loop["latency_cpu_us"][q], "us")
+            for q in ("p50", "p99", "p99.9", "max")
+        ),
         _entry("peak_rss_mb", loop["peak_rss_mb"], "MB"),
     ]
-    info = {k: v for k, v in loop.items() if k not in ("latency_us",)}
+    info = {k: v for k, v in loop.items() if k not in ("latency_us", "latency_cpu_us")}
     info["floor_median_ms"] = floor["median_ms"]
     info["floor_mean_ms"] = floor_ms
     info["floor_reset_s"] = floor["reset_s"]
