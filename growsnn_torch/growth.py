@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 # ---------------------------------------------------------------------- helpers
 def _uid_n(net: Network, row: int) -> int:
-    return int(net.neurons.uid[row])
+    return net.neurons.item("uid", row)
 
 
 def _alive_neuron_rows(net: Network) -> Tensor:
@@ -63,7 +63,7 @@ def _add_dendrite(
 ) -> int:
     row = net.dendrites.add(owner=owner, weight=weight, born=net.cycle, combination=combination)
     net.events.record(
-        net.cycle, "dendrite_created", reason, (int(net.dendrites.uid[row]), _uid_n(net, owner))
+        net.cycle, "dendrite_created", reason, (net.dendrites.item("uid", row), _uid_n(net, owner))
     )
     return row
 
@@ -71,7 +71,7 @@ def _add_dendrite(
 def _add_excitatory(
     net: Network, src: int, dendrite: int, weight: float, reason: str, joins: bool = False
 ) -> int:
-    owner = int(net.dendrites.owner[dendrite])
+    owner = net.dendrites.item("owner", dendrite)
     row = net.axons.add(
         source=src,
         target_neuron=owner,
@@ -86,7 +86,7 @@ def _add_excitatory(
         net.cycle,
         "axon_created",
         reason,
-        (int(net.axons.uid[row]), _uid_n(net, src), _uid_n(net, owner)),
+        (net.axons.item("uid", row), _uid_n(net, src), _uid_n(net, owner)),
     )
     return row
 
@@ -360,7 +360,7 @@ def _remove_axons(net: Network, rows: Tensor, reason: str) -> None:
         rows.tolist(), at.source[rows].tolist(), at.target_neuron[rows].tolist(), strict=True
     ):
         net.events.record(
-            net.cycle, "axon_removed", reason, (int(at.uid[r]), _uid_n(net, s), _uid_n(net, t))
+            net.cycle, "axon_removed", reason, (at.item("uid", r), _uid_n(net, s), _uid_n(net, t))
         )
     at.kill(rows)
 
@@ -371,7 +371,9 @@ def _remove_dendrites(net: Network, rows: Tensor, reason: str) -> None:
         return
     owners = sorted(set(dt.owner[rows].tolist()))
     for r, o in zip(rows.tolist(), dt.owner[rows].tolist(), strict=True):
-        net.events.record(net.cycle, "dendrite_removed", reason, (int(dt.uid[r]), _uid_n(net, o)))
+        net.events.record(
+            net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
+        )
     dt.kill(rows)
     into = at.alive[: at.n] & torch.isin(at.target_dendrite[: at.n], rows)
     _remove_axons(net, torch.nonzero(into).flatten(), "dendrite_removed")
@@ -390,7 +392,9 @@ def _remove_neurons(net: Network, rows: Tensor, reason: str) -> None:
     _remove_axons(net, torch.nonzero(touching).flatten(), "neuron_removed")
     dens = torch.nonzero(dt.alive[: dt.n] & torch.isin(dt.owner[: dt.n], rows)).flatten()
     for r, o in zip(dens.tolist(), dt.owner[dens].tolist(), strict=True):
-        net.events.record(net.cycle, "dendrite_removed", reason, (int(dt.uid[r]), _uid_n(net, o)))
+        net.events.record(
+            net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
+        )
     dt.kill(dens)
 
 

@@ -582,7 +582,7 @@ class Network:
             self.cycle,
             "axon_created",
             reason,
-            (int(self.axons.uid[row]), int(self.neurons.uid[src]), int(self.neurons.uid[dst])),
+            (self.axons.item("uid", row), *(self.neurons.item("uid", r) for r in (src, dst))),
         )
         self._topology = None
         return row

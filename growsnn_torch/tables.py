@@ -71,6 +71,12 @@ class Table:
         (Sliced in numpy: ~0.1 µs, against ~0.9 µs for a torch slice.)"""
         return self._array(name)[: self.n]
 
+    def item(self, name: str, row: int) -> int | float | bool:
+        """Column ``name`` at ``row`` as a Python number, read through the cached numpy array
+        (~0.2 µs, against ~1 µs for ``int(column[row])``: growth records a few uids per new
+        or removed row)."""
+        return self._array(name)[row].item()
+
     def _array(self, name: str) -> np.ndarray:
         """Column ``name`` over its whole capacity as a numpy array sharing its memory.
 
