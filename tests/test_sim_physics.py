@@ -14,16 +14,18 @@ from sim.robot import SONARS, DriveLimits, VelocityRamp
 # Test arena (mm): a wall across x = 3000 (face at 2.975 m, map walls are 50 mm thick),
 # a wall across x = -6000, nothing else; a small box 2 m ahead of the origin, 12° to the left
 # of sonar 1's axis when the robot faces yaw = -10° (see test_cone_sees_off_axis_obstacle).
+# Two parallel walls, 40 m long so that the sides the map's enclosure adds (y = ±40 m) lie far
+# beyond the sonars' 5 m range: the tests see only the walls at x = -6 and x = 3.
 ARENA = """2D-Map
-MinPos: -6000 -4000
-MaxPos: 3000 4000
+MinPos: -6000 -40000
+MaxPos: 3000 40000
 NumLines: 2
-LineMinPos: -6000 -4000
-LineMaxPos: 3000 4000
+LineMinPos: -6000 -40000
+LineMaxPos: 3000 40000
 Cairn: RobotHome -2000 0 0 "" ICON "home"
 LINES
-3000 -4000 3000 4000
--6000 -4000 -6000 4000
+3000 -40000 3000 40000
+-6000 -40000 -6000 40000
 """
 WALL_FACE_X = 2.975
 FRONT_X = 0.2565  # bumper shell reaches 513/2 mm ahead of the base frame
