@@ -180,7 +180,10 @@ class NumpyReference:
         )
         act = self.activity
         pivot = F32(c.activity_pivot)
-        phi = np.where(act < pivot, act / pivot - F32(1.0), (act - pivot) / (F32(1.0) - pivot))
+        low = act / pivot - F32(1.0)
+        if c.phi_i_silent != -1.0:
+            low = low * F32(-c.phi_i_silent)
+        phi = np.where(act < pivot, low, (act - pivot) / (F32(1.0) - pivot))
         eta_a, eta_d = F32(c.eta_a), F32(c.eta_d)
         w = self.a_weight
         # Eq. 7

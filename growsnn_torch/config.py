@@ -51,7 +51,10 @@ class NetworkConfig:
     activity_decay: float = 0.9
     """Per-cycle decay of the recent-activity traces φ_j and φ_d (exponential moving average)."""
     activity_pivot: float = 0.1
-    """Trace level mapped to φ_i = 0 for presynaptic neurons; below it φ_i ∈ [-1, 0)."""
+    """Trace level mapped to φ_i = 0 for presynaptic neurons; below it φ_i ∈ [phi_i_silent, 0)."""
+    phi_i_silent: float = -1.0
+    """φ_i of Eqs. 7 and 9 at a silent presynaptic neuron (trace 0): how hard "little
+    presynaptic activity weakens the axon weight". The paper's range is [-1, 0)."""
 
     # --- plasticity (Eqs. 7–9) -----------------------------------------------------
     eta_a: float = 0.02
@@ -179,6 +182,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "neuron_noise_std": (0.0, 10.0),
     "activity_decay": (0.0, 0.999999),
     "activity_pivot": (1e-6, 0.999999),
+    "phi_i_silent": (-1.0, -1e-6),
     "eta_a": (0.0, 1.0),
     "eta_d": (0.0, 1.0),
     "prune_threshold": _UNIT,

@@ -193,18 +193,22 @@ def presynaptic_activity(
     pivot: Scalar,
     *,
     pivot_complement: Scalar | None = None,
+    silent: float = -1.0,
     out: Tensor | None = None,
     scratch: Tensor | None = None,
 ) -> Tensor:
-    """φ_i of Eqs. 7 and 9: the trace mapped to [-1, 1], negative for very little activity.
+    """φ_i of Eqs. 7 and 9: the trace mapped to [silent, 1], negative for very little activity.
 
-    Piecewise linear: trace 0 → -1, trace ``pivot`` → 0, trace 1 → 1 (Sect. 4.2: "kept
-    between -1 and 0 for very little activity and from 0 to 1 for more activity").
-    ``pivot_complement`` is ``1 − pivot`` (computed here from a float ``pivot`` if not given).
+    Piecewise linear: trace 0 → ``silent`` (default -1), trace ``pivot`` → 0, trace 1 → 1
+    (Sect. 4.2: "kept between -1 and 0 for very little activity and from 0 to 1 for more
+    activity"). ``pivot_complement`` is ``1 − pivot`` (computed here from a float ``pivot``
+    if not given).
     """
     if pivot_complement is None:
         pivot_complement = 1.0 - pivot
     low = torch.div(activity, pivot, out=out).sub_(1.0)
+    if silent != -1.0:  # (at the default the scaling by 1 is skipped: one op less per cycle)
+        low.mul_(-silent)
     high = torch.sub(activity, pivot, out=scratch).div_(pivot_complement)
     return torch.where(activity < pivot, low, high, out=out)
 

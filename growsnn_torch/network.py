@@ -457,6 +457,7 @@ class Network:
             topo.activity_rows,
             k.activity_pivot,
             pivot_complement=k.activity_pivot_complement,
+            silent=c.phi_i_silent,
             out=b.phi,
             scratch=b.phi_scratch,
         )

@@ -170,6 +170,8 @@ def test_presynaptic_activity_is_piecewise_linear_through_the_pivot() -> None:
     act = T([0.0, 0.05, 0.1, 0.55, 1.0])
     # below pivot .1: a/.1 - 1 -> -1, -.5 ; at the pivot 0 ; above: (a-.1)/.9 -> .5, 1
     close(eq.presynaptic_activity(act, 0.1), [-1.0, -0.5, 0.0, 0.5, 1.0])
+    # a milder weakening of silent inputs (NetworkConfig.phi_i_silent): trace 0 -> -0.1
+    close(eq.presynaptic_activity(act, 0.1, silent=-0.1), [-0.1, -0.05, 0.0, 0.5, 1.0])
 
 
 # ------------------------------------------------------------------------- Eq. 6
