@@ -29,10 +29,6 @@ def _uid_n(net: Network, row: int) -> int:
     return net.neurons.item("uid", row)
 
 
-def _alive_neuron_rows(net: Network) -> Tensor:
-    return net.neurons.alive_rows()
-
-
 def _prefer_position(net: Network, candidates: Tensor, position: float) -> int:
     """Sample a candidate row, preferring a similar relative position (Sect. 5)."""
     pos = net.neurons.position[candidates]
