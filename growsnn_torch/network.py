@@ -10,6 +10,7 @@ code that walks individual rows in Python.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -334,6 +335,36 @@ class Network:
         """Output neurons are always the rows right after the inputs."""
         n_in = self.config.n_inputs
         return slice(n_in, n_in + self.config.n_outputs)
+
+    def add_class(self, owner: int, sources: Sequence[int], weight: float = 1.0) -> int:
+        """Wire by hand: a new dendrite (one class, Eqs. 2–3) on neuron row ``owner`` with one
+        excitatory axon of ``weight`` from each row in ``sources``; returns the dendrite row.
+
+        For hand-wired networks (a baseline with the paper's neurons but no growth, or a start
+        for learning); the grown network never needs it. The owner's dendrite weights are
+        renormalised to sum to 1 (Sect. 3). Sources must be live neurons of earlier layers.
+        """
+        nt = self.neurons
+        alive, layer, kind = nt.view("alive"), nt.view("layer"), nt.view("kind")
+        if not (0 <= owner < nt.n and alive[owner]) or kind[owner] == INPUT:
+            raise ValueError(f"owner={owner}: expected the row of a live non-input neuron")
+        if not sources:
+            raise ValueError("sources=[]: expected at least one presynaptic neuron row")
+        for s in sources:
+            if not (0 <= s < nt.n and alive[s] and layer[s] < layer[owner]):
+                raise ValueError(
+                    f"source {s}: expected a live neuron row in a layer before {owner}'s"
+                )
+        if len(set(sources)) != len(sources):
+            raise ValueError(f"sources={list(sources)}: expected each row once")
+        if not 0.0 <= weight <= 1.0:
+            raise ValueError(f"weight={weight!r}: expected a value in [0, 1]")
+        den = growth._add_dendrite(self, owner, 1.0, "hand_wired")
+        for s in sources:
+            growth._add_excitatory(self, int(s), den, float(weight), "hand_wired")
+        growth._renormalise(self, owner)
+        self._topology = None
+        return den
 
     # ------------------------------------------------------------------ one cycle
     def step(self, input_current: Tensor, reward: float) -> Tensor:

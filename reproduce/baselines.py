@@ -1,4 +1,6 @@
-"""Baseline controllers in the same world, for scale: random driving and a Braitenberg avoider.
+"""Baseline controllers in the same world, for scale: random driving, a Braitenberg avoider, and
+the paper's own spiking network wired by hand as one (what the neurons and the coding can do
+when the wiring is right, with or without the paper's learning).
 
 Every controller of this package has one call per control cycle,
 ``step(observation, reward) -> action`` (six sonar ranges in metres → two wheel commands in
@@ -7,11 +9,13 @@ Every controller of this package has one call per control cycle,
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Protocol
 
 import numpy as np
 
-from growsnn_torch import Network
+from growsnn_torch import ControllerConfig, Network, NetworkConfig, SpikingController
 
 
 class Controller(Protocol):
@@ -73,4 +77,84 @@ class BraitenbergController:
         return np.array([v - turn, v + turn], dtype=np.float32)
 
 
-__all__ = ["BraitenbergController", "Controller", "RandomController"]
+#: Observation order of sim/env.py: the sonar index of each name.
+FRONT_LEFT_50, FRONT_LEFT_10, FRONT_RIGHT_10, FRONT_RIGHT_50, REAR_RIGHT, REAR_LEFT = range(6)
+
+
+def frozen(config: NetworkConfig) -> NetworkConfig:
+    """``config`` with every adaptation of Sects. 4–5 off: no weight change (η_a = η_d = 0),
+    no growth (θ_R = ∞), no class axons, no pruning. Eqs. 2–5 run as before."""
+    return dataclasses.replace(
+        config,
+        eta_a=0.0,
+        eta_d=0.0,
+        theta_R_positive=math.inf,
+        theta_R_negative=math.inf,
+        class_axon_rate=0.0,
+        prune_threshold=0.0,
+        dendrite_prune_threshold=0.0,
+    )
+
+
+class HandWiredController(SpikingController):
+    """The paper's controller (neurons, coding, local inhibition) with its four output neurons
+    wired by hand as a crossed Braitenberg avoider, one class dendrite each:
+
+    * left forward ← "far" of the two right front sonars (−10°, −50°); right forward ← "far"
+      of the two left ones (10°, 50°): free space on one side drives the opposite wheel, so
+      the robot turns away from the nearer side and slows when both are near;
+    * left backward ← "near" of the right front sonars; right backward ← "near" of the left
+      ones: an obstacle close on one side backs the opposite wheel, turning on the spot.
+
+    With the default ``network_config`` passed through :func:`frozen` (``learning=False``)
+    nothing changes during a run: what the representation can do. With ``learning=True`` the
+    network starts from this wiring and learns and grows as the paper's does — whether the
+    learning rule keeps a good controller good. Eight axons of weight 1; the rest of the
+    network (12 inputs, 4 outputs, the initial local inhibition) is the paper's.
+    """
+
+    def __init__(
+        self,
+        network_config: NetworkConfig | None = None,
+        controller_config: ControllerConfig | None = None,
+        seed: int = 0,
+        *,
+        learning: bool = False,
+    ) -> None:
+        cc = controller_config or ControllerConfig()
+        nc = network_config or NetworkConfig(n_inputs=2 * cc.num_sensors)
+        if (
+            cc.num_sensors != 6
+            or nc.n_outputs != 4
+            or tuple(map(tuple, nc.output_pairs)) != ((0, 1), (2, 3))
+        ):
+            raise ValueError(
+                f"num_sensors={cc.num_sensors}, n_outputs={nc.n_outputs}, output_pairs="
+                f"{nc.output_pairs}: the hand wiring expects the paper's 6 sonars and 4 outputs "
+                "((0, 1), (2, 3))"
+            )
+        super().__init__(nc if learning else frozen(nc), cc, seed)
+        net = self.network
+        out = net.output_rows.start
+        left_forward, left_backward, right_forward, right_backward = range(out, out + 4)
+
+        def far(sonar: int) -> int:
+            return 2 * sonar
+
+        def near(sonar: int) -> int:
+            return 2 * sonar + 1
+
+        right_side, left_side = (FRONT_RIGHT_10, FRONT_RIGHT_50), (FRONT_LEFT_50, FRONT_LEFT_10)
+        net.add_class(left_forward, [far(s) for s in right_side])
+        net.add_class(right_forward, [far(s) for s in left_side])
+        net.add_class(left_backward, [near(s) for s in right_side])
+        net.add_class(right_backward, [near(s) for s in left_side])
+
+
+__all__ = [
+    "BraitenbergController",
+    "Controller",
+    "HandWiredController",
+    "RandomController",
+    "frozen",
+]

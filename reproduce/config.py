@@ -31,7 +31,7 @@ from growsnn_torch import config as netconfig
 from growsnn_torch.config import ConfigError
 from sim import DriveLimits, RewardConfig, SensorFault, WanderConfig, resolve_world
 
-CONTROLLERS = ("growsnn", "random", "braitenberg")
+CONTROLLERS = ("growsnn", "random", "braitenberg", "handwired", "handwired_learning")
 REWARDS = ("run1", "run2", "run3")
 NUM_SONARS = 6
 
@@ -52,7 +52,9 @@ class ExperimentConfig:
     cycles: int = 20000
     """Control cycles per run (100 ms each); the paper stops every run after 20000."""
     controller: str = "growsnn"
-    """``growsnn`` (the paper's network), or a baseline: ``random`` or ``braitenberg``."""
+    """``growsnn`` (the paper's network), or a baseline: ``random``, ``braitenberg``,
+    ``handwired`` (the paper's network wired by hand as an avoider, no learning) or
+    ``handwired_learning`` (the same wiring as the start of the paper's learning and growth)."""
     world: str = "office"
     """``office`` (the built-in office) or a path to a MobileRobots ``.map`` file."""
     reward: str = "run3"

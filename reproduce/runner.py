@@ -29,7 +29,7 @@ from growsnn_torch import Network, SpikingController
 from sim import PeoplebotWanderEnv
 
 from . import resume as resume_
-from .baselines import BraitenbergController, Controller, RandomController
+from .baselines import BraitenbergController, Controller, HandWiredController, RandomController
 from .config import ExperimentConfig
 
 #: Table 1's nine rows (paper order), as snake_case keys.
@@ -158,6 +158,9 @@ def make_controller(config: ExperimentConfig, seed: int) -> Controller:
         return SpikingController(config.network, config.coding, seed=seed)
     if config.controller == "random":
         return RandomController(seed)
+    if config.controller in ("handwired", "handwired_learning"):
+        learning = config.controller == "handwired_learning"
+        return HandWiredController(config.network, config.coding, seed, learning=learning)
     return BraitenbergController()
 
 

@@ -5,9 +5,9 @@
     python reproduce/table1.py --map ../shared/maps/AMROffice.map
 
 Runs seeds SEED..SEED+RUNS-1 in parallel (resuming: finished runs under OUT/runs are reused),
-plus a few baseline runs (random, Braitenberg) for scale; prints our min/max/avg beside the
-paper's and writes OUT/table1.json, OUT/table1.md, OUT/table1.csv. Tracked in MLflow
-(experiment "table1") unless --no-mlflow. See docs/reproduce.md.
+plus a few baseline runs (random, Braitenberg, the hand-wired network) for scale; prints our
+min/max/avg beside the paper's and writes OUT/table1.json, OUT/table1.md, OUT/table1.csv.
+Tracked in MLflow (experiment "table1") unless --no-mlflow. See docs/reproduce.md.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from reproduce.parallel import run_many
 from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, table1_row
 from reproduce.tracking import reproduction_key
 
-BASELINES = ("random", "braitenberg")
+BASELINES = ("random", "braitenberg", "handwired")
 EXTRA_ROWS = ("inhibitory_axons_local", "inhibitory_axons_learned", "hidden_neurons", "layers")
 
 
@@ -35,7 +35,7 @@ class Args(cli.CommonArgs):
     runs: int = cli.flag(paper.TABLE1_RUNS, "runs (seeds seed..seed+runs-1)", cli.positive_int)
     cycles: int = cli.flag(paper.TABLE1_CYCLES, "control cycles per run", cli.positive_int)
     baseline_runs: int = cli.flag(
-        5, "runs of each baseline (random, braitenberg)", cli.non_negative_int
+        5, "runs of each baseline (random, braitenberg, handwired)", cli.non_negative_int
     )
     reward: str = cli.flag("run3", "reward variant (Table 1: the final one)", choices=REWARDS)
 

@@ -17,6 +17,7 @@ import growsnn_torch
 from reproduce import fig6, table1, tracking
 from reproduce.config import ExperimentConfig, flatten
 from reproduce.runner import replay, run_one
+from reproduce.table1 import BASELINES
 from reproduce.tracking import param_items
 
 REPO = Path(__file__).resolve().parents[1]
@@ -53,7 +54,7 @@ def check_table1_runs(
     parent = parents[0]
     pid = parent.info.run_id
     assert parent.info.status == "FINISHED"
-    assert len(children) == runs + 2 * baseline_runs
+    assert len(children) == runs + len(BASELINES) * baseline_runs
     assert {c.data.tags["mlflow.parentRunId"] for c in children} == {pid}
     # tags: git commit, paper table, config hash, seed
     assert parent.data.tags["paper"] == "Table 1"
@@ -192,7 +193,7 @@ def test_default_local_store_in_the_working_directory(tmp_path, monkeypatch):
     assert (tmp_path / "mlflow.db").is_file()
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     parents, children = runs_of(client, "table1")
-    assert len(parents) == 1 and len(children) == 3
+    assert len(parents) == 1 and len(children) == 1 + len(BASELINES)
     cid = next(c for c in children if c.data.tags["controller"] == "growsnn").info.run_id
     assert artifact_names(client, cid) == CHILD_ARTIFACTS
     assert (tmp_path / "mlartifacts" / "table1").is_dir()

@@ -7,7 +7,8 @@ import pytest
 
 from growsnn_torch import SpikingController
 from growsnn_torch.checkpoint import to_bytes
-from reproduce.baselines import BraitenbergController, RandomController
+from growsnn_torch.draw import to_graph_dict
+from reproduce.baselines import BraitenbergController, HandWiredController, RandomController
 from reproduce.config import ExperimentConfig
 from reproduce.runner import (
     SIZE_COLUMNS,
@@ -148,6 +149,68 @@ def test_braitenberg_turns_away_from_the_nearer_side():
     blocked = free.copy()
     blocked[1] = blocked[2] = 0.3
     assert np.allclose(np.abs(b.step(blocked, 0.0)), [0.5, 0.5])
+
+
+def test_hand_wired_network_turns_away_from_the_nearer_side_and_stays_fixed():
+    ctrl = HandWiredController(seed=0)
+    s = ctrl.network.summary()
+    assert (s.neurons, s.excitatory_axons, s.excitatory_dendrites, s.inhibitory_axons) == (
+        16,
+        8,
+        4,
+        4,
+    )
+
+    def drive(obs: np.ndarray, cycles: int = 60) -> np.ndarray:
+        c = HandWiredController(seed=0)
+        for _ in range(cycles):
+            act = c.step(obs, 0.5)
+        assert c.network.summary() == s  # frozen: no growth, no pruning
+        return act
+
+    free = np.full(6, 5.0, dtype=np.float32)
+    assert np.all(drive(free) > 0.9)  # both wheels forward at full command
+    left_wall = free.copy()
+    left_wall[0] = left_wall[1] = 0.3  # obstacle at the front-left: left wheel faster
+    act = drive(left_wall)
+    assert act[0] > 0.5 and act[1] < 0.0
+    right_wall = free.copy()
+    right_wall[2] = right_wall[3] = 0.3
+    act = drive(right_wall)
+    assert act[1] > 0.5 and act[0] < 0.0
+    weights = sorted(a["weight"] for a in to_graph_dict(ctrl.network)["axons"])
+    ctrl.step(left_wall, -1.0)
+    assert sorted(a["weight"] for a in to_graph_dict(ctrl.network)["axons"]) == weights
+
+
+def test_hand_wired_network_avoids_walls_in_the_closed_loop():
+    """The paper's neurons and coding can avoid walls when the wiring is right: the bar the
+    grown network is measured against (docs/results.md)."""
+    r = run_one(ExperimentConfig(cycles=1500, controller="handwired"), 0)
+    assert r.table1["crashes"] <= 1
+    assert r.table1["average_speed"] > 300.0
+    assert r.table1["average_reward"] > 0.4
+    assert r.table1["neurons"] == 16 and r.table1["excitatory_axons"] == 8
+
+
+def test_hand_wired_learning_starts_wired_and_learns():
+    r = run_one(ExperimentConfig(cycles=600, controller="handwired_learning"), 0)
+    wired = [e for e in r.events if e["reason"] == "hand_wired"]
+    assert len(wired) == 4 + 8 and all(e["cycle"] == 0 for e in wired)
+    excitatory = [a for a in to_graph_dict(r.network)["axons"] if not a["inhibitory"]]
+    assert any(a["weight"] != 1.0 for a in excitatory)  # Eq. 7 has moved the hand weights
+
+
+def test_add_class_rejects_bad_wiring():
+    net = HandWiredController(seed=0).network
+    with pytest.raises(ValueError, match="owner=0"):
+        net.add_class(0, [1])
+    with pytest.raises(ValueError, match="source 13"):
+        net.add_class(12, [13])
+    with pytest.raises(ValueError, match="each row once"):
+        net.add_class(12, [1, 1])
+    with pytest.raises(ValueError, match="weight=1.5"):
+        net.add_class(12, [1], weight=1.5)
 
 
 def test_table1_values_without_network_and_quarters():

@@ -52,21 +52,23 @@ def test_table1_writes_the_nine_rows(table1_out):
     for r in doc["runs"]:
         assert set(TABLE1_ROWS) <= set(r) and "inhibitory_axons_local" in r["extra"]
     assert doc["config"]["cycles"] == 200 and doc["config"]["network"]
-    assert set(doc["baselines"]) == {"random", "braitenberg"}
+    assert set(doc["baselines"]) == {"random", "braitenberg", "handwired"}
     assert doc["baselines"]["braitenberg"]["rows"]["neurons"]["avg"] is None
+    assert doc["baselines"]["handwired"]["rows"]["neurons"]["avg"] == 16.0
     assert doc["paper"]["total_reward"] == dict(
         zip(("min", "max", "avg"), paper.TABLE1["total_reward"], strict=True)
     )
     assert set(doc["in_paper_range"]) == set(TABLE1_ROWS)
-    assert doc["sweep"] == {"ran": 4, "skipped": 0}
+    assert doc["sweep"] == {"ran": 5, "skipped": 0}
     rows = list(csv.reader((out / "table1.csv").open()))
     assert rows[0][:4] == ["row", "ours_min", "ours_max", "ours_avg"]
     assert [r[0] for r in rows[1:]] == list(TABLE1_ROWS)
     md = (out / "table1.md").read_text()
     assert "| Total reward |" in md and "Inhibitory axons split" in md
     assert "total_reward" in proc.stdout and "paper_avg" in proc.stdout
-    assert len(list((out / "runs").glob("*.json"))) == 4
-    assert len(list((out / "runs").glob("*.safetensors"))) == 2  # baselines have no network
+    assert len(list((out / "runs").glob("*.json"))) == 5
+    # random and Braitenberg have no network; the hand-wired baseline has one
+    assert len(list((out / "runs").glob("*.safetensors"))) == 3
 
 
 def test_table1_is_independent_of_the_worker_count_and_resumes(table1_out):
@@ -82,9 +84,9 @@ def test_table1_is_independent_of_the_worker_count_and_resumes(table1_out):
     proc = run_script("table1", [*args, "--out", "out"], tmp)
     assert proc.returncode == 0, proc.stderr
     again = json.loads((tmp / "out" / "table1.json").read_text())
-    assert again["sweep"] == {"ran": 0, "skipped": 4}
+    assert again["sweep"] == {"ran": 0, "skipped": 5}
     assert again["runs"] == two["runs"]
-    assert "reused 4" in proc.stdout
+    assert "reused 5" in proc.stdout
 
 
 @pytest.mark.parametrize("name", ["fig5", "fig6"])

@@ -18,7 +18,7 @@ from reproduce import resume
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--runs", "2", "--cycles", "300", "--baseline-runs", "1", "--workers", "2"]
 ARGS += ["--checkpoint-every", "100", "--no-progress", "--out", "out"]
-JOBS = 4  # 2 growsnn runs + 1 random + 1 braitenberg
+JOBS = 5  # 2 growsnn runs + 1 random + 1 braitenberg + 1 handwired
 
 
 def start(cwd: Path, extra: list[str] = ()) -> subprocess.Popen:
@@ -101,7 +101,13 @@ def test_a_sigkilled_sweep_restarted_finishes_every_run_once(tmp_path):
     children = [r for r in runs_ if "mlflow.parentRunId" in r.data.tags]
     finished = [c for c in children if c.info.status == "FINISHED"]
     keys = sorted((c.data.tags["controller"], c.data.tags["seed"]) for c in finished)
-    assert keys == [("braitenberg", "0"), ("growsnn", "0"), ("growsnn", "1"), ("random", "0")]
+    assert keys == [
+        ("braitenberg", "0"),
+        ("growsnn", "0"),
+        ("growsnn", "1"),
+        ("handwired", "0"),
+        ("random", "0"),
+    ]
     assert all(c.info.status == "FAILED" for c in children if c not in finished)
     for c in finished:
         assert c.data.tags["mlflow.parentRunId"] == parents[0].info.run_id
