@@ -122,7 +122,7 @@ def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_
     args = ["--runs", "2", "--baseline-runs", "1", "--no-mlflow", *TINY]
     local = table1.main([*args, "--workers", "1", "--out", str(tmp_path / "local")])
     on_ray = table1.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")])
-    assert on_ray["sweep"] == {"ran": 4, "skipped": 0}
+    assert on_ray["sweep"] == {"ran": 5, "skipped": 0}
     for key in ("rows", "runs", "baselines", "extra_rows", "learning", "config_hash"):
         assert json.dumps(on_ray[key]) == json.dumps(local[key]), key  # bit for bit (repr)
     # the stored runs too: same files, same records, events and networks
