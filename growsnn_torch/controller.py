@@ -23,7 +23,7 @@ class ControllerConfig:
     num_sensors: int = 6
     sensor_low: float = 0.1
     """Sensor value of a current 0 for the "value grows" neuron (sonar: metres)."""
-    sensor_saturation: float = 2.5
+    sensor_saturation: float = 5.0
     """Sensor value at which the "value grows" neuron's current reaches 1."""
     sensor_near_range: float | None = 1.0
     """If set, the "value shrinks" neuron fires only below this value (see PairedRateEncoder)."""

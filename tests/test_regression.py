@@ -148,28 +148,57 @@ def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
     assert (lo <= avg <= hi) == (row in AMROFFICE_IN_BAND), f"{row}: {avg:.2f} vs [{lo}, {hi}]"
 
 
-def test_stored_amroffice_table_is_not_learning_and_docs_say_so() -> None:
+def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
+    """docs/results.md: in AMROffice the reward rises in most runs but stays near zero, above
+    the random controller's, and the crash rate does not fall in most runs."""
     doc = _load("table1_amroffice.json")
     learning = doc["learning"]
-    assert learning["reward_improved"] < len(doc["runs"]) / 2
+    assert learning["reward_improved"] > len(doc["runs"]) / 2
     assert learning["crash_rate_fell"] < len(doc["runs"]) / 2
     ours = doc["rows"]["average_reward"]["avg"]
-    assert ours > doc["baselines"]["random"]["rows"]["average_reward"]["avg"]
+    assert doc["baselines"]["random"]["rows"]["average_reward"]["avg"] < ours < 0.03
+    n, fell = learning["reward_improved"], learning["crash_rate_fell"]
+    readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
+    assert f"reward improving in {n}/50 runs" in readme
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
-    assert f"reward improving in only {learning['reward_improved']}/50" in (
-        REFERENCE.parent.parent / "README.md"
-    ).read_text(encoding="utf-8")
-    assert f"only {learning['reward_improved']}/50 runs" in results
+    assert f"first's in {n}/50 runs" in results and f"falls in only {fell}/50 runs" in results
 
 
-def test_stored_fig5_at_ten_seeds_supports_the_papers_claim_and_docs_quote_it() -> None:
-    """docs/results.md: at 10 seeds (the stored 5 included) Run 3 beats Run 1 at p < 0.05."""
+def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
+    """docs/results.md: at 10 seeds (the stored 5 included) Run 3 ends with the highest late
+    reward, but Run 3 vs Run 1 is not significant at 5 % — a trend, as the docs say."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
+    late = {g: v["mean"] for g, v in doc["late_reward"].items()}
+    assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
-    assert test["difference"] > 0 and test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
-    for group, late in five["late_reward"].items():  # the first 5 seeds are the stored ones
-        assert doc["late_reward"][group]["per_seed"][:5] == late["per_seed"]
+    assert test["difference"] > 0 and test["welch_p"] >= 0.05  # the docs call it a trend
+    for group, late5 in five["late_reward"].items():  # the first 5 seeds are the stored ones
+        assert doc["late_reward"][group]["per_seed"][:5] == late5["per_seed"]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     assert f"Welch p = **{test['welch_p']:.4f}**" in results, "docs/results.md quotes another p"
+    assert "not significant at 5 %" in results
+
+
+def test_stored_handwired_learning_shows_class_axons_undo_a_good_wiring_and_docs_say_so() -> None:
+    """docs/results.md, "What the learning does to a good controller": the hand-wired SNN is in
+    the paper's crash band; started from it, learning without class axons keeps it, the
+    default class-axon rate turns it into a controller that crashes like a grown one."""
+    hand = _load("table1.json")["baselines"]["handwired"]["rows"]
+    lo, hi, _ = paper.TABLE1["crashes"]
+    assert lo <= hand["crashes"]["avg"] <= hi
+    doc = _load("handwired_learning.json")
+    assert doc["config"]["controller"] == "handwired_learning" and len(doc["seeds"]) == 8
+    by_rate = {float(p["values"]["network.class_axon_rate"]): p["summary"] for p in doc["points"]}
+    default_rate = _load("table1.json")["config"]["network"]["class_axon_rate"]
+    kept, undone = by_rate[0.0], by_rate[default_rate]
+    assert kept["crashes"]["mean"] <= 2 * hand["crashes"]["avg"]
+    assert kept["average_reward"]["mean"] > 0.9 * hand["average_reward"]["avg"]
+    assert undone["crashes"]["min"] > 10 * hand["crashes"]["avg"]
+    assert undone["average_reward"]["mean"] < 0.5 * hand["average_reward"]["avg"]
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    kept_row = f"**{kept['average_reward']['mean']:.3f}** | **{kept['crashes']['mean']:.0f}**"
+    assert kept_row in results
+    assert f"**{undone['average_reward']['mean']:.3f} ± " in results
+    assert f"**{undone['crashes']['mean']:.0f} ± " in results
