@@ -152,6 +152,18 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+#: Controllers that draw no random numbers (the hand-wired network with learning off uses its
+#: generator for nothing): in a world without sonar noise, the only seeded part of the
+#: environment, every seed gives the same run.
+DETERMINISTIC_CONTROLLERS = ("braitenberg", "handwired")
+
+
+def seed_independent(config: ExperimentConfig) -> bool:
+    """Whether every seed gives the same run of ``config`` (a deterministic controller in a
+    noise-free world), so that one seed stands for all of them."""
+    return config.controller in DETERMINISTIC_CONTROLLERS and config.sonar_noise_std_m == 0.0
+
+
 def make_controller(config: ExperimentConfig, seed: int) -> Controller:
     """The controller named by ``config.controller``, seeded."""
     if config.controller == "growsnn":
@@ -443,6 +455,7 @@ def replay(
 __all__ = [
     "CYCLE_COLUMNS",
     "DEFAULT_BLOCK",
+    "DETERMINISTIC_CONTROLLERS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
     "Reporter",
@@ -452,6 +465,7 @@ __all__ = [
     "replay",
     "run_one",
     "seed_everything",
+    "seed_independent",
     "table1_row",
     "table1_values",
 ]

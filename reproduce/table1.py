@@ -21,7 +21,7 @@ from typing import Any
 from reproduce import cli, paper
 from reproduce.config import REWARDS, ExperimentConfig
 from reproduce.parallel import run_many
-from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, table1_row
+from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, seed_independent, table1_row
 from reproduce.tracking import reproduction_key
 
 BASELINES = ("random", "braitenberg", "handwired")
@@ -35,7 +35,10 @@ class Args(cli.CommonArgs):
     runs: int = cli.flag(paper.TABLE1_RUNS, "runs (seeds seed..seed+runs-1)", cli.positive_int)
     cycles: int = cli.flag(paper.TABLE1_CYCLES, "control cycles per run", cli.positive_int)
     baseline_runs: int = cli.flag(
-        5, "runs of each baseline (random, braitenberg, handwired)", cli.non_negative_int
+        5,
+        "runs of each baseline (random, braitenberg, handwired; the last two give the same run "
+        "for every seed in a noise-free world, so they run once)",
+        cli.non_negative_int,
     )
     reward: str = cli.flag("run3", "reward variant (Table 1: the final one)", choices=REWARDS)
 
@@ -194,7 +197,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     base_seeds = cli.seeds(args.seed, args.baseline_runs)
     baseline_configs = {b: config.replace(controller=b) for b in BASELINES}
     jobs = [(config, s) for s in run_seeds]
-    jobs += [(baseline_configs[b], s) for b in BASELINES for s in base_seeds]
+    # a baseline that gives the same run for every seed (runner.seed_independent) runs once
+    for bc in baseline_configs.values():
+        jobs += [(bc, s) for s in (base_seeds[:1] if seed_independent(bc) else base_seeds)]
     cli.check_resume("table1.py", args, jobs)
     tracker = cli.open_tracker(args, experiment="table1", paper="Table 1")
 

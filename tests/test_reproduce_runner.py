@@ -16,6 +16,7 @@ from reproduce.runner import (
     Reporter,
     replay,
     run_one,
+    seed_independent,
     table1_values,
 )
 from sim import PeoplebotWanderEnv
@@ -199,6 +200,22 @@ def test_hand_wired_learning_starts_wired_and_learns():
     assert len(wired) == 4 + 8 and all(e["cycle"] == 0 for e in wired)
     excitatory = [a for a in to_graph_dict(r.network)["axons"] if not a["inhibitory"]]
     assert any(a["weight"] != 1.0 for a in excitatory)  # Eq. 7 has moved the hand weights
+
+
+@pytest.mark.parametrize("controller", ["braitenberg", "handwired"])
+def test_seed_independent_controllers_give_the_same_run_for_every_seed(controller):
+    """Why Table 1 runs the deterministic baselines once: without sonar noise (the only seeded
+    part of the world) their runs do not depend on the seed; with it they do."""
+    quiet = ExperimentConfig(cycles=400, controller=controller)
+    assert seed_independent(quiet)
+    a, b = run_one(quiet, 0).records.cycle, run_one(quiet, 7).records.cycle
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    noisy = quiet.replace(sonar_noise_std_m=0.05)
+    assert not seed_independent(noisy)
+    a, b = run_one(noisy, 0).records.cycle, run_one(noisy, 7).records.cycle
+    assert not np.array_equal(a["x"], b["x"])
+    for other in ("growsnn", "random", "handwired_learning"):
+        assert not seed_independent(quiet.replace(controller=other))
 
 
 def test_add_class_rejects_bad_wiring():
