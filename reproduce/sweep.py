@@ -229,7 +229,7 @@ def plot_sweep(curves: dict[str, Curve], doc: dict[str, Any], path: Path) -> Non
     n = len(curves)
     cols = min(n, 3)
     rows = math.ceil(n / cols)
-    fig = Figure(figsize=(4.2 * cols, 3.0 * rows))
+    fig = Figure(figsize=(4.2 * cols, 3.0 * rows), layout="constrained")  # room for the titles
     axes = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True).ravel()
     for ax, (label, c), p in zip(axes, curves.items(), doc["points"], strict=False):
         for seed_curve in c.per_seed:
@@ -238,6 +238,7 @@ def plot_sweep(curves: dict[str, Curve], doc: dict[str, Any], path: Path) -> Non
         if len(c.per_seed) > 1:
             ax.fill_between(c.cycles, c.lo, c.hi, color="C0", alpha=0.2, lw=0)
         ax.axhline(0.0, color="0.3", lw=0.6)
+        ax.locator_params(axis="x", nbins=4)  # 20000-cycle labels must not run together
         s = p["summary"]
         ax.set_title(
             f"{label}\nlate reward {_pm(s['late_reward'])}, crashes {_pm(s['crashes'])}",
