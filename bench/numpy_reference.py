@@ -75,6 +75,8 @@ class NumpyReference:
         self.d_activity = _np(dt.activity[:d]).astype(F32)
         self.d_weight = _np(dt.weight[:d]).astype(F32)
         self.a_weight = _np(at.weight[:a]).astype(F32)
+        self.a_eligibility = _np(at.eligibility[:a]).astype(F32)
+        self.d_eligibility = _np(dt.eligibility[:d]).astype(F32)
         self.reward_baseline = float(net.reward_baseline)
         self.cycle = int(net.cycle)
         self.next_class_axon_cycle = int(net.next_class_axon_cycle)
@@ -185,21 +187,36 @@ class NumpyReference:
             low = low * F32(-c.phi_i_silent)
         phi = np.where(act < pivot, low, (act - pivot) / (F32(1.0) - pivot))
         eta_a, eta_d = F32(c.eta_a), F32(c.eta_d)
+        delayed = c.punishment_trace_decay > 0.0
+        punished = delayed and learning_reward <= c.punishment_level
+        lam, gain = F32(c.punishment_trace_decay), F32(c.punishment_trace_gain)
+
+        def product(pre: np.ndarray, post_act: np.ndarray, trace: np.ndarray, rows) -> np.ndarray:
+            # pre · φ_j, or in a punished cycle g_p · e with e ← λ_p e + pre · φ_j (deviation)
+            x = pre * post_act
+            if not delayed:
+                return x
+            trace[rows] = trace[rows] * lam + x
+            return trace[rows] * gain if punished else x
+
         w = self.a_weight
         # Eq. 7
         post = self.exc_post
-        dw = eta_a * rho[post] * phi[self.exc_source] * act[post]
+        x = product(phi[self.exc_source], act[post], self.a_eligibility, self.exc_axons)
+        dw = rho[post] * eta_a * x
         w[self.exc_axons] = np.clip(w[self.exc_axons] + dw, 0.0, 1.0)
         # Eq. 9 (no change while φ_i < 0)
         post = self.inh_post
         pre = phi[self.inh_source]
-        dw = -eta_a * rho[post] * pre * act[post]
+        x = product(pre, act[post], self.a_eligibility, self.inh_axons)
+        dw = rho[post] * -eta_a * x
         dw[pre < 0] = 0.0
         w[self.inh_axons] = np.clip(w[self.inh_axons] + dw, 0.0, 1.0)
         # Eq. 8, then normalised per owner
         owner = self.dendrite_owner
         dens = self.dendrites
-        wd = self.d_weight[dens] + eta_d * rho[owner] * self.d_activity[dens] * act[owner]
+        x = product(self.d_activity[dens], act[owner], self.d_eligibility, dens)
+        wd = self.d_weight[dens] + rho[owner] * eta_d * x
         np.clip(wd, 0.0, 1.0, out=wd)
         total = np.bincount(owner, weights=wd, minlength=self.owner_count).astype(F32)[owner]
         pos = total > 0

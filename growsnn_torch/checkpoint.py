@@ -29,7 +29,13 @@ from .network import Network
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 FORMAT = "growsnn-torch-network"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2 added the eligibility column of dendrites and axons and the ``punishment_*`` config keys;
+a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither)."""
+
+#: What a version-1 checkpoint lacks, and the values that continue it as its code ran.
+_V1_COLUMNS = ("eligibility",)
+_V1_CONFIG = {"punishment_trace_decay": 0.0, "punishment_trace_gain": 1.0, "punishment_level": -0.5}
 
 
 class CheckpointError(ValueError):
@@ -136,14 +142,15 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
     if meta.get("sha256") != digest(tensors, meta):
         raise CheckpointError(f"{source}: checksum mismatch (corrupted or tampered checkpoint)")
     try:
-        config = from_dict(meta["config"])
+        config = from_dict({**_V1_CONFIG, **meta["config"]} if version == 1 else meta["config"])
         tables: list[Table] = []
         for prefix, cls in (
             ("neurons", NeuronTable),
             ("dendrites", DendriteTable),
             ("axons", AxonTable),
         ):
-            tables.append(_table(cls, prefix, tensors, int(meta["next_uid"][prefix])))
+            optional = _V1_COLUMNS if version == 1 else ()
+            tables.append(_table(cls, prefix, tensors, int(meta["next_uid"][prefix]), optional))
         gen = torch.Generator()
         gen.set_state(tensors["generator_state"])
         net = Network(config, tables[0], tables[1], tables[2], gen)  # type: ignore[arg-type]
@@ -174,12 +181,22 @@ def load(path: str | os.PathLike[str]) -> Network:
     return from_bytes(path.read_bytes(), str(path))
 
 
-def _table(cls: type[Table], prefix: str, tensors: dict[str, torch.Tensor], next_uid: int) -> Table:
+def _table(
+    cls: type[Table],
+    prefix: str,
+    tensors: dict[str, torch.Tensor],
+    next_uid: int,
+    optional: tuple[str, ...] = (),
+) -> Table:
+    """The table ``cls`` from its columns; a column named in ``optional`` may be missing
+    (it stays zero: an older format without it)."""
     dtypes = cls.column_dtypes()
     cols = {}
     n = None
     for name, dtype in dtypes.items():
         key = f"{prefix}.{name}"
+        if key not in tensors and name in optional:
+            continue
         if key not in tensors:
             raise KeyError(f"missing column {key}")
         col = tensors[key]

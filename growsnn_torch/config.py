@@ -72,6 +72,18 @@ class NetworkConfig:
     baseline_for_growth: bool = False
     """Whether the reward potential (Eq. 10) also uses the baseline-corrected reward."""
 
+    # --- delayed punishment (Sect. 4.3), a deviation -------------------------------
+    punishment_trace_decay: float = 0.0
+    """Deviation (off at 0): λ_p of a per-synapse eligibility trace e ← λ_p · e + pre · φ_j
+    (pre = φ_i for axons, φ_d for dendrites). At a reward ≤ ``punishment_level`` Eqs. 7–9
+    use ``punishment_trace_gain · e`` in place of pre · φ_j: a strong punishment (a
+    collision) is credited to the activity of the last ~1/(1 − λ_p) cycles, the approach,
+    not only to the moment it arrives (the paper's delayed feedback, Sect. 4.3)."""
+    punishment_trace_gain: float = 1.0
+    """g_p: scale of the eligibility trace in a punished cycle's Eqs. 7–9."""
+    punishment_level: float = -0.5
+    """ρ_p: rewards at or below this count as strong punishment (the paper's crash is −1)."""
+
     # --- growth (Sect. 5, Eq. 10) --------------------------------------------------
     reward_potential_decay: float = 0.99
     """δ_R of Eq. 10."""
@@ -189,6 +201,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "dendrite_prune_threshold": _UNIT,
     "reward_potential_decay": _UNIT,
     "reward_baseline_decay": (0.0, 0.999999),
+    "punishment_trace_decay": (0.0, 0.999),
+    "punishment_trace_gain": (0.0, 100.0),
+    "punishment_level": (-1.0, 0.0),
     "theta_R_positive": (1e-6, math.inf),
     "theta_R_negative": (1e-6, math.inf),
     "dendrite_active_threshold": _UNIT,

@@ -267,6 +267,17 @@ def inhibitory_axon_change(
     return change.masked_fill_(pre_activity < 0, 0.0)
 
 
+def eligibility_trace(
+    eligibility: Tensor, coactivity: Tensor, decay: Scalar, *, out: Tensor | None = None
+) -> Tensor:
+    """A deviation for Sect. 4.3's delayed feedback: ``e ← λ_p · e + pre · φ_j`` per synapse,
+    the discounted sum of the products Eqs. 7–9 multiply the reward by (``coactivity``). A
+    punished cycle's change ``η · ρ_j · g_p · e`` is then what the same reward would have
+    changed, discounted by λ_p per cycle, had it arrived in each of the cycles before.
+    ``out`` may be ``eligibility``."""
+    return torch.mul(eligibility, decay, out=out).add_(coactivity)
+
+
 def equal_shares(owner: Tensor, num_owners: int, dtype: torch.dtype = torch.float32) -> Tensor:
     """1 / (number of dendrites of the owner), per dendrite: the weights of a neuron whose
     dendrite weights are all zero (a topology property; the network compiles it once)."""
@@ -321,6 +332,7 @@ __all__ = [
     "dendrite_input",
     "dendrite_output",
     "dendrite_term",
+    "eligibility_trace",
     "equal_shares",
     "excitatory_axon_change",
     "fire",

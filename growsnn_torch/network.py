@@ -180,6 +180,10 @@ class CycleBuffers:
     post_reward: Tensor
     post_activity: Tensor
     change: Tensor
+    eligibility: Tensor  # per synapse: the trace of NetworkConfig.punishment_trace_decay
+    axon_eligibility: Tensor
+    dendrite_eligibility: Tensor
+    coactivity: Tensor  # pre · φ_j
     frozen: Tensor  # bool: Eq. 9's "no change while φ_i < 0"
     due: Tensor  # bool: [weak | grow], so that one test per cycle covers both
     weak: Tensor  # bool, per synapse: below its pruning threshold
@@ -498,6 +502,8 @@ class Network:
         torch.index_select(topo.reward_rows, 0, topo.synapse_post, out=b.post_reward)
         torch.index_select(topo.activity_rows, 0, topo.synapse_post, out=b.post_activity)
         eq.weight_change(topo.synapse_rate, b.post_reward, b.pre, b.post_activity, out=b.change)
+        if c.punishment_trace_decay > 0.0:
+            self._delayed_punishment(topo, learning_reward <= c.punishment_level)
         # Eq. 9: a learned inhibitory axon is unchanged while φ_i < 0 (local ones are fixed).
         torch.lt(b.pre, topo.synapse_frozen_below, out=b.frozen)
         b.change.masked_fill_(b.frozen, k.zero)
@@ -533,6 +539,30 @@ class Network:
         torch.ge(b.reward_potential, k.theta_R_positive, out=b.grow)
         torch.le(b.reward_potential, k.minus_theta_R_negative, out=b.grow_negative)
         b.grow.logical_or_(b.grow_negative)
+
+    def _delayed_punishment(self, topo: Topology, punished: bool) -> None:
+        """A deviation for Sect. 4.3 (``NetworkConfig.punishment_trace_decay``): advance each
+        synapse's eligibility trace by this cycle's pre · φ_j; in a punished cycle, Eqs. 7–9
+        change the weights by ``rate · ρ_j · g_p · e`` instead of ``rate · ρ_j · pre · φ_j``,
+        so that a collision's −1 also reaches the activity of the approach to it."""
+        b, k = topo.buffers, topo.constants
+        at, dt = self.axons, self.dendrites
+        torch.index_select(at.eligibility, 0, topo.learned_axon_rows, out=b.axon_eligibility)
+        torch.index_select(dt.eligibility, 0, topo.rows.dendrites, out=b.dendrite_eligibility)
+        torch.mul(b.pre, b.post_activity, out=b.coactivity)
+        eq.eligibility_trace(
+            b.eligibility, b.coactivity, k.punishment_trace_decay, out=b.eligibility
+        )
+        at.eligibility.scatter_(0, topo.learned_axon_rows, b.axon_eligibility)
+        dt.eligibility.scatter_(0, topo.rows.dendrites, b.dendrite_eligibility)
+        if punished:
+            eq.weight_change(
+                topo.synapse_rate,
+                b.post_reward,
+                b.eligibility,
+                k.punishment_trace_gain,
+                out=b.change,
+            )
 
     def _reward_gain(self, reward_layers: list[RewardEdges]) -> np.ndarray:
         """Eq. 6 with a global reward of 1: outputs take it, every other neuron averages its
@@ -937,6 +967,8 @@ class _Constants:
     reward_potential_decay: Tensor
     theta_R_positive: Tensor
     minus_theta_R_negative: Tensor
+    punishment_trace_decay: Tensor
+    punishment_trace_gain: Tensor
     zero: Tensor
     one: Tensor
     config: NetworkConfig  # the configuration they were made from
@@ -956,6 +988,8 @@ class _Constants:
             reward_potential_decay=t(c.reward_potential_decay),
             theta_R_positive=t(c.theta_R_positive),
             minus_theta_R_negative=t(-c.theta_R_negative),
+            punishment_trace_decay=t(c.punishment_trace_decay),
+            punishment_trace_gain=t(c.punishment_trace_gain),
             zero=t(0.0),
             one=t(1.0),
             config=c,
@@ -981,6 +1015,7 @@ def _allocate_buffers(
         spike=nn, potential=nn, sums=nn + n_dendrites, noise=nn, dendrite_out=n_dendrites,
         terms=n_dendrites + n_forward_axons, axon_weight=n_forward_axons,
         weight=n_syn, pre=n_syn, post_reward=n_syn, post_activity=n_syn, change=n_syn,
+        eligibility=n_syn, coactivity=n_syn,
         normalise_total=n_rows, normalise_scratch=n_dendrites,
         phi=n_rows, phi_scratch=n_rows, trace_scratch=n_rows,
         dendrite_trace_scratch=n_dendrite_rows,
@@ -1012,6 +1047,8 @@ def _allocate_buffers(
         dendrite_weight=weight[n_axon:],
         axon_pre=pre[:n_axon],
         dendrite_pre=pre[n_axon:],
+        axon_eligibility=floats["eligibility"][:n_axon],
+        dendrite_eligibility=floats["eligibility"][n_axon:],
         weak=due[:n_syn],
         grow=due[n_syn:],
     )

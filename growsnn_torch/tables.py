@@ -201,6 +201,8 @@ _COLUMN_DTYPES: dict[str, torch.dtype] = {
     "local": torch.bool,
     "combination": torch.bool,
     "joins": torch.bool,
+    # dendrites and axons: the eligibility trace of NetworkConfig.punishment_trace_decay
+    "eligibility": torch.float32,
 }
 
 INPUT, HIDDEN, OUTPUT = 0, 1, 2
@@ -248,8 +250,9 @@ class NeuronTable(Table):
 @dataclass
 class DendriteTable(Table):
     """Dendrites: owner neuron row, weight w_d, last output O_d, recent activity φ_d, birth,
-    and whether the dendrite records a combination (Sect. 5: "each of the new axons is
-    connected to its own dendrite to record the combination")."""
+    eligibility trace (``NetworkConfig.punishment_trace_decay``), and whether the dendrite
+    records a combination (Sect. 5: "each of the new axons is connected to its own dendrite
+    to record the combination")."""
 
     owner: Tensor = field(default_factory=lambda: torch.empty(0))
     weight: Tensor = field(default_factory=lambda: torch.empty(0))
@@ -257,6 +260,7 @@ class DendriteTable(Table):
     activity: Tensor = field(default_factory=lambda: torch.empty(0))
     born: Tensor = field(default_factory=lambda: torch.empty(0))
     combination: Tensor = field(default_factory=lambda: torch.empty(0))
+    eligibility: Tensor = field(default_factory=lambda: torch.empty(0))
 
     def add(self, *, owner: int, weight: float, born: int, combination: bool = False) -> int:
         """Append one dendrite on neuron row ``owner``; returns its row. ``combination``
@@ -267,7 +271,8 @@ class DendriteTable(Table):
 @dataclass
 class AxonTable(Table):
     """Axons: source neuron row, target dendrite row (-1 for inhibitory axons), target
-    neuron row, weight w_a, sign, local-inhibition flag, birth cycle, joining flag."""
+    neuron row, weight w_a, sign, local-inhibition flag, birth cycle, joining flag,
+    eligibility trace (``NetworkConfig.punishment_trace_decay``)."""
 
     source: Tensor = field(default_factory=lambda: torch.empty(0))
     target_dendrite: Tensor = field(default_factory=lambda: torch.empty(0))
@@ -277,6 +282,7 @@ class AxonTable(Table):
     local: Tensor = field(default_factory=lambda: torch.empty(0))
     born: Tensor = field(default_factory=lambda: torch.empty(0))
     joins: Tensor = field(default_factory=lambda: torch.empty(0))
+    eligibility: Tensor = field(default_factory=lambda: torch.empty(0))
 
     def add(
         self,

@@ -35,6 +35,7 @@ MECH = {
     "dendrite_prune_threshold": 0.02,
     "reward_baseline_decay": 0.0,
     "baseline_for_growth": False,
+    "punishment_trace_decay": 0.0,
     # growth, Eq. 10
     "reward_potential_decay": 0.99,
     "theta_R_positive": 4.0,

@@ -21,6 +21,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from numpy_reference import NumpyReference, check_agreement, grow_network  # noqa: E402
 from scaling import build_network, measure_scaling, synapse_count  # noqa: E402
 
+from growsnn_torch import NetworkConfig  # noqa: E402
 from growsnn_torch.invariants import check_invariants  # noqa: E402
 
 EXPECTED = {
@@ -49,8 +50,14 @@ EXPECTED = {
 }
 
 
-def test_numpy_reference_agrees_with_network():
-    net = grow_network(seed=3, target_neurons=24, target_axons=120, max_cycles=3000)
+@pytest.mark.parametrize("punishment_trace_decay", [0.0, 0.95])
+def test_numpy_reference_agrees_with_network(punishment_trace_decay: float):
+    config = NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0, punishment_trace_decay=0.0)
+    net = grow_network(seed=3, target_neurons=24, target_axons=120, max_cycles=3000, config=config)
+    # (the delayed punishment, a deviation, is switched on after growing: its trace starts at 0)
+    net.config = dataclasses.replace(
+        net.config, punishment_trace_decay=punishment_trace_decay, punishment_trace_gain=2.0
+    )
     s = net.summary()
     assert s.hidden_neurons > 0 and s.layers >= 3  # a grown network, not the initial one
     before = net.axons.weight[: net.axons.n].clone()
@@ -59,6 +66,7 @@ def test_numpy_reference_agrees_with_network():
     assert (net.axons.weight[: net.axons.n] - before).abs().max() > 0  # learning happened
     assert report["max_axon_weight_diff"] <= 1e-5
     assert report["max_dendrite_weight_diff"] <= 1e-5
+    assert bool(net.axons.eligibility[: net.axons.n].any()) == (punishment_trace_decay > 0)
 
 
 def test_numpy_reference_reports_structural_tests():

@@ -188,8 +188,30 @@ def test_a_newer_format_version_is_refused(grown: bytes, tmp_path: Path) -> None
     meta["format_version"] = ck.FORMAT_VERSION + 1
     path = tmp_path / "future.safetensors"
     path.write_bytes(_rebuild(tensors, meta, resign=True))
-    with pytest.raises(CheckpointError, match=r"future\.safetensors: format version 2"):
+    with pytest.raises(
+        CheckpointError, match=rf"future\.safetensors: format version {ck.FORMAT_VERSION + 1}"
+    ):
         load(path)
+
+
+def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran(grown: bytes) -> None:
+    """Version 1 had no eligibility column and no punishment_* keys: it loads with zero
+    eligibility and delayed punishment off, and steps like the network it was saved from."""
+    tensors, meta = _parts(grown)
+    for key in [k for k in tensors if k.endswith(".eligibility")]:
+        assert not tensors[key].any()
+        del tensors[key]
+    meta["format_version"] = 1
+    for key in ("punishment_trace_decay", "punishment_trace_gain", "punishment_level"):
+        del meta["config"][key]
+    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    assert old.config.punishment_trace_decay == 0.0
+    new = ck.from_bytes(grown)
+    for cycle in range(30):
+        current = torch.full((new.config.n_inputs,), 0.5)
+        reward = -1.0 if cycle % 7 == 0 else 0.3
+        assert torch.equal(old.step(current, reward), new.step(current, reward))
+    assert torch.equal(old.axons.weight, new.axons.weight)
 
 
 def test_a_foreign_safetensors_file_is_refused(grown: bytes) -> None:

@@ -555,6 +555,60 @@ def test_without_baseline_the_raw_reward_is_learned_from() -> None:
         assert float(net.neurons.reward[2]) == 0.5 and net.reward_baseline == 0.0
 
 
+def test_delayed_punishment_weakens_an_axon_whose_input_fell_silent_before_the_collision():
+    """punishment_trace_decay = λ_p: an input that drove its neuron during the approach and
+    fell silent just before the −1 (φ_i < 0 at the collision) is strengthened by Eq. 7 alone
+    (ρ < 0, φ_i < 0) but weakened with the trace, which remembers the approach."""
+
+    def approach(**changes) -> tuple[float, float]:
+        net = small_net(prune_threshold=0.0, theta_R_negative=1e9, **changes)
+        _, ax = wire(net, 0, 2, weight=0.6)
+        wire(net, 1, 3)
+        run(net, [1.0, 0.0], 0.0, 20)  # the approach: output 0 fires, ρ = 0 learns nothing
+        run(net, [0.0, 0.0], 0.0, 12)  # input 0 falls silent, φ_i drops below the pivot
+        before = float(net.axons.weight[ax])
+        net.step(torch.tensor([0.0, 0.0]), -1.0)  # the collision
+        return before, float(net.axons.weight[ax])
+
+    before, after = approach()
+    assert before == pytest.approx(0.6) and after > before
+    before, after = approach(punishment_trace_decay=0.95, punishment_trace_gain=1.0)
+    assert before == pytest.approx(0.6) and after < before - 0.05
+
+
+def test_delayed_punishment_is_the_trace_times_the_gain_and_only_at_strong_punishment():
+    """Δw = η · ρ_j · g_p · e with e ← λ_p · e + φ_i · φ_j (computed here by hand from the
+    traces), applied only when the reward is ≤ punishment_level; other cycles are Eq. 7's."""
+    lam, gain = 0.9, 2.0
+    net = small_net(
+        punishment_trace_decay=lam, punishment_trace_gain=gain, punishment_level=-0.5,
+        prune_threshold=0.0, theta_R_negative=1e9, theta_R_positive=1e9,
+    )  # fmt: skip
+    _, ax = wire(net, 0, 2, weight=0.6)
+    wire(net, 1, 3)
+    e = 0.0
+    pivot = net.config.activity_pivot
+    rewards = [0.3, 0.0, -0.2, -1.0, 0.4, -0.6, 0.0]
+    for reward in rewards:
+        w0 = float(net.axons.weight[ax])
+        net.step(torch.tensor([0.7, 0.0]), reward)
+        trace_i, phi_j = float(net.neurons.activity[0]), float(net.neurons.activity[2])
+        phi_i = trace_i / pivot - 1 if trace_i < pivot else (trace_i - pivot) / (1 - pivot)
+        e = lam * e + phi_i * phi_j
+        product = gain * e if reward <= -0.5 else phi_i * phi_j
+        expected = min(1.0, max(0.0, w0 + net.config.eta_a * reward * product))
+        assert float(net.axons.weight[ax]) == pytest.approx(expected, abs=1e-6)
+        assert float(net.axons.eligibility[ax]) == pytest.approx(e, abs=1e-6)
+
+
+def test_without_delayed_punishment_the_trace_stays_zero_and_changes_nothing() -> None:
+    net = small_net()
+    _, ax = wire(net, 0, 2)
+    wire(net, 1, 3)
+    run(net, [1.0, 0.0], -1.0, 20)
+    assert not net.axons.eligibility.any() and not net.dendrites.eligibility.any()
+
+
 def test_exploration_noise_makes_a_silent_network_fire_reproducibly() -> None:
     def spikes(std: float, seed: int) -> torch.Tensor:
         net = small_net(seed=seed, neuron_noise_std=std)
