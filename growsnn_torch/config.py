@@ -74,13 +74,16 @@ class NetworkConfig:
 
     # --- delayed punishment (Sect. 4.3), a deviation -------------------------------
     punishment_trace_decay: float = 0.0
-    """Deviation (off at 0): λ_p of a per-synapse eligibility trace e ← λ_p · e + pre · φ_j
-    (pre = φ_i for axons, φ_d for dendrites). At a reward ≤ ``punishment_level`` Eqs. 7–9
+    """Deviation (off at 0, the paper's rule; the robot experiment uses 0.95): λ_p of a
+    per-synapse eligibility trace e ← λ_p · e + pre · φ_j (pre = φ_i for axons, φ_d for
+    dendrites). At a reward ≤ ``punishment_level`` Eqs. 7–9
     use ``punishment_trace_gain · e`` in place of pre · φ_j: a strong punishment (a
     collision) is credited to the activity of the last ~1/(1 − λ_p) cycles, the approach,
-    not only to the moment it arrives (the paper's delayed feedback, Sect. 4.3)."""
+    not only to the moment it arrives (the paper's delayed feedback, Sect. 4.3). Meant for
+    rare punishment: punishment in many consecutive cycles is multiplied ~g_p/(1 − λ_p)."""
     punishment_trace_gain: float = 1.0
-    """g_p: scale of the eligibility trace in a punished cycle's Eqs. 7–9."""
+    """g_p (the robot experiment uses 2): scale of the eligibility trace in a punished
+    cycle's Eqs. 7–9."""
     punishment_level: float = -0.5
     """ρ_p: rewards at or below this count as strong punishment (the paper's crash is −1)."""
 

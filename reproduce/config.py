@@ -45,6 +45,15 @@ SECTIONS: dict[str, type] = {
 }
 
 
+def robot_network() -> NetworkConfig:
+    """The network of the robot experiment: the library's defaults (the paper's rule) plus
+    delayed punishment (docs/model.md, deviation 27), which lets a collision's −1 reach the
+    approach to it: 117 → 38.7 crashes per Table 1 run (docs/results.md). The library keeps
+    it off, because it is meant for rare strong punishment; where punishment lasts for many
+    cycles (the small tasks of tests/test_learning.py) it multiplies it."""
+    return NetworkConfig(punishment_trace_decay=0.95, punishment_trace_gain=2.0)
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     """Everything one closed-loop run depends on, apart from its seed."""
@@ -59,8 +68,9 @@ class ExperimentConfig:
     """``office`` (the built-in office) or a path to a MobileRobots ``.map`` file."""
     reward: str = "run3"
     """Reward variant of Fig. 5: ``run1``, ``run2`` or ``run3`` (the paper's final one)."""
-    network: NetworkConfig = field(default_factory=NetworkConfig)
-    """Parameters of the constructive network (Sects. 3–5), keys ``network.<field>``."""
+    network: NetworkConfig = field(default_factory=robot_network)
+    """Parameters of the constructive network (Sects. 3–5), keys ``network.<field>``:
+    :func:`robot_network`, the library's defaults with delayed punishment on."""
     coding: ControllerConfig = field(default_factory=ControllerConfig)
     """Input/output coding of Sect. 6, keys ``coding.<field>``."""
     reward_config: RewardConfig = field(default_factory=RewardConfig)
@@ -390,4 +400,5 @@ __all__ = [
     "check_world",
     "flatten",
     "parse_assignment",
+    "robot_network",
 ]

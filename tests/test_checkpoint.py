@@ -194,9 +194,12 @@ def test_a_newer_format_version_is_refused(grown: bytes, tmp_path: Path) -> None
         load(path)
 
 
-def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran(grown: bytes) -> None:
+def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran() -> None:
     """Version 1 had no eligibility column and no punishment_* keys: it loads with zero
     eligibility and delayed punishment off, and steps like the network it was saved from."""
+    net = Network.initial(GROWTHY.replace(punishment_trace_decay=0.0), seed=4)
+    _drive(net, 400, seed=1)  # what version-1 code ran: no delayed punishment
+    grown = ck.to_bytes(net)
     tensors, meta = _parts(grown)
     for key in [k for k in tensors if k.endswith(".eligibility")]:
         assert not tensors[key].any()

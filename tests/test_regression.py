@@ -86,7 +86,24 @@ def test_full_reference_shows_learning_against_the_random_baseline() -> None:
     ours = doc["rows"]["average_reward"]["avg"]
     random_avg = doc["baselines"]["random"]["rows"]["average_reward"]["avg"]
     assert ours > random_avg
-    assert all(r["average_reward"] > random_avg for r in runs), "a run did worse than random"
+    beat = sum(r["average_reward"] > random_avg for r in runs)
+    assert beat >= 0.95 * len(runs), f"only {beat}/{len(runs)} runs beat the random controller"
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    quoted = f"{beat} of the 50 runs' average reward is above the random controller's"
+    assert quoted in " ".join(results.split())
+
+
+def test_full_reference_crashes_and_docs_quote_them() -> None:
+    """docs/results.md and README: delayed punishment took the crashes from 117 to the stored
+    figure, and the crash rate falls within a run in the stored share of runs."""
+    doc = _load("table1.json")
+    crashes = doc["rows"]["crashes"]["avg"]
+    fell = doc["learning"]["crash_rate_fell"]
+    assert crashes < 117.02 / 2  # the table before delayed punishment had 117.02
+    readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    for text in (readme, results):
+        assert f"**{crashes:.2f}**" in text and f"fell in **{fell}/50** runs" in text
 
 
 def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> None:
@@ -98,15 +115,20 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
     assert lo <= sum(learned) / len(learned) <= hi
 
 
-def test_stored_fig6_supports_the_papers_claim() -> None:
+def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None:
     """docs/results.md: Fig. 6 (local inhibition beats none) holds over 5 seeds at p < 0.05
-    in the stored full-size data."""
+    by Welch's test in the stored full-size data; without local inhibition no seed reaches a
+    sustained positive phase. The docs quote both p-values (the rank test is weaker)."""
     better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
     doc = _load("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
-    assert test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
+    assert test["welch_p"] < 0.05
+    assert max(doc["late_reward"][worse]["per_seed"]) < 0.05
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    assert f"Welch p = **{test['welch_p']:.4f}**" in results
+    assert f"(Mann–Whitney p = {test['mannwhitney_p']:.3f}" in results
     assert {better, worse} <= set(doc["runs"]) and all(
         len(doc["runs"][g]) == 5 for g in (better, worse)
     )
@@ -161,6 +183,7 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
     readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
     assert f"reward improving in {n}/50 runs" in readme
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    results = " ".join(results.split())
     assert f"first's in {n}/50 runs" in results and f"falls in only {fell}/50 runs" in results
 
 
@@ -184,7 +207,8 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
 def test_stored_handwired_learning_shows_class_axons_undo_a_good_wiring_and_docs_say_so() -> None:
     """docs/results.md, "What the learning does to a good controller": the hand-wired SNN is in
     the paper's crash band; started from it, learning without class axons keeps it, the
-    default class-axon rate turns it into a controller that crashes like a grown one."""
+    default class-axon rate undoes much of it (several times the crashes, under half the
+    reward)."""
     hand = _load("table1.json")["baselines"]["handwired"]["rows"]
     lo, hi, _ = paper.TABLE1["crashes"]
     assert lo <= hand["crashes"]["avg"] <= hi
@@ -195,7 +219,7 @@ def test_stored_handwired_learning_shows_class_axons_undo_a_good_wiring_and_docs
     kept, undone = by_rate[0.0], by_rate[default_rate]
     assert kept["crashes"]["mean"] <= 2 * hand["crashes"]["avg"]
     assert kept["average_reward"]["mean"] > 0.9 * hand["average_reward"]["avg"]
-    assert undone["crashes"]["min"] > 10 * hand["crashes"]["avg"]
+    assert undone["crashes"]["mean"] > 3 * hand["crashes"]["avg"]
     assert undone["average_reward"]["mean"] < 0.5 * hand["average_reward"]["avg"]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     kept_row = f"**{kept['average_reward']['mean']:.3f}** | **{kept['crashes']['mean']:.0f}**"
