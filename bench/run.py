@@ -87,7 +87,11 @@ def _entry(name: str, value: float, unit: str, baseline: float | None = None) ->
 def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, dict]:
     """Median µs per cycle of ``Network.step`` and of the numpy reference, interleaved in
     ``repeats`` blocks of ``cycles`` calls each (same inputs for both)."""
-    net = grow_network(seed=seed)
+    from reproduce.config import robot_network
+
+    # the robot experiment's network (delayed punishment on), grown fast (low θ_R)
+    config = robot_network().replace(theta_R_positive=2.0, theta_R_negative=2.0)
+    net = grow_network(seed=seed, config=config)
     net._topo()
     ref = NumpyReference(net)
     s = net.summary()
