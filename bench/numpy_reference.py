@@ -196,8 +196,9 @@ class NumpyReference:
             x = pre * post_act
             if not delayed:
                 return x
-            trace[rows] = trace[rows] * lam + x
-            return trace[rows] * gain if punished else x
+            e = trace[rows] * lam + x
+            trace[rows] = e
+            return e * gain if punished else x
 
         w = self.a_weight
         # Eq. 7
