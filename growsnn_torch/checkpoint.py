@@ -29,13 +29,17 @@ from .network import Network
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 FORMAT = "growsnn-torch-network"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """2 added the eligibility column of dendrites and axons and the ``punishment_*`` config keys;
-a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither)."""
+a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither).
+3 added the ``class_axon*`` keys of ``class_axons_where_punished`` and the running mean reward;
+a version-2 checkpoint loads with that rule off and a zero mean."""
 
 #: What a version-1 checkpoint lacks, and the values that continue it as its code ran.
 _V1_COLUMNS = ("eligibility",)
 _V1_CONFIG = {"punishment_trace_decay": 0.0, "punishment_trace_gain": 1.0, "punishment_level": -0.5}
+#: What a version-2 checkpoint lacks (and so does version 1).
+_V2_CONFIG = {"class_axons_where_punished": False, "class_axon_reward_decay": 0.99}
 
 
 class CheckpointError(ValueError):
@@ -79,6 +83,7 @@ def to_bytes(net: Network) -> bytes:
         "next_class_axon_cycle": net.next_class_axon_cycle,
         "ceiling_logged": net.ceiling_logged,
         "reward_baseline": net.reward_baseline,
+        "reward_mean": net.reward_mean,
         "next_uid": {
             "neurons": net.neurons.next_uid,
             "dendrites": net.dendrites.next_uid,
@@ -142,7 +147,8 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
     if meta.get("sha256") != digest(tensors, meta):
         raise CheckpointError(f"{source}: checksum mismatch (corrupted or tampered checkpoint)")
     try:
-        config = from_dict({**_V1_CONFIG, **meta["config"]} if version == 1 else meta["config"])
+        missing = {**(_V1_CONFIG if version == 1 else {}), **(_V2_CONFIG if version <= 2 else {})}
+        config = from_dict({**missing, **meta["config"]})
         tables: list[Table] = []
         for prefix, cls in (
             ("neurons", NeuronTable),
@@ -158,6 +164,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
         net.next_class_axon_cycle = int(meta["next_class_axon_cycle"])
         net.ceiling_logged = bool(meta["ceiling_logged"])
         net.reward_baseline = float(meta["reward_baseline"])
+        net.reward_mean = float(meta["reward_mean"]) if version >= 3 else 0.0
         net.events = EventLog.from_records(
             meta["events"], config.max_events, meta.get("events_dropped", [])
         )

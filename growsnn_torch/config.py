@@ -104,6 +104,14 @@ class NetworkConfig:
     """Weight of an axon added occasionally to an existing class (dendrite)."""
     class_axon_rate: float = 0.005
     """Probability per cycle that a new axon joins an existing class."""
+    class_axons_where_punished: bool = False
+    """A deviation for Sect. 5's occasional class axons (off: the paper, any class at any
+    time). On: while the running mean of the global reward is ≥ 0, a class axon only joins a
+    class of a neuron whose reward potential R_j (Eq. 10) is negative; while it is < 0, any
+    class. A controller that earns reward is not perturbed where it works."""
+    class_axon_reward_decay: float = 0.99
+    """EMA factor of the running mean reward ``class_axons_where_punished`` looks at
+    (0.99: a time constant of 100 cycles)."""
     inhibitory_weight: float = 0.5
     """Initial weight of a learned (non-local) inhibitory axon."""
     position_spread: float = 0.15
@@ -213,6 +221,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "new_connection_weight": _UNIT,
     "class_axon_weight": _UNIT,
     "class_axon_rate": _UNIT,
+    "class_axon_reward_decay": (0.0, 0.999999),
     "inhibitory_weight": _UNIT,
     "position_spread": (1e-6, math.inf),
     "local_inhibition_weight": _UNIT,
@@ -246,8 +255,9 @@ def _validate(c: NetworkConfig) -> None:
             f"max_neurons={c.max_neurons}: expected at least n_inputs + n_outputs "
             f"= {c.n_inputs + c.n_outputs}"
         )
-    if not isinstance(c.local_inhibition, bool):
-        raise ConfigError(f"local_inhibition={c.local_inhibition!r}: expected true or false")
+    for name in ("local_inhibition", "class_axons_where_punished"):
+        if not isinstance(getattr(c, name), bool):
+            raise ConfigError(f"{name}={getattr(c, name)!r}: expected true or false")
     for pair in c.output_pairs:
         if (
             not isinstance(pair, tuple | list)

@@ -140,10 +140,15 @@ def add_class_axon(net: Network) -> bool:
 
     Picks a random live class dendrite (not one that records a combination) and joins a new
     excitatory axon from an earlier-layer neuron not yet in that class (preferring a similar
-    relative position). Returns whether an axon was added.
+    relative position). With ``class_axons_where_punished`` and a running mean reward ≥ 0,
+    only classes of neurons whose reward potential R_j is negative qualify (a deviation).
+    Returns whether an axon was added.
     """
     dt, at = net.dendrites, net.axons
     dens = np.flatnonzero(dt.view("alive") & ~dt.view("combination"))
+    if net.config.class_axons_where_punished and net.reward_mean >= 0.0:
+        owners = dt.view("owner")[dens]
+        dens = dens[net.neurons.view("reward_potential")[owners] < 0.0]
     if dens.size == 0 or _at_ceiling(net, 0, 1):
         return False
     pick = int(torch.randint(dens.size, (), generator=net.generator))

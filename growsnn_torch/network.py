@@ -277,6 +277,7 @@ class Network:
     next_class_axon_cycle: int = 0
     ceiling_logged: bool = False
     reward_baseline: float = 0.0
+    reward_mean: float = 0.0
     _topology: Topology | None = None
     _constants: _Constants | None = None
 
@@ -400,6 +401,9 @@ class Network:
                 self._topology = self._compile()  # constants changed, structure did not
             self._propagate(current)
             self._learn(float(reward))
+            if self.config.class_axons_where_punished:
+                d = self.config.class_axon_reward_decay
+                self.reward_mean = d * self.reward_mean + (1.0 - d) * float(reward)
             self._structural_checks()
             self.cycle += 1
         return self._topo().output_spikes

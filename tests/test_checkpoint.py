@@ -217,6 +217,35 @@ def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran() -> None:
     assert torch.equal(old.axons.weight, new.axons.weight)
 
 
+def test_a_version_2_checkpoint_loads_with_class_axons_anywhere_and_continues() -> None:
+    """Version 2 had no class_axon* keys and no running mean reward: it loads with the
+    paper's class axons (any class) and steps like the network it was saved from."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=2)
+    grown = ck.to_bytes(net)
+    tensors, meta = _parts(grown)
+    meta["format_version"] = 2
+    del meta["reward_mean"]
+    for key in ("class_axons_where_punished", "class_axon_reward_decay"):
+        del meta["config"][key]
+    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    assert old.config.class_axons_where_punished is False and old.reward_mean == 0.0
+    new = ck.from_bytes(grown)
+    for cycle in range(300):
+        current = torch.full((new.config.n_inputs,), 0.5)
+        reward = -1.0 if cycle % 7 == 0 else 0.3
+        assert torch.equal(old.step(current, reward), new.step(current, reward))
+    assert old.events.total == new.events.total
+
+
+def test_the_running_mean_reward_survives_a_checkpoint() -> None:
+    net = Network.initial(GROWTHY.replace(class_axons_where_punished=True), seed=4)
+    _drive(net, 300, seed=3)
+    assert net.reward_mean != 0.0
+    back = ck.from_bytes(ck.to_bytes(net))
+    assert back.reward_mean == net.reward_mean and back.config == net.config
+
+
 def test_a_foreign_safetensors_file_is_refused(grown: bytes) -> None:
     plain = st_save({"weight": torch.zeros(3)})
     with pytest.raises(CheckpointError, match="not a readable growsnn-torch checkpoint"):

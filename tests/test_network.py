@@ -19,7 +19,7 @@ from netkit import (
     wire,
 )
 
-from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants
+from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants, growth
 from growsnn_torch.checkpoint import from_bytes, to_bytes
 from growsnn_torch.config import from_dict, to_dict
 from growsnn_torch.tables import HIDDEN, INPUT, OUTPUT
@@ -526,6 +526,58 @@ def test_occasional_class_axons_join_existing_classes_only() -> None:
 
 
 # ---------------------------------------------------------------------- optional deviations
+def _two_classes(**changes) -> Network:
+    """Six inputs, outputs 6 and 7 with one class dendrite each (fed by inputs 0 and 1)."""
+    net = small_net(n_inputs=6, class_axons_where_punished=True, **changes)
+    wire(net, 0, 6)
+    wire(net, 1, 7)
+    return net
+
+
+def _class_axon_targets(net: Network, tries: int) -> list[int]:
+    targets = []
+    for _ in range(tries):
+        before = net.axons.n
+        if growth.add_class_axon(net):
+            targets.append(int(net.axons.target_neuron[before]))
+    return targets
+
+
+def test_class_axons_where_punished_join_only_punished_classes_while_reward_is_earned() -> None:
+    """class_axons_where_punished: with a running mean reward >= 0 only the class of the
+    neuron with R_j < 0 (output 6) gets new members; the rewarded one (7) is left alone."""
+    net = _two_classes()
+    net.neurons.reward_potential[6] = -1.0
+    net.neurons.reward_potential[7] = 3.0
+    net.reward_mean = 0.2
+    assert _class_axon_targets(net, 5) == [6] * 5  # inputs 1-5 join it, then it is full
+    assert not growth.add_class_axon(net)
+    check_invariants(net)
+
+
+def test_class_axons_where_punished_join_any_class_while_the_reward_mean_is_negative() -> None:
+    net = _two_classes()
+    net.neurons.reward_potential[6] = 3.0
+    net.neurons.reward_potential[7] = 3.0
+    net.reward_mean = 0.2
+    assert not growth.add_class_axon(net)  # nobody punished, reward earned: no new member
+    net.reward_mean = -0.01
+    assert set(_class_axon_targets(net, 40)) == {6, 7}
+    check_invariants(net)
+
+
+def test_the_running_mean_reward_follows_its_ema_only_when_the_rule_is_on() -> None:
+    net = _two_classes(class_axon_reward_decay=0.9)
+    mean = 0.0
+    for reward in (0.5, -1.0, 0.25):
+        net.step(torch.zeros(6), reward)
+        mean = 0.9 * mean + (1.0 - 0.9) * reward
+        assert net.reward_mean == mean
+    off = small_net(n_inputs=6)
+    off.step(torch.zeros(6), 0.5)
+    assert off.reward_mean == 0.0
+
+
 @pytest.mark.parametrize("for_growth", [False, True])
 def test_reward_baseline_learns_from_reward_minus_its_running_mean(for_growth: bool) -> None:
     """reward_baseline_decay = d: Eqs. 7-9 see r - b with b ← d b + (1 - d) r; Eq. 10 sees
@@ -842,6 +894,8 @@ def test_config_round_trips_through_plain_data() -> None:
         ({"n_inputs": 2.5}, r"n_inputs=2.5: expected an integer"),
         ({"n_inputs": True}, r"n_inputs=True: expected an integer"),
         ({"local_inhibition": 1}, r"local_inhibition=1: expected true or false"),
+        ({"class_axons_where_punished": "yes"}, r"class_axons_where_punished='yes': expected true"),
+        ({"class_axon_reward_decay": 1.0}, r"class_axon_reward_decay=1.0: expected a value in"),
         ({"output_pairs": [[0]]}, r"output_pairs=.*expected a list of \[int, int\] pairs"),
         ({"output_pairs": "01"}, r"output_pairs=.*expected a list of \[int, int\] pairs"),
         ({"eta_a": -0.1}, r"eta_a=-0.1: expected a value in \[0.0, 1.0\]"),
