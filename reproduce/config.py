@@ -48,10 +48,14 @@ SECTIONS: dict[str, type] = {
 def robot_network() -> NetworkConfig:
     """The network of the robot experiment: the library's defaults (the paper's rule) plus
     delayed punishment (docs/model.md, deviation 27), which lets a collision's −1 reach the
-    approach to it: 117 → 38.7 crashes per Table 1 run (docs/results.md). The library keeps
-    it off, because it is meant for rare strong punishment; where punishment lasts for many
-    cycles (the small tasks of tests/test_learning.py) it multiplies it."""
-    return NetworkConfig(punishment_trace_decay=0.95, punishment_trace_gain=2.0)
+    approach to it (117 → 38.7 crashes per Table 1 run), and class axons where punished
+    (deviation 28), which stops the occasional class axons from rewiring what earns reward
+    (38.7 → 25.5; docs/results.md). The library keeps both off: delayed punishment is meant
+    for rare strong punishment, and where punishment lasts for many cycles (the small tasks
+    of tests/test_learning.py) it multiplies it; the class-axon rule is ours, not the paper's."""
+    return NetworkConfig(
+        punishment_trace_decay=0.95, punishment_trace_gain=2.0, class_axons_where_punished=True
+    )
 
 
 @dataclass(frozen=True)
@@ -70,7 +74,8 @@ class ExperimentConfig:
     """Reward variant of Fig. 5: ``run1``, ``run2`` or ``run3`` (the paper's final one)."""
     network: NetworkConfig = field(default_factory=robot_network)
     """Parameters of the constructive network (Sects. 3–5), keys ``network.<field>``:
-    :func:`robot_network`, the library's defaults with delayed punishment on."""
+    :func:`robot_network`, the library's defaults with delayed punishment and class axons
+    where punished on."""
     coding: ControllerConfig = field(default_factory=ControllerConfig)
     """Input/output coding of Sect. 6, keys ``coding.<field>``."""
     reward_config: RewardConfig = field(default_factory=RewardConfig)

@@ -48,8 +48,9 @@ FULL_IN_BAND = {
     "neurons",
     "excitatory_axons",
     "excitatory_dendrites",
+    "inhibitory_axons",
 }
-FULL_OUT_OF_BAND = {"crashes", "inhibitory_axons"}
+FULL_OUT_OF_BAND = {"crashes"}
 
 
 def test_full_reference_is_the_paper_protocol() -> None:
@@ -94,12 +95,14 @@ def test_full_reference_shows_learning_against_the_random_baseline() -> None:
 
 
 def test_full_reference_crashes_and_docs_quote_them() -> None:
-    """docs/results.md and README: delayed punishment took the crashes from 117 to the stored
-    figure, and the crash rate falls within a run in the stored share of runs."""
+    """docs/results.md and README: delayed punishment took the crashes from 117 to 38.7, class
+    axons where punished from there to the stored figure, and the crash rate falls within a
+    run in most runs."""
     doc = _load("table1.json")
     crashes = doc["rows"]["crashes"]["avg"]
     fell = doc["learning"]["crash_rate_fell"]
-    assert crashes < 117.02 / 2  # the table before delayed punishment had 117.02
+    assert crashes < 0.8 * 38.70  # the table with delayed punishment alone had 38.70
+    assert fell > len(doc["runs"]) / 2
     readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     for text in (readme, results):
@@ -117,17 +120,17 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
 
 def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None:
     """docs/results.md: Fig. 6 (local inhibition beats none) holds over 5 seeds at p < 0.05
-    by Welch's test in the stored full-size data; without local inhibition no seed reaches a
-    sustained positive phase. The docs quote both p-values (the rank test is weaker)."""
+    by Welch's test and by the rank test in the stored full-size data; without local
+    inhibition no seed reaches a sustained positive phase. The docs quote both p-values."""
     better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
     doc = _load("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
-    assert test["welch_p"] < 0.05
+    assert test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
     assert max(doc["late_reward"][worse]["per_seed"]) < 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
-    assert f"Welch p = **{test['welch_p']:.4f}**" in results
+    assert f"Welch p = **{test['welch_p']:.2g}**" in results
     assert f"(Mann–Whitney p = {test['mannwhitney_p']:.3f}" in results
     assert {better, worse} <= set(doc["runs"]) and all(
         len(doc["runs"][g]) == 5 for g in (better, worse)
@@ -136,14 +139,14 @@ def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None
 
 def test_stored_fig5_orders_the_reward_variants_as_the_paper_and_docs_quote_its_test() -> None:
     """docs/results.md: in Fig. 5's stored data the late reward rises from Run 1 to Run 2 to
-    Run 3 (the paper's order), but over 5 seeds Run 3 vs Run 1 is not significant at 5 %;
+    Run 3 (the paper's order), and over 5 seeds Run 3 beats Run 1 at p < 0.05 (Welch);
     the p-value the docs quote is the stored one."""
     doc = _load("fig5.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
     assert late["Run 3 (run3)"] > late["Run 2 (run2)"] > late["Run 1 (run1)"]
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [5, 5]
-    assert test["difference"] > 0
+    assert test["difference"] > 0 and test["welch_p"] < 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     assert f"p = **{test['welch_p']:.3f}**" in results, "docs/results.md quotes another p"
 
@@ -172,11 +175,13 @@ def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
 
 def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
     """docs/results.md: in AMROffice the reward rises in most runs but stays near zero, above
-    the random controller's, and the crash rate does not fall in most runs."""
+    the random controller's; the crash rate falls in most runs too (since class axons where
+    punished), the crashes stay far outside the paper's band."""
     doc = _load("table1_amroffice.json")
     learning = doc["learning"]
     assert learning["reward_improved"] > len(doc["runs"]) / 2
-    assert learning["crash_rate_fell"] < len(doc["runs"]) / 2
+    assert learning["crash_rate_fell"] > len(doc["runs"]) / 2
+    assert doc["rows"]["crashes"]["avg"] > 3 * paper.TABLE1["crashes"][1]
     ours = doc["rows"]["average_reward"]["avg"]
     assert doc["baselines"]["random"]["rows"]["average_reward"]["avg"] < ours < 0.03
     n, fell = learning["reward_improved"], learning["crash_rate_fell"]
@@ -184,45 +189,46 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
     assert f"reward improving in {n}/50 runs" in readme
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     results = " ".join(results.split())
-    assert f"first's in {n}/50 runs" in results and f"falls in only {fell}/50 runs" in results
+    assert f"first's in {n}/50 runs" in results and f"crash rate falls in {fell}/50 runs" in results
 
 
 def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
     """docs/results.md: at 10 seeds (the stored 5 included) Run 3 ends with the highest late
-    reward, but Run 3 vs Run 1 is not significant at 5 % — a trend, as the docs say."""
+    reward, and Run 3 vs Run 1 is significant at 5 % (Welch), as the docs say."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
     assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
-    assert test["difference"] > 0 and test["welch_p"] >= 0.05  # the docs call it a trend
+    assert test["difference"] > 0 and test["welch_p"] < 0.05
     for group, late5 in five["late_reward"].items():  # the first 5 seeds are the stored ones
         assert doc["late_reward"][group]["per_seed"][:5] == late5["per_seed"]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     assert f"Welch p = **{test['welch_p']:.4f}**" in results, "docs/results.md quotes another p"
-    assert "not significant at 5 %" in results
+    assert "significant at 5 % at both" in results
 
 
-def test_stored_handwired_learning_shows_class_axons_undo_a_good_wiring_and_docs_say_so() -> None:
+def test_stored_handwired_learning_keeps_the_crash_band_not_the_reward_and_docs_say_so() -> None:
     """docs/results.md, "What the learning does to a good controller": the hand-wired SNN is in
-    the paper's crash band; started from it, learning without class axons keeps it, the
-    default class-axon rate undoes much of it (several times the crashes, under half the
-    reward)."""
+    the paper's crash band; started from it, learning without class axons keeps it; at the
+    default class-axon rate (class axons where punished) the crashes stay in the paper's band
+    but the reward falls to under 60 % of the hand wiring's."""
     hand = _load("table1.json")["baselines"]["handwired"]["rows"]
     lo, hi, _ = paper.TABLE1["crashes"]
     assert lo <= hand["crashes"]["avg"] <= hi
     doc = _load("handwired_learning.json")
     assert doc["config"]["controller"] == "handwired_learning" and len(doc["seeds"]) == 8
+    assert doc["config"]["network"]["class_axons_where_punished"] is True
     by_rate = {float(p["values"]["network.class_axon_rate"]): p["summary"] for p in doc["points"]}
     default_rate = _load("table1.json")["config"]["network"]["class_axon_rate"]
-    kept, undone = by_rate[0.0], by_rate[default_rate]
+    kept, learned = by_rate[0.0], by_rate[default_rate]
     assert kept["crashes"]["mean"] <= 2 * hand["crashes"]["avg"]
     assert kept["average_reward"]["mean"] > 0.9 * hand["average_reward"]["avg"]
-    assert undone["crashes"]["mean"] > 3 * hand["crashes"]["avg"]
-    assert undone["average_reward"]["mean"] < 0.5 * hand["average_reward"]["avg"]
+    assert lo <= learned["crashes"]["mean"] <= hi
+    assert learned["average_reward"]["mean"] < 0.6 * hand["average_reward"]["avg"]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     kept_row = f"**{kept['average_reward']['mean']:.3f}** | **{kept['crashes']['mean']:.0f}**"
     assert kept_row in results
-    assert f"**{undone['average_reward']['mean']:.3f} ± " in results
-    assert f"**{undone['crashes']['mean']:.0f} ± " in results
+    assert f"**{learned['average_reward']['mean']:.3f} ± " in results
+    assert f"**{learned['crashes']['mean']:.0f} ± " in results

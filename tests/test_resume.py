@@ -28,7 +28,7 @@ from sim import PeoplebotWanderEnv, SensorFault
 REPO = Path(__file__).resolve().parents[1]
 #: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
 CFG = ExperimentConfig(cycles=1200)
-SEED = 4  # a run with contact (20 of 1200 cycles pressed): checkpoints must wait for it
+SEED = 7  # a run with contact (78 of 1200 cycles pressed): checkpoints must wait for it
 
 
 def same_run(a, b) -> bool:
@@ -89,7 +89,7 @@ def test_pybullet_restore_is_exact_without_contact_and_close_during_contact(refe
     """Why checkpoints avoid contact: restoreState(saveBullet) into a fresh env continues
     bit-identically when the last cycle had no robot contact, but not during a contact
     (contact solver state is not serialized); the drift is then a few cm over 10 s here, and
-    can reach tens of cm (0.68 m for seed 5 of this configuration)."""
+    can reach tens of cm (0.68 m in seed 5 of this configuration under an earlier default)."""
     c = reference.records.cycle
     actions = np.column_stack([c["action_left"], c["action_right"]])
     pressed = c["bumper_front"] | c["bumper_rear"]
