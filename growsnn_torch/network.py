@@ -277,7 +277,7 @@ class Network:
     next_class_axon_cycle: int = 0
     ceiling_logged: bool = False
     reward_baseline: float = 0.0
-    reward_mean: float = 0.0
+    reward_mean: float = 0.0  # running mean reward (EMA) of config.class_axons_where_punished
     _topology: Topology | None = None
     _constants: _Constants | None = None
 
