@@ -116,13 +116,16 @@ def fire(
     return p, torch.ge(p, threshold, out=spike_out)
 
 
-def reset(potential: Tensor, fired: Tensor, *, out: Tensor | None = None) -> Tensor:
-    """Eq. 5's reset: a neuron that fired goes back to rest (0). No refractory period."""
+def reset(
+    potential: Tensor, fired: Tensor, *, out: Tensor | None = None, rest: Scalar = 0.0
+) -> Tensor:
+    """Eq. 5's reset: a neuron that fired goes back to rest (``rest``: 0, or a 0-dim tensor
+    holding 0). No refractory period."""
     if out is None:
-        return potential.masked_fill(fired, 0.0)
+        return potential.masked_fill(fired, rest)
     if out is not potential:
         out.copy_(potential)
-    return out.masked_fill_(fired, 0.0)
+    return out.masked_fill_(fired, rest)
 
 
 def integrate_and_fire(
@@ -146,6 +149,8 @@ def integrate_and_fire_input(
     out: Tensor | None = None,
     spike_out: Tensor | None = None,
     cap: Tensor | None = None,
+    fired_out: Tensor | None = None,
+    scratch: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Eq. 5 for input neurons, which turn a sensor current into spikes: ``P ← δ P + I``, fire
     when ``P ≥ θ``, then subtract θ instead of resetting to rest. The overshoot is kept, so
@@ -153,12 +158,15 @@ def integrate_and_fire_input(
     rest would give the staircase ``1 / ceil(θ / current)``: 0.9 → 1/2, 0.3 → 1/4). The
     remainder is capped below θ, so a current above θ fires every cycle without P growing
     (``cap`` is that bound, :func:`input_remainder_cap` of ``threshold``, if given).
+    ``fired_out`` (bool) and ``scratch`` (float), each as long as ``potential``, are work
+    space for the test and the capped remainder.
     """
     p = torch.mul(potential, decay, out=out).add_(current)
-    fired = p >= threshold
+    fired = torch.ge(p, threshold, out=fired_out)
     if cap is None:
         cap = input_remainder_cap(threshold)
-    p = torch.where(fired, torch.minimum(p - threshold, cap), p, out=out)
+    remainder = torch.sub(p, threshold, out=scratch)
+    p = torch.where(fired, torch.minimum(remainder, cap, out=remainder), p, out=out)
     if spike_out is None:
         return p, fired.to(p.dtype)
     return p, spike_out.copy_(fired)
@@ -196,21 +204,24 @@ def presynaptic_activity(
     silent: float = -1.0,
     out: Tensor | None = None,
     scratch: Tensor | None = None,
+    below_out: Tensor | None = None,
+    one: Scalar = 1.0,
 ) -> Tensor:
     """φ_i of Eqs. 7 and 9: the trace mapped to [silent, 1], negative for very little activity.
 
     Piecewise linear: trace 0 → ``silent`` (default -1), trace ``pivot`` → 0, trace 1 → 1
     (Sect. 4.2: "kept between -1 and 0 for very little activity and from 0 to 1 for more
     activity"). ``pivot_complement`` is ``1 − pivot`` (computed here from a float ``pivot``
-    if not given).
+    if not given); ``one`` is 1 (or a 0-dim tensor of it), ``below_out`` (bool, as long as
+    ``activity``) work space for the test ``activity < pivot``.
     """
     if pivot_complement is None:
         pivot_complement = 1.0 - pivot
-    low = torch.div(activity, pivot, out=out).sub_(1.0)
+    low = torch.div(activity, pivot, out=out).sub_(one)
     if silent != -1.0:  # (at the default the scaling by 1 is skipped: one op less per cycle)
         low.mul_(-silent)
     high = torch.sub(activity, pivot, out=scratch).div_(pivot_complement)
-    return torch.where(activity < pivot, low, high, out=out)
+    return torch.where(torch.lt(activity, pivot, out=below_out), low, high, out=out)
 
 
 def backpropagate_reward(
@@ -293,21 +304,26 @@ def normalise_per_owner(
     out: Tensor | None = None,
     total: Tensor | None = None,
     scratch: Tensor | None = None,
+    has_weight_out: Tensor | None = None,
+    zero: Scalar = 0,
+    smallest: Scalar = 1e-12,
 ) -> Tensor:
     """Eq. 8 (after): dendrite weights of each neuron rescaled to add up to 1 (a neuron whose
     weights are all 0 gets equal shares, ``equal`` = :func:`equal_shares` if given).
 
-    ``total`` (``num_owners`` long) and ``scratch`` (one entry per dendrite) are work space."""
+    ``total`` (``num_owners`` long), ``scratch`` (one entry per dendrite) and
+    ``has_weight_out`` (bool, one per dendrite) are work space; ``zero`` and ``smallest``
+    (the divisor's floor, 1e-12) may be 0-dim float32 tensors holding those values."""
     if total is None:
         total = torch.zeros(num_owners, dtype=weight.dtype)
     else:
         total.zero_()
     total.index_add_(0, owner, weight)
     denom = torch.index_select(total, 0, owner, out=scratch)
-    has_weight = denom > 0
+    has_weight = torch.gt(denom, zero, out=has_weight_out)
     if equal is None:
         equal = equal_shares(owner, num_owners, weight.dtype)
-    ratio = torch.div(weight, denom.clamp_(min=1e-12), out=denom)
+    ratio = torch.div(weight, denom.clamp_(min=smallest), out=denom)
     return torch.where(has_weight, ratio, equal, out=out)
 
 

@@ -159,9 +159,12 @@ class CycleBuffers:
     input_decay: Tensor
     input_threshold: Tensor
     input_cap: Tensor  # below θ: what an input keeps after firing (Eq. 5 for inputs)
+    input_fired: Tensor  # bool, and a float scratch: Eq. 5 for inputs' work space
+    input_scratch: Tensor
     hidden_spike: Tensor
     hidden_potential: Tensor
     hidden_decay: Tensor
+    hidden_fired: Tensor  # bool copy of hidden_spike, for the reset
     # dendrites (packed)
     dendrite_in: Tensor
     dendrite_out: Tensor
@@ -186,12 +189,15 @@ class CycleBuffers:
     coactivity: Tensor  # pre · φ_j
     frozen: Tensor  # bool: Eq. 9's "no change while φ_i < 0"
     due: Tensor  # bool: [weak | grow], so that one test per cycle covers both
+    due_array: np.ndarray  # due as a numpy view (the per-cycle test reads it)
     weak: Tensor  # bool, per synapse: below its pruning threshold
     normalise_total: Tensor
     normalise_scratch: Tensor
+    normalise_has_weight: Tensor  # bool, per dendrite
     # neuron rows [0, n): φ_i, and a scratch for it
     phi: Tensor
     phi_scratch: Tensor
+    phi_below_pivot: Tensor  # bool
     trace_scratch: Tensor
     dendrite_trace_scratch: Tensor
     # non-input neurons (ascending rows): Eq. 10
@@ -200,6 +206,9 @@ class CycleBuffers:
     growth_reward: Tensor
     grow: Tensor  # bool, per non-input neuron: |R_j| reached θ_R
     grow_negative: Tensor
+    # 0-dim: this cycle's rewards (learning_reward: Eq. 6; growth_reward_scalar: Eq. 10)
+    learning_reward: Tensor
+    growth_reward_scalar: Tensor
 
 
 @dataclass
@@ -389,9 +398,9 @@ class Network:
         current = input_current
         if current.dtype != torch.float32:  # (.to returns the tensor itself, after a dispatch)
             current = current.to(torch.float32)
-        # one reduction instead of isfinite + all: a NaN or ±inf makes the sum non-finite
-        # (a sum that overflows is checked element by element)
-        if not math.isfinite(float(current.sum())) and not bool(torch.isfinite(current).all()):
+        # A NaN or ±inf makes the sum non-finite; summed in Python floats (doubles), a dozen
+        # float32 values cannot overflow, and tolist + sum costs less than a torch reduction.
+        if not math.isfinite(sum(current.tolist())):
             # a NaN would stay in the input's potential forever (and fail check_invariants)
             raise ValueError(f"input_current {current.tolist()}: expected finite values")
         with torch.inference_mode():
@@ -433,6 +442,8 @@ class Network:
             out=b.input_potential,
             spike_out=b.input_spike,
             cap=b.input_cap,
+            fired_out=b.input_fired,
+            scratch=b.input_scratch,
         )
         # Eq. 5's leak δ·P does not depend on this cycle's spikes: all layers at once.
         eq.leak(b.hidden_potential, b.hidden_decay, out=b.hidden_potential)
@@ -456,7 +467,8 @@ class Network:
             if noise:
                 li.neuron_in.add_(li.noise)
             eq.fire(li.potential, li.neuron_in, li.threshold, out=li.potential, spike_out=li.spike)
-        eq.reset(b.hidden_potential, b.hidden_spike.bool(), out=b.hidden_potential)
+        fired = b.hidden_fired.copy_(b.hidden_spike)  # (into a bool buffer: no allocation)
+        eq.reset(b.hidden_potential, fired, out=b.hidden_potential, rest=k.zero)
         # Write back what changed, then the traces φ_j and φ_d of every row.
         # (scatter_ costs less per call than index_copy_; the rows are distinct, so the same)
         nt.potential.scatter_(0, topo.rows.neurons, b.potential)
@@ -485,12 +497,15 @@ class Network:
             learning_reward = min(1.0, max(-1.0, reward - self.reward_baseline))
             d = c.reward_baseline_decay
             self.reward_baseline = d * self.reward_baseline + (1.0 - d) * reward
-        # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once.
-        torch.mul(topo.reward_gain, learning_reward, out=topo.reward_rows)
-        growth_reward = (
-            reward
+        # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once. (The
+        # rewards go in as 0-dim float32 tensors: a torch op costs less with a tensor operand
+        # than with a Python float, and rounds the float to float32 the same way.)
+        learning_reward_t = b.learning_reward.fill_(learning_reward)
+        torch.mul(topo.reward_gain, learning_reward_t, out=topo.reward_rows)
+        growth_reward_t = (
+            b.growth_reward_scalar.fill_(reward)
             if c.reward_baseline_decay > 0.0 and not c.baseline_for_growth
-            else learning_reward
+            else learning_reward_t
         )
         eq.presynaptic_activity(
             topo.activity_rows,
@@ -499,6 +514,8 @@ class Network:
             silent=c.phi_i_silent,
             out=b.phi,
             scratch=b.phi_scratch,
+            below_out=b.phi_below_pivot,
+            one=k.one,
         )
         # Eqs. 7, 9 and 8 over all synapses at once: Δw = rate · ρ_j · pre · φ_j.
         torch.index_select(b.phi, 0, topo.learned_axon_source, out=b.axon_pre)
@@ -522,6 +539,9 @@ class Network:
             out=b.dendrite_weight,
             total=b.normalise_total,
             scratch=b.normalise_scratch,
+            has_weight_out=b.normalise_has_weight,
+            zero=k.zero,
+            smallest=k.normalise_floor,
         )
         at.weight.scatter_(0, topo.learned_axon_rows, b.learned_axon_weight)
         dt.weight.scatter_(0, topo.rows.dendrites, b.dendrite_weight)
@@ -530,7 +550,7 @@ class Network:
         rows = topo.non_input_neurons
         torch.index_select(nt.reward_potential, 0, rows, out=b.reward_potential)
         torch.index_select(topo.activity_rows, 0, rows, out=b.activity)
-        torch.mul(topo.reward_gain_non_input, growth_reward, out=b.growth_reward)
+        torch.mul(topo.reward_gain_non_input, growth_reward_t, out=b.growth_reward)
         eq.reward_potential(
             b.reward_potential,
             k.reward_potential_decay,
@@ -596,9 +616,10 @@ class Network:
         b = topo.buffers
         events = self.events.total
         # The trigger tests were computed by _learn from the values it had just written:
-        # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both.
-        if bool(b.due.any()):
-            if bool(b.weak.any()):
+        # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both, read
+        # through a numpy view (np.count_nonzero: ~0.3 µs, bool(Tensor.any()) ~2.5 µs).
+        if np.count_nonzero(b.due_array):
+            if np.count_nonzero(b.due_array[: b.weak.numel()]):
                 growth.prune(self)
             due = b.grow
             if bool(due.any()):
@@ -975,6 +996,7 @@ class _Constants:
     punishment_trace_gain: Tensor
     zero: Tensor
     one: Tensor
+    normalise_floor: Tensor  # Eq. 8's divisor is at least this (1e-12)
     config: NetworkConfig  # the configuration they were made from
 
     @classmethod
@@ -996,6 +1018,7 @@ class _Constants:
             punishment_trace_gain=t(c.punishment_trace_gain),
             zero=t(0.0),
             one=t(1.0),
+            normalise_floor=t(1e-12),
             config=c,
         )
 
@@ -1024,8 +1047,13 @@ def _allocate_buffers(
         phi=n_rows, phi_scratch=n_rows, trace_scratch=n_rows,
         dendrite_trace_scratch=n_dendrite_rows,
         reward_potential=n_non_input, activity=n_non_input, growth_reward=n_non_input,
+        input_scratch=n_inputs,
     )  # fmt: skip
-    bools = _carve(torch.bool, frozen=n_syn, due=n_syn + n_non_input, grow_negative=n_non_input)
+    bools = _carve(
+        torch.bool, frozen=n_syn, due=n_syn + n_non_input, grow_negative=n_non_input,
+        input_fired=n_inputs, hidden_fired=nn - n_inputs, phi_below_pivot=n_rows,
+        normalise_has_weight=n_dendrites,
+    )  # fmt: skip
     # δ and θ are set when a neuron is created: gathered (copied) once per compile
     decay = torch.from_numpy(nt.view("decay")[neuron_rows])
     threshold = torch.from_numpy(nt.view("threshold")[neuron_rows])
@@ -1055,6 +1083,9 @@ def _allocate_buffers(
         dendrite_eligibility=floats["eligibility"][n_axon:],
         weak=due[:n_syn],
         grow=due[n_syn:],
+        due_array=due.numpy(),
+        learning_reward=torch.zeros((), dtype=torch.float32),
+        growth_reward_scalar=torch.zeros((), dtype=torch.float32),
     )
 
 
