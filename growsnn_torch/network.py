@@ -415,7 +415,8 @@ class Network:
                 self.reward_mean = d * self.reward_mean + (1.0 - d) * float(reward)
             self._structural_checks()
             self.cycle += 1
-        return self._topo().output_spikes
+        topo = self._topology  # (None after a structural change: compiled next cycle)
+        return topo.output_spikes if topo is not None else self.output_spikes()
 
     def _topo(self) -> Topology:
         if self._topology is None:
@@ -629,17 +630,29 @@ class Network:
             growth.add_class_axon(self)
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
         if self.events.total != events:
-            self._structural_update()
+            # The recompile is left to the start of the next cycle (step's
+            # _structural_update, whose connect_inputless and compaction then find nothing
+            # to do), so that a growth or pruning and the compile after it land in two
+            # control cycles instead of one: the same work and the same results, half the
+            # latency of the slowest cycles.
+            self._prepare_structure()
         else:
             # Every structural change is an event; an evaluation that stored nothing (it
             # only reset R_j) leaves the compiled topology valid: no recompile.
             self._topology = topo
 
-    def _structural_update(self) -> None:
-        """After a change: connect neurons without input, compact if worth it, recompile."""
+    def _prepare_structure(self) -> None:
+        """After a change: connect neurons without input, compact if worth it; the topology
+        is left to be compiled. (Run twice in a row, the second call changes nothing: the
+        neurons still without input have no predecessor or meet the ceiling, and the
+        tables, once compacted, are not half dead.)"""
         self._topology = None
         growth.connect_inputless(self)
         self._maybe_compact()
+
+    def _structural_update(self) -> None:
+        """After a change: :meth:`_prepare_structure`, then recompile."""
+        self._prepare_structure()
         self._topology = self._compile()
 
     def _draw_next_class_axon(self) -> int:
