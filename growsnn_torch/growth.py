@@ -154,9 +154,10 @@ def add_class_axon(net: Network) -> bool:
     pick = int(torch.randint(dens.size, (), generator=net.generator))
     den = int(dens[pick])
     owner = int(dt.owner[den])
-    candidates = _predecessor_candidates(net, owner, previous_only=False)
+    candidates = _predecessor_candidates(net, owner, previous_only=False).numpy()
     in_class = at.view("source")[at.view("alive") & (at.view("target_dendrite") == den)]
-    candidates = candidates[~torch.isin(candidates, torch.from_numpy(in_class))]
+    # (a candidate × member comparison: on a few dozen rows ~3 µs, torch.isin ~25 µs)
+    candidates = torch.from_numpy(candidates[(candidates[:, None] != in_class).all(axis=1)])
     if candidates.numel() == 0:
         return False
     src = _prefer_position(net, candidates, float(net.neurons.position[owner]))
@@ -334,22 +335,21 @@ def prune(net: Network) -> None:
     _remove_axons(net, torch.nonzero(weak).flatten(), "weak_weight")
     weak_d = dt.alive[: dt.n] & (dt.weight[: dt.n] < c.dendrite_prune_threshold)
     _remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
-    while True:
+    while True:  # (row logic on numpy views, as in the growth rules)
         # dendrites that lost all axons
-        d_alive = dt.alive[: dt.n]
-        fed = torch.zeros(dt.n, dtype=torch.bool)
-        exc = at.alive[: at.n] & ~at.inhibitory[: at.n]
-        fed[at.target_dendrite[: at.n][exc]] = True
-        empty = torch.nonzero(d_alive & ~fed).flatten()
-        _remove_dendrites(net, empty, "no_axons")
+        fed = np.zeros(dt.n, dtype=bool)
+        exc = at.view("alive") & ~at.view("inhibitory")
+        fed[at.view("target_dendrite")[exc]] = True
+        empty = np.flatnonzero(dt.view("alive") & ~fed)
+        _remove_dendrites(net, torch.from_numpy(empty), "no_axons")
         # hidden neurons whose every outgoing (non-local) axon is gone
-        live = at.alive[: at.n] & ~at.local[: at.n]
-        has_out = torch.zeros(nt.n, dtype=torch.bool)
-        has_out[at.source[: at.n][live]] = True
-        useless = torch.nonzero(nt.alive[: nt.n] & (nt.kind[: nt.n] == HIDDEN) & ~has_out).flatten()
-        if useless.numel() == 0:
+        live = at.view("alive") & ~at.view("local")
+        has_out = np.zeros(nt.n, dtype=bool)
+        has_out[at.view("source")[live]] = True
+        useless = np.flatnonzero(nt.view("alive") & (nt.view("kind") == HIDDEN) & ~has_out)
+        if useless.size == 0:
             break
-        _remove_neurons(net, useless, "no_output")
+        _remove_neurons(net, torch.from_numpy(useless), "no_output")
     net._topology = None
 
 
@@ -376,8 +376,12 @@ def _remove_dendrites(net: Network, rows: Tensor, reason: str) -> None:
             net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
         )
     dt.kill(rows)
-    into = at.alive[: at.n] & torch.isin(at.target_dendrite[: at.n], rows)
-    _remove_axons(net, torch.nonzero(into).flatten(), "dendrite_removed")
+    # removed[d]: dendrite row d is one of `rows`; the extra last entry is what the -1 of
+    # an inhibitory axon's target_dendrite reads (False)
+    removed = np.zeros(dt.n + 1, dtype=bool)
+    removed[rows.numpy()] = True
+    into = at.view("alive") & removed[at.view("target_dendrite")]
+    _remove_axons(net, torch.from_numpy(np.flatnonzero(into)), "dendrite_removed")
     for o in owners:
         _renormalise(net, o)
 
@@ -387,11 +391,11 @@ def _remove_neurons(net: Network, rows: Tensor, reason: str) -> None:
     for r in rows.tolist():
         net.events.record(net.cycle, "neuron_removed", reason, (_uid_n(net, r),))
     nt.kill(rows)
-    touching = at.alive[: at.n] & (
-        torch.isin(at.source[: at.n], rows) | torch.isin(at.target_neuron[: at.n], rows)
-    )
-    _remove_axons(net, torch.nonzero(touching).flatten(), "neuron_removed")
-    dens = torch.nonzero(dt.alive[: dt.n] & torch.isin(dt.owner[: dt.n], rows)).flatten()
+    gone = np.zeros(nt.n, dtype=bool)
+    gone[rows.numpy()] = True
+    touching = at.view("alive") & (gone[at.view("source")] | gone[at.view("target_neuron")])
+    _remove_axons(net, torch.from_numpy(np.flatnonzero(touching)), "neuron_removed")
+    dens = torch.from_numpy(np.flatnonzero(dt.view("alive") & gone[dt.view("owner")]))
     for r, o in zip(dens.tolist(), dt.owner[dens].tolist(), strict=True):
         net.events.record(
             net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
