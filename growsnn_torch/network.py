@@ -289,6 +289,7 @@ class Network:
     reward_mean: float = 0.0  # running mean reward (EMA) of config.class_axons_where_punished
     _topology: Topology | None = None
     _constants: _Constants | None = None
+    _prepared_at_event: int = -1  # events.total when _prepare_structure last ran
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -631,10 +632,9 @@ class Network:
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
         if self.events.total != events:
             # The recompile is left to the start of the next cycle (step's
-            # _structural_update, whose connect_inputless and compaction then find nothing
-            # to do), so that a growth or pruning and the compile after it land in two
-            # control cycles instead of one: the same work and the same results, half the
-            # latency of the slowest cycles.
+            # _structural_update), so that a growth or pruning and the compile after it land
+            # in two control cycles instead of one: the same work and the same results, half
+            # the latency of the slowest cycles.
             self._prepare_structure()
         else:
             # Every structural change is an event; an evaluation that stored nothing (it
@@ -643,16 +643,17 @@ class Network:
 
     def _prepare_structure(self) -> None:
         """After a change: connect neurons without input, compact if worth it; the topology
-        is left to be compiled. (Run twice in a row, the second call changes nothing: the
-        neurons still without input have no predecessor or meet the ceiling, and the
-        tables, once compacted, are not half dead.)"""
+        is left to be compiled."""
         self._topology = None
         growth.connect_inputless(self)
         self._maybe_compact()
+        self._prepared_at_event = self.events.total
 
     def _structural_update(self) -> None:
-        """After a change: :meth:`_prepare_structure`, then recompile."""
-        self._prepare_structure()
+        """After a change: :meth:`_prepare_structure` (unless it ran after the last
+        structural change: every change is an event), then recompile."""
+        if self._prepared_at_event != self.events.total:
+            self._prepare_structure()
         self._topology = self._compile()
 
     def _draw_next_class_axon(self) -> int:
