@@ -289,7 +289,7 @@ class Network:
     reward_mean: float = 0.0  # running mean reward (EMA) of config.class_axons_where_punished
     _topology: Topology | None = None
     _constants: _Constants | None = None
-    _prepared_at_event: int = -1  # events.total when _prepare_structure last ran
+    _prepared_at_event: int = -1  # events.total when _prepare_structure ran, until compiled
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -650,11 +650,12 @@ class Network:
         self._prepared_at_event = self.events.total
 
     def _structural_update(self) -> None:
-        """After a change: :meth:`_prepare_structure` (unless it ran after the last
-        structural change: every change is an event), then recompile."""
+        """After a change: :meth:`_prepare_structure` (unless the cycle before ran it after
+        the last structural change: every change is an event), then recompile."""
         if self._prepared_at_event != self.events.total:
             self._prepare_structure()
         self._topology = self._compile()
+        self._prepared_at_event = -1  # (a later invalidation prepares again)
 
     def _draw_next_class_axon(self) -> int:
         """Cycles until the next occasional class axon (geometric, from the seeded generator)."""
