@@ -87,11 +87,18 @@ def _entry(name: str, value: float, unit: str, baseline: float | None = None) ->
 def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dict, dict]:
     """Median µs per cycle of ``Network.step`` and of the numpy reference, interleaved in
     ``repeats`` blocks of ``cycles`` calls each (same inputs for both)."""
+    from numpy_reference import frozen_config
+
+    from growsnn_torch import NetworkConfig
     from reproduce.config import robot_network
 
-    # the robot experiment's network (delayed punishment on), grown fast (low θ_R)
-    config = robot_network().replace(theta_R_positive=2.0, theta_R_negative=2.0)
-    net = grow_network(seed=seed, config=config)
+    # Grown fast (low θ_R) under the library's rule to the paper's size (40 neurons, 249
+    # axons, 6 non-input layers), then run as the robot experiment's network (delayed
+    # punishment and class axons where punished on), frozen. Random rewards do not grow the
+    # robot's network itself: it stayed at the initial 16 neurons and 8 axons for 20000
+    # cycles, which is what this figure measured from 817d8b3 to 715f469.
+    net = grow_network(seed=seed, config=NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0))
+    net.config = frozen_config(robot_network())
     net._topo()
     ref = NumpyReference(net)
     s = net.summary()
