@@ -32,7 +32,8 @@ def _uid_n(net: Network, row: int) -> int:
 def _prefer_position(net: Network, candidates: Tensor, position: float) -> int:
     """Sample a candidate row, preferring a similar relative position (Sect. 5)."""
     pos = net.neurons.position[candidates]
-    weight = torch.exp(-(pos - position).abs() / net.config.position_spread)
+    # exp(−|pos − position| / spread), in place on the one new tensor
+    weight = torch.sub(pos, position).abs_().neg_().div_(net.config.position_spread).exp_()
     pick = torch.multinomial(weight, 1, generator=net.generator)
     return int(candidates[pick])
 
@@ -126,7 +127,7 @@ def connect_inputless(net: Network) -> int:
         candidates = _predecessor_candidates(net, row, previous_only=True)
         if candidates.numel() == 0 or _at_ceiling(net, 0, 1):
             continue
-        src = _prefer_position(net, candidates, float(nt.position[row]))
+        src = _prefer_position(net, candidates, nt.item("position", row))
         den = _add_dendrite(net, row, 1.0, "no_input")
         _add_excitatory(net, src, den, net.config.new_connection_weight, "no_input")
         done += 1
@@ -153,14 +154,14 @@ def add_class_axon(net: Network) -> bool:
         return False
     pick = int(torch.randint(dens.size, (), generator=net.generator))
     den = int(dens[pick])
-    owner = int(dt.owner[den])
+    owner = dt.item("owner", den)
     candidates = _predecessor_candidates(net, owner, previous_only=False).numpy()
     in_class = at.view("source")[at.view("alive") & (at.view("target_dendrite") == den)]
     # (a candidate × member comparison: on a few dozen rows ~3 µs, torch.isin ~25 µs)
     candidates = torch.from_numpy(candidates[(candidates[:, None] != in_class).all(axis=1)])
     if candidates.numel() == 0:
         return False
-    src = _prefer_position(net, candidates, float(net.neurons.position[owner]))
+    src = _prefer_position(net, candidates, net.neurons.item("position", owner))
     _add_excitatory(net, src, den, net.config.class_axon_weight, "class_axon")
     net._topology = None
     return True

@@ -728,7 +728,11 @@ class Network:
         # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
         alive_rows = np.flatnonzero(alive_n)
         neuron_rows = alive_rows[layer[alive_rows].argsort(kind="stable")]
-        layer_values, neuron_counts = _runs(layer[neuron_rows])
+        # the layers present, ascending, and their sizes (layer numbers are small: one more
+        # than the number of layers ever inserted)
+        layer_sizes = np.bincount(layer[neuron_rows])
+        layer_values = np.flatnonzero(layer_sizes)
+        neuron_counts = layer_sizes[layer_values]
         n_layers = layer_values.size
         layer_id = np.full(n, -1, dtype=np.int64)  # per row: index into layer_values
         layer_id[neuron_rows] = np.arange(n_layers).repeat(neuron_counts)
@@ -975,13 +979,6 @@ def _first_of_runs(x: np.ndarray) -> np.ndarray:
     first = np.ones(x.size, dtype=bool)
     first[1:] = x[1:] != x[:-1]
     return first
-
-
-def _runs(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``torch.unique_consecutive(x, return_counts=True)`` in numpy: the value of each run
-    of equal values and its length."""
-    first = _first_of_runs(x)
-    return x[first], np.bincount(first.cumsum() - 1)
 
 
 def _equal_shares(owner: np.ndarray, num_owners: int) -> np.ndarray:
