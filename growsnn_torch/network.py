@@ -399,8 +399,9 @@ class Network:
         current = input_current
         if current.dtype != torch.float32:  # (.to returns the tensor itself, after a dispatch)
             current = current.to(torch.float32)
-        # A NaN or ±inf makes the sum non-finite; summed in Python floats (doubles), a dozen
-        # float32 values cannot overflow, and tolist + sum costs less than a torch reduction.
+        # A NaN or ±inf makes the sum non-finite; float32 values summed as Python floats
+        # (doubles) cannot overflow. For the robot's dozen inputs tolist + sum costs ~0.6 µs,
+        # a torch reduction and its float() ~2.7 µs.
         if not math.isfinite(sum(current.tolist())):
             # a NaN would stay in the input's potential forever (and fail check_invariants)
             raise ValueError(f"input_current {current.tolist()}: expected finite values")
@@ -633,8 +634,8 @@ class Network:
         if self.events.total != events:
             # The recompile is left to the start of the next cycle (step's
             # _structural_update), so that a growth or pruning and the compile after it land
-            # in two control cycles instead of one: the same work and the same results, half
-            # the latency of the slowest cycles.
+            # in two control cycles instead of one: the same work and the same results, and
+            # a slowest cycle ~30 % shorter (bench/RESULTS.md, 2026-12-17).
             self._prepare_structure()
         else:
             # Every structural change is an event; an evaluation that stored nothing (it
