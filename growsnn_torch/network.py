@@ -423,6 +423,7 @@ class Network:
     def _topo(self) -> Topology:
         if self._topology is None:
             self._topology = self._compile()
+            self._prepared_at_event = -1  # (as in _structural_update)
         return self._topology
 
     def _propagate(self, input_current: Tensor) -> None:

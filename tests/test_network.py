@@ -844,23 +844,27 @@ def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_b
 
 
 # ---------------------------------------------------------------------- determinism
-def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500):
+def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500, compile_at_once=False):
+    """500 growing cycles: the spikes, the network and the number of steps that left the
+    topology to be compiled by the next one; with ``compile_at_once`` it is compiled right
+    after each step (as before the compile moved to the start of the next cycle)."""
     cfg = NetworkConfig(
         theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, class_axon_rate=0.05
     )
     net = Network.initial(cfg, seed=seed)
     gen = torch.Generator().manual_seed(input_seed)
-    spikes, reward = [], 0.0
+    spikes, reward, deferred = [], 0.0, 0
     for _ in range(cycles):
         s = net.step(torch.rand(12, generator=gen), reward).clone()
         spikes.append(s)
         reward = float((s[0] + s[2] - s[1] - s[3]).clamp(-1, 1)) * 0.5
-    return torch.stack(spikes), net
+        deferred += net._topology is None
+        if compile_at_once:
+            net._topo()
+    return torch.stack(spikes), net, deferred
 
 
-def test_same_seed_gives_identical_spikes_tables_and_events() -> None:
-    s1, n1 = _trajectory(11)
-    s2, n2 = _trajectory(11)
+def _assert_same_run(s1, n1, s2, n2) -> None:
     assert torch.equal(s1, s2)
     for name in ("neurons", "dendrites", "axons"):
         c1, c2 = getattr(n1, name).columns(), getattr(n2, name).columns()
@@ -868,12 +872,27 @@ def test_same_seed_gives_identical_spikes_tables_and_events() -> None:
         for col in c1:
             assert torch.equal(c1[col], c2[col]), (name, col)
     assert n1.events.to_records() == n2.events.to_records()
+
+
+def test_same_seed_gives_identical_spikes_tables_and_events() -> None:
+    s1, n1, _ = _trajectory(11)
+    s2, n2, _ = _trajectory(11)
+    _assert_same_run(s1, n1, s2, n2)
     assert len(n1.events) > 20 and n1.events.count("neuron_created") >= 1
 
 
+def test_compiling_at_the_next_step_gives_the_same_run_as_compiling_at_once() -> None:
+    # a structural change leaves the topology to the next step (the latency of the slowest
+    # cycles halves); compiled right away instead, the run must be the same
+    s1, n1, deferred = _trajectory(11)
+    s2, n2, _ = _trajectory(11, compile_at_once=True)
+    assert deferred >= 10
+    _assert_same_run(s1, n1, s2, n2)
+
+
 def test_different_seeds_give_different_networks() -> None:
-    s1, n1 = _trajectory(11)
-    s2, n2 = _trajectory(12)
+    s1, n1, _ = _trajectory(11)
+    s2, n2, _ = _trajectory(12)
     assert not torch.equal(s1, s2)
     assert n1.events.to_records() != n2.events.to_records()
 
