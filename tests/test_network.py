@@ -844,7 +844,7 @@ def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_b
 
 
 # ---------------------------------------------------------------------- determinism
-def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500, compile_at_once=False):
+def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500, compile_at_once: bool = False):
     """500 growing cycles: the spikes, the network and the number of steps that left the
     topology to be compiled by the next one; with ``compile_at_once`` it is compiled right
     after each step (as before the compile moved to the start of the next cycle)."""
@@ -882,8 +882,8 @@ def test_same_seed_gives_identical_spikes_tables_and_events() -> None:
 
 
 def test_compiling_at_the_next_step_gives_the_same_run_as_compiling_at_once() -> None:
-    # a structural change leaves the topology to the next step (the latency of the slowest
-    # cycles halves); compiled right away instead, the run must be the same
+    # a structural change leaves the topology to the next step (the slowest cycles ~30 %
+    # shorter); compiled right away instead, the run must be the same
     s1, n1, deferred = _trajectory(11)
     s2, n2, _ = _trajectory(11, compile_at_once=True)
     assert deferred >= 10
