@@ -411,10 +411,11 @@ class Network:
             elif self._topology.config is not self.config:
                 self._topology = self._compile()  # constants changed, structure did not
             self._propagate(current)
-            self._learn(float(reward))
+            reward = float(reward)
+            self._learn(reward)
             if self.config.class_axons_where_punished:
                 d = self.config.class_axon_reward_decay
-                self.reward_mean = d * self.reward_mean + (1.0 - d) * float(reward)
+                self.reward_mean = d * self.reward_mean + (1.0 - d) * reward
             self._structural_checks()
             self.cycle += 1
         topo = self._topology  # (None after a structural change: compiled next cycle)
