@@ -112,6 +112,13 @@ class NetworkConfig:
     class_axon_reward_decay: float = 0.99
     """EMA factor of the running mean reward ``class_axons_where_punished`` looks at
     (0.99: a time constant of 100 cycles)."""
+    class_axon_prefers_position: bool = True
+    """Whether a class axon's source is drawn preferring a similar relative position (True,
+    as for a neuron without input) or uniformly among the candidates (False). The paper
+    asks for the preference only for a neuron without input (Sect. 5)."""
+    class_axon_anneal_cycles: float = 0.0
+    """Deviation (off at 0: the paper's constant "occasionally"): a class axon that is due at
+    cycle t is made with probability e^(−t/T), T this many cycles; otherwise none is made."""
     inhibitory_weight: float = 0.5
     """Initial weight of a learned (non-local) inhibitory axon."""
     position_spread: float = 0.15
@@ -222,6 +229,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "class_axon_weight": _UNIT,
     "class_axon_rate": _UNIT,
     "class_axon_reward_decay": (0.0, 0.999999),
+    "class_axon_anneal_cycles": (0.0, math.inf),
     "inhibitory_weight": _UNIT,
     "position_spread": (1e-6, math.inf),
     "local_inhibition_weight": _UNIT,
@@ -255,7 +263,7 @@ def _validate(c: NetworkConfig) -> None:
             f"max_neurons={c.max_neurons}: expected at least n_inputs + n_outputs "
             f"= {c.n_inputs + c.n_outputs}"
         )
-    for name in ("local_inhibition", "class_axons_where_punished"):
+    for name in ("local_inhibition", "class_axons_where_punished", "class_axon_prefers_position"):
         if not isinstance(getattr(c, name), bool):
             raise ConfigError(f"{name}={getattr(c, name)!r}: expected true or false")
     for pair in c.output_pairs:

@@ -12,6 +12,7 @@ random draw stay torch operations (the same values, the same draws from the gene
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -141,13 +142,20 @@ def add_class_axon(net: Network) -> bool:
 
     Picks a random live class dendrite (not one that records a combination) and joins a new
     excitatory axon from an earlier-layer neuron not yet in that class (preferring a similar
-    relative position). With ``class_axons_where_punished`` and a running mean reward ≥ 0,
-    only classes of neurons whose reward potential R_j is negative qualify (a deviation).
+    relative position unless ``class_axon_prefers_position`` is off). With
+    ``class_axon_anneal_cycles`` T > 0, the axon is made only with probability e^(−t/T) (a
+    deviation). With ``class_axons_where_punished`` and a running mean reward ≥ 0, only
+    classes of neurons whose reward potential R_j is negative qualify (a deviation).
     Returns whether an axon was added.
     """
+    c = net.config
     dt, at = net.dendrites, net.axons
     dens = np.flatnonzero(dt.view("alive") & ~dt.view("combination"))
-    if net.config.class_axons_where_punished and net.reward_mean >= 0.0:
+    if c.class_axon_anneal_cycles > 0.0:
+        keep = math.exp(-net.cycle / c.class_axon_anneal_cycles)
+        if float(torch.rand((), generator=net.generator)) > keep:
+            return False
+    if c.class_axons_where_punished and net.reward_mean >= 0.0:
         owners = dt.view("owner")[dens]
         dens = dens[net.neurons.view("reward_potential")[owners] < 0.0]
     if dens.size == 0 or _at_ceiling(net, 0, 1):
@@ -161,8 +169,11 @@ def add_class_axon(net: Network) -> bool:
     candidates = torch.from_numpy(candidates[(candidates[:, None] != in_class).all(axis=1)])
     if candidates.numel() == 0:
         return False
-    src = _prefer_position(net, candidates, net.neurons.item("position", owner))
-    _add_excitatory(net, src, den, net.config.class_axon_weight, "class_axon")
+    if c.class_axon_prefers_position:
+        src = _prefer_position(net, candidates, net.neurons.item("position", owner))
+    else:
+        src = int(candidates[int(torch.randint(candidates.numel(), (), generator=net.generator))])
+    _add_excitatory(net, src, den, c.class_axon_weight, "class_axon")
     net._topology = None
     return True
 

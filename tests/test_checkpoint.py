@@ -23,6 +23,10 @@ GROWTHY = NetworkConfig(
 )
 
 
+#: The config keys a version-3 checkpoint lacks.
+V3_KEYS = ("class_axon_prefers_position", "class_axon_anneal_cycles")
+
+
 def _drive(net: Network, cycles: int, seed: int) -> torch.Tensor:
     """Random held inputs and a reward that follows the outputs; returns all output spikes."""
     gen = torch.Generator().manual_seed(seed)
@@ -194,6 +198,15 @@ def test_a_newer_format_version_is_refused(grown: bytes, tmp_path: Path) -> None
         load(path)
 
 
+def _assert_steps_alike(old: Network, new: Network, cycles: int) -> None:
+    """The two networks fire the same outputs for ``cycles`` cycles of a fixed input and a
+    reward that punishes every 7th cycle."""
+    for cycle in range(cycles):
+        current = torch.full((new.config.n_inputs,), 0.5)
+        reward = -1.0 if cycle % 7 == 0 else 0.3
+        assert torch.equal(old.step(current, reward), new.step(current, reward))
+
+
 def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran() -> None:
     """Version 1 had no eligibility column and no punishment_* keys: it loads with zero
     eligibility and delayed punishment off, and steps like the network it was saved from."""
@@ -205,15 +218,12 @@ def test_a_version_1_checkpoint_loads_and_continues_as_its_code_ran() -> None:
         assert not tensors[key].any()
         del tensors[key]
     meta["format_version"] = 1
-    for key in ("punishment_trace_decay", "punishment_trace_gain", "punishment_level"):
+    for key in ("punishment_trace_decay", "punishment_trace_gain", "punishment_level", *V3_KEYS):
         del meta["config"][key]
     old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
     assert old.config.punishment_trace_decay == 0.0
     new = ck.from_bytes(grown)
-    for cycle in range(30):
-        current = torch.full((new.config.n_inputs,), 0.5)
-        reward = -1.0 if cycle % 7 == 0 else 0.3
-        assert torch.equal(old.step(current, reward), new.step(current, reward))
+    _assert_steps_alike(old, new, 30)
     assert torch.equal(old.axons.weight, new.axons.weight)
 
 
@@ -226,16 +236,32 @@ def test_a_version_2_checkpoint_loads_with_class_axons_anywhere_and_continues() 
     tensors, meta = _parts(grown)
     meta["format_version"] = 2
     del meta["reward_mean"]
-    for key in ("class_axons_where_punished", "class_axon_reward_decay"):
+    for key in ("class_axons_where_punished", "class_axon_reward_decay", *V3_KEYS):
         del meta["config"][key]
     old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
     assert old.config.class_axons_where_punished is False and old.reward_mean == 0.0
     new = ck.from_bytes(grown)
-    for cycle in range(300):
-        current = torch.full((new.config.n_inputs,), 0.5)
-        reward = -1.0 if cycle % 7 == 0 else 0.3
-        assert torch.equal(old.step(current, reward), new.step(current, reward))
+    _assert_steps_alike(old, new, 300)
     assert old.events.total == new.events.total
+
+
+def test_a_version_3_checkpoint_loads_with_the_position_preference_and_no_annealing() -> None:
+    """Version 3 had neither class-axon option: it loads with the relative-position preference
+    on and no annealing, as its code ran, and steps like the network it was saved from."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=5)
+    grown = ck.to_bytes(net)
+    tensors, meta = _parts(grown)
+    meta["format_version"] = 3
+    for key in V3_KEYS:
+        del meta["config"][key]
+    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    assert old.config.class_axon_prefers_position is True
+    assert old.config.class_axon_anneal_cycles == 0.0
+    new = ck.from_bytes(grown)
+    _assert_steps_alike(old, new, 300)
+    assert old.events.total == new.events.total
+    assert old.events.count("axon_created") == new.events.count("axon_created")
 
 
 def test_the_running_mean_reward_survives_a_checkpoint() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import HealthCheck, event, given, settings
@@ -564,6 +565,55 @@ def test_class_axons_where_punished_join_any_class_while_the_reward_mean_is_nega
     net.reward_mean = -0.01
     assert set(_class_axon_targets(net, 40)) == {6, 7}
     check_invariants(net)
+
+
+def _one_class(n_inputs: int, **changes) -> Network:
+    """``n_inputs`` inputs; output row ``n_inputs`` (relative position 0) has one class dendrite
+    fed by input 0; any class may take new members."""
+    net = small_net(n_inputs=n_inputs, **changes)
+    wire(net, 0, n_inputs)
+    return net
+
+
+@pytest.mark.parametrize(
+    ("cycle", "low", "high"),
+    [(0, 200, 200), (round(1000 * math.log(2)), 75, 125), (10_000, 0, 0)],
+)
+def test_annealed_class_axons_are_made_with_probability_e_to_the_minus_t_over_t(
+    cycle: int, low: int, high: int
+) -> None:
+    """class_axon_anneal_cycles = T: a due class axon is made with probability e^(−t/T):
+    always at t = 0, about half the time at t = T·ln 2, (almost) never at t = 10 T."""
+    net = _one_class(300, class_axon_anneal_cycles=1000.0)
+    net.cycle = cycle
+    made = len(_class_axon_targets(net, 200))
+    assert low <= made <= high
+    check_invariants(net)
+
+
+def test_class_axons_are_made_at_every_try_without_annealing() -> None:
+    net = _one_class(300)
+    net.cycle = 10_000
+    assert len(_class_axon_targets(net, 200)) == 200
+
+
+def _class_axon_source_positions(prefers_position: bool) -> np.ndarray:
+    net = _one_class(101, class_axon_prefers_position=prefers_position)
+    before = net.axons.n
+    assert len(_class_axon_targets(net, 30)) == 30
+    sources = net.axons.source[before : net.axons.n]
+    return net.neurons.position[sources].numpy()
+
+
+def test_class_axon_sources_prefer_the_owners_relative_position_unless_switched_off() -> None:
+    """The owner sits at relative position 0 among 101 inputs spread over [0, 1]: with the
+    preference (position_spread 0.15) the new members come from near it, without it from
+    anywhere (uniformly, mean position ~0.5)."""
+    near = _class_axon_source_positions(True)
+    anywhere = _class_axon_source_positions(False)
+    assert near.mean() < 0.25
+    assert 0.35 < anywhere.mean() < 0.65
+    assert (near > 0.5).mean() < 0.2 < 0.3 < (anywhere > 0.5).mean()
 
 
 def test_the_running_mean_reward_follows_its_ema_only_when_the_rule_is_on() -> None:
