@@ -55,9 +55,9 @@ class BraitenbergController:
     """A hand-wired obstacle avoider (no learning): steer away from the nearer side, slow down
     as the front gets close, turn on the spot when anything in front is nearer than 0.45 m.
 
-    Observation order (sim/env.py): front-left 50°, 10°, -10°, front-right -50°, rear-right,
-    rear-left. In the default office with the run3 reward it averages about 0.5 reward, no
-    crash and ~450 mm/s over 6000 cycles.
+    Observation order (sim/env.py): front-left (30°), front-left inner (10°), front-right inner
+    (-10°), front-right (-30°), rear-right, rear-left. In the default office with the run3
+    reward it averages about 0.5 reward, no crash and ~450 mm/s over 6000 cycles.
     """
 
     network: Network | None = None
@@ -78,7 +78,7 @@ class BraitenbergController:
 
 
 #: Observation order of sim/env.py: the sonar index of each name.
-FRONT_LEFT_50, FRONT_LEFT_10, FRONT_RIGHT_10, FRONT_RIGHT_50, REAR_RIGHT, REAR_LEFT = range(6)
+FRONT_LEFT, FRONT_LEFT_INNER, FRONT_RIGHT_INNER, FRONT_RIGHT, REAR_RIGHT, REAR_LEFT = range(6)
 
 
 def frozen(config: NetworkConfig) -> NetworkConfig:
@@ -100,8 +100,8 @@ class HandWiredController(SpikingController):
     """The paper's controller (neurons, coding, local inhibition) with its four output neurons
     wired by hand as a crossed Braitenberg avoider, one class dendrite each:
 
-    * left forward ← "far" of the two right front sonars (−10°, −50°); right forward ← "far"
-      of the two left ones (10°, 50°): free space on one side drives the opposite wheel, so
+    * left forward ← "far" of the two right front sonars (−10°, −30°); right forward ← "far"
+      of the two left ones (10°, 30°): free space on one side drives the opposite wheel, so
       the robot turns away from the nearer side and slows when both are near;
     * left backward ← "near" of the right front sonars; right backward ← "near" of the left
       ones: an obstacle close on one side backs the opposite wheel, turning on the spot.
@@ -144,7 +144,7 @@ class HandWiredController(SpikingController):
         def near(sonar: int) -> int:
             return 2 * sonar + 1
 
-        right_side, left_side = (FRONT_RIGHT_10, FRONT_RIGHT_50), (FRONT_LEFT_50, FRONT_LEFT_10)
+        right_side, left_side = (FRONT_RIGHT_INNER, FRONT_RIGHT), (FRONT_LEFT, FRONT_LEFT_INNER)
         net.add_class(left_forward, [far(s) for s in right_side])
         net.add_class(right_forward, [far(s) for s in left_side])
         net.add_class(left_backward, [near(s) for s in right_side])

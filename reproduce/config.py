@@ -30,6 +30,7 @@ from growsnn_torch import ControllerConfig, DifferenceRateDecoder, NetworkConfig
 from growsnn_torch import config as netconfig
 from growsnn_torch.config import ConfigError
 from sim import DriveLimits, RewardConfig, SensorFault, WanderConfig, resolve_world
+from sim.robot import SONAR_INDICES
 
 CONTROLLERS = ("growsnn", "random", "braitenberg", "handwired", "handwired_learning")
 REWARDS = ("run1", "run2", "run3")
@@ -90,6 +91,9 @@ class ExperimentConfig:
     """Bullet solver iterations per physics step."""
     rays_per_sonar: int = 5
     """Rays per 30° sonar cone."""
+    sonars: tuple[int, ...] = SONAR_INDICES
+    """The six sonars used, as indices into ``sim.robot.ALL_SONARS`` in observation order
+    (front-left, front, front, front-right, rear-right, rear-left; docs/sim.md)."""
     start_pose: tuple[float, float, float] | None = None
     """Start (x m, y m, yaw rad); None: the world's own start pose."""
     drive: DriveLimits = field(default_factory=DriveLimits)
@@ -174,6 +178,7 @@ class ExperimentConfig:
             physics_hz=self.physics_hz,
             solver_iterations=self.solver_iterations,
             rays_per_sonar=self.rays_per_sonar,
+            sonars=self.sonars,
             start_pose=self.start_pose,
             drive=self.drive,
         )

@@ -82,6 +82,10 @@ class WanderConfig:
     physics_hz: int = 50
     solver_iterations: int = 10
     rays_per_sonar: int = 5
+    sonars: tuple[int, ...] = rb.SONAR_INDICES
+    """Which six of the 16 lower-ring sonars (indices into ``sim.robot.ALL_SONARS``) feed the
+    observation, in observation order: front-left, two front, front-right, rear-right,
+    rear-left (docs/sim.md)."""
     start_pose: tuple[float, float, float] | None = None
     drive: rb.DriveLimits = field(default_factory=rb.DriveLimits)
 
@@ -114,6 +118,17 @@ class WanderConfig:
             )
         if not (isinstance(self.rays_per_sonar, int) and self.rays_per_sonar >= 1):
             raise ValueError(f"WanderConfig.rays_per_sonar={self.rays_per_sonar!r}; expected >= 1")
+        n_all = len(rb.ALL_SONARS)
+        if not (
+            isinstance(self.sonars, tuple)
+            and len(self.sonars) == len(rb.SONAR_INDICES)
+            and all(isinstance(i, int) and 0 <= i < n_all for i in self.sonars)
+            and len(set(self.sonars)) == len(self.sonars)
+        ):
+            raise ValueError(
+                f"WanderConfig.sonars={self.sonars!r}; expected {len(rb.SONAR_INDICES)} distinct "
+                f"indices in 0..{n_all - 1} (sim.robot.ALL_SONARS)"
+            )
         if self.start_pose is not None and (
             len(self.start_pose) != 3 or not all(math.isfinite(v) for v in self.start_pose)
         ):
@@ -131,8 +146,11 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def sonar_rays(rays_per_sonar: int) -> tuple[np.ndarray, np.ndarray]:
-    """Ray start/end points (x, y, z) in the robot frame for the six sonars' 30° cones.
+def sonar_rays(
+    rays_per_sonar: int, sonars: tuple[tuple[float, float, float], ...] = rb.SONARS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ray start/end points (x, y, z) in the robot frame for the sonars' 30° cones
+    (``sonars``: (x mm, y mm, heading deg) each, as in ``sim.robot.ALL_SONARS``).
 
     Rays are spread evenly over the cone, both edges included (one ray: the axis only); z is
     the sonar plane's height above the floor. Returned as (n, 3) float64 arrays.
@@ -145,7 +163,7 @@ def sonar_rays(rays_per_sonar: int) -> tuple[np.ndarray, np.ndarray]:
         else [-half + 2 * half * i / (rays_per_sonar - 1) for i in range(rays_per_sonar)]
     )
     starts, ends = [], []
-    for x_mm, y_mm, h_deg in rb.SONARS:
+    for x_mm, y_mm, h_deg in sonars:
         x, y, h = x_mm / 1000, y_mm / 1000, math.radians(h_deg)
         for o in offsets:
             starts.append([x, y, z])
@@ -243,14 +261,16 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self.config = config
         self.render_mode = render_mode
         self.world: World = resolve_world(config.world)
-        self.observation_space = spaces.Box(0.0, rb.SONAR_MAX_M, (len(rb.SONARS),), np.float32)
+        #: (x mm, y mm, heading deg) of the sonars in observation order
+        self.sonars = tuple(rb.ALL_SONARS[i] for i in config.sonars)
+        self.observation_space = spaces.Box(0.0, rb.SONAR_MAX_M, (len(self.sonars),), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.reward_fn: RewardFunction = make_reward(config.reward, config.reward_config)
         self.ramp = rb.VelocityRamp(config.drive)
         self._substeps = config.physics_hz // 10
         self._dt_sub = 1.0 / config.physics_hz
         # all ray starts then all ray ends, as one array: two numpy expressions per cycle
-        ray_from, ray_to = sonar_rays(config.rays_per_sonar)
+        ray_from, ray_to = sonar_rays(config.rays_per_sonar, self.sonars)
         self._n_rays = len(ray_from)
         local = np.concatenate([ray_from, ray_to])
         self._ray_local_x = local[:, 0].copy()
@@ -270,7 +290,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self.distance_m = 0.0
         self._pressed_prev = False
         self._stuck: dict[int, float] = {}
-        self._last_obs = np.full(len(rb.SONARS), rb.SONAR_MAX_M, np.float32)
+        self._last_obs = np.full(len(self.sonars), rb.SONAR_MAX_M, np.float32)
         self._pose = (0.0, 0.0, 0.0)
 
     def _build(self) -> None:
@@ -365,7 +385,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         # was more than the arithmetic); the same float64 operations as array code
         k = self.config.rays_per_sonar
         out = []
-        for s in range(len(rb.SONARS)):
+        for s in range(len(self.sonars)):
             best = 1.0
             for h in hits[s * k : (s + 1) * k]:
                 if h[0] >= 0 and h[2] < best:
@@ -508,7 +528,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is None:
             from .render import TopDownRenderer
 
-            self._renderer = TopDownRenderer(self.world)
+            self._renderer = TopDownRenderer(self.world, sonars=self.sonars)
         return self._renderer.draw(self._pose, self._last_obs)
 
     def _tiny_render(self, width: int = 320, height: int = 240) -> np.ndarray:

@@ -50,10 +50,17 @@ def _fill_polygon(img: np.ndarray, poly_px: np.ndarray, color: np.ndarray) -> No
 class TopDownRenderer:
     """Rasterises a :class:`World` once; :meth:`draw` adds the robot and rays per frame."""
 
-    def __init__(self, world: World, px_per_m: float = 25.0, margin_m: float = 0.5) -> None:
+    def __init__(
+        self,
+        world: World,
+        px_per_m: float = 25.0,
+        margin_m: float = 0.5,
+        sonars: tuple[tuple[float, float, float], ...] = rb.SONARS,
+    ) -> None:
         if not (px_per_m > 0):
             raise ValueError(f"px_per_m={px_per_m!r}; expected > 0")
         self.world = world
+        self.sonars = sonars
         self.scale = float(px_per_m)
         xmin, ymin, xmax, ymax = world.bounds
         self.x0, self.y1 = xmin - margin_m, ymax + margin_m
@@ -101,7 +108,7 @@ class TopDownRenderer:
         rot = np.array([[c, -s], [s, c]])
         body = _octagon() @ rot.T + (x, y)
         _fill_polygon(img, self.to_px(body), _ROBOT)
-        for (sx, sy, sh), r in zip(rb.SONARS, sonar_m, strict=True):
+        for (sx, sy, sh), r in zip(self.sonars, sonar_m, strict=True):
             p0 = np.array([sx / 1000, sy / 1000]) @ rot.T + (x, y)
             h = yaw + math.radians(sh)
             p1 = p0 + float(r) * np.array([math.cos(h), math.sin(h)])

@@ -50,10 +50,12 @@ ALL_SONARS: tuple[tuple[float, float, float], ...] = (
     (-203, 119, 130),
     (-157, 136, 90),
 )
-#: The six used, in observation order: front-left 50°, front 10°, front -10°, front-right -50°,
-#: then rear-right -150° and rear-left 150°. The four 30° front cones cover -65°..+65° except
-#: two 10° gaps at ±(25..35)°; the two rear cones cover ±(135..165)° (see docs/sim.md).
-SONAR_INDICES: tuple[int, ...] = (1, 3, 4, 6, 10, 13)
+#: The six used by default (``WanderConfig.sonars``), in observation order: front-left 30°,
+#: front 10°, front -10°, front-right -30°, then rear-right -150° and rear-left 150°. The four
+#: 30° front cones cover -45°..+45° without a gap, so a wall the robot drives at is in all four;
+#: the two rear cones cover ±(135..165)° (docs/sim.md has the choice, and the ±50° set
+#: ``(1, 3, 4, 6, 10, 13)`` of the experiments before it).
+SONAR_INDICES: tuple[int, ...] = (2, 3, 4, 5, 10, 13)
 SONARS: tuple[tuple[float, float, float], ...] = tuple(ALL_SONARS[i] for i in SONAR_INDICES)
 
 

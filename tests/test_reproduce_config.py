@@ -18,7 +18,7 @@ def test_to_dict_resolves_every_field_of_every_section():
     assert set(d["coding"]) == set(ControllerConfig.__dataclass_fields__)
     for key in ("reward_config", "drive"):
         assert d[key] and all(not isinstance(v, dict) for v in d[key].values())
-    for key in ("cycles", "controller", "world", "reward", "sonar_noise_std_m", "faults"):
+    for key in ("cycles", "controller", "world", "reward", "sonar_noise_std_m", "faults", "sonars"):
         assert key in d
     assert d["cycles"] == 20000 and d["controller"] == "growsnn" and d["reward"] == "run3"
     assert d["record_every"] == 1
@@ -62,12 +62,14 @@ def test_overrides_set_nested_keys_with_json_values():
             'faults=[{"sonar": 2, "kind": "stuck", "from_cycle": 50}]',
             "controller=braitenberg",
             "reward_config.slow_penalty=0.1",
+            "sonars=[1, 3, 4, 6, 10, 13]",
         ]
     )
     assert c.network.eta_a == 0.02 and c.coding.motor_gain == 1.0
     assert c.network.local_inhibition is False and c.cycles == 500
     assert c.faults == (SensorFault(2, "stuck", 50),) and c.controller == "braitenberg"
     assert c.reward_config.slow_penalty == 0.1
+    assert c.sonars == (1, 3, 4, 6, 10, 13) and c.wander_config().sonars == c.sonars
     assert parse_assignment("world = x.map") == ("world", "x.map")
     assert parse_assignment("network.local_inhibition=False") == ("network.local_inhibition", False)
 
@@ -95,6 +97,9 @@ def test_overrides_set_nested_keys_with_json_values():
         ("cycles", "KEY=VALUE"),
         ('faults=[{"sonar": 9, "kind": "dead", "from_cycle": 1}]', "sonar"),
         ("network.n_inputs=10", "n_inputs"),
+        ("sonars=[1, 3, 4, 6, 10]", "sonars"),
+        ("sonars=[1, 3, 4, 6, 10, 16]", "sonars"),
+        ("sonars=3", "sonars"),
     ],
 )
 def test_bad_overrides_raise_one_line_naming_the_key(text, needle):

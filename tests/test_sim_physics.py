@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
-from sim.robot import SONARS, DriveLimits, VelocityRamp
+from sim.robot import ALL_SONARS, SONAR_INDICES, SONARS, DriveLimits, VelocityRamp
 
 # Test arena (mm): a wall across x = 3000 (face at 2.975 m, map walls are 50 mm thick),
 # a wall across x = -6000, nothing else; a small box 2 m ahead of the origin, 12° to the left
@@ -135,8 +135,12 @@ def test_rear_bumper_when_reversing_into_a_wall(arena: str) -> None:
 
 
 # ---------------------------------------------------------------- sonar
-def _sonar_world_xy(i: int, pose: tuple[float, float, float]) -> tuple[float, float, float]:
-    sx, sy, sh = SONARS[i]
+def _sonar_world_xy(
+    i: int,
+    pose: tuple[float, float, float],
+    sonars: tuple[tuple[float, float, float], ...] = SONARS,
+) -> tuple[float, float, float]:
+    sx, sy, sh = sonars[i]
     x, y, yaw = pose
     c, s = math.cos(yaw), math.sin(yaw)
     return (
@@ -176,7 +180,7 @@ def test_sonar_beyond_range_reads_max_and_rear_sees_wall(arena: str) -> None:
 
 def test_cone_sees_off_axis_obstacle(tmp_path: Path) -> None:
     # box of 0.3 m at 2 m from the sonar, centred 11° off the sonar's axis
-    i = 3  # front-right sonar (114, -119, -50°)
+    i = 3  # front-right sonar (148, -78, -30°)
     sx, sy, sh = SONARS[i]
     ang = math.radians(sh - 11)
     bx, by = sx / 1000 + 2 * math.cos(ang), sy / 1000 + 2 * math.sin(ang)
@@ -196,6 +200,35 @@ def test_cone_sees_off_axis_obstacle(tmp_path: Path) -> None:
     assert 1.6 < obs_cone[i] < 2.1  # the cone's edge rays see it
     cone.close()
     axis.close()
+
+
+def test_sonar_set_is_configurable(arena: str) -> None:
+    # the ±50° front pair of the earlier experiments: observation 0 is then the 50° sonar
+    old = (1, 3, 4, 6, 10, 13)
+    geometry = tuple(ALL_SONARS[i] for i in old)
+    pose = (0.0, 0.0, -math.radians(50.0))  # the 50° sonar's axis perpendicular to the wall
+    env = make(arena, pose, sonars=old)
+    assert env.unwrapped.sonars == geometry
+    obs, *_ = env.step(np.zeros(2, np.float32))
+    sx, _, _ = _sonar_world_xy(0, env.unwrapped._pose, geometry)
+    assert obs[0] == pytest.approx(WALL_FACE_X - sx, abs=0.01)
+    env.close()
+    # the default set's observation 0, the 30° sonar, looks 20° off the wall's normal: its
+    # cone's nearest ray (15° to the side) 5° off, so it reads the wall 1/cos 5° farther
+    default = make(arena, pose)
+    obs_default, *_ = default.step(np.zeros(2, np.float32))
+    assert default.unwrapped.sonars == SONARS == tuple(ALL_SONARS[i] for i in SONAR_INDICES)
+    sx, _, _ = _sonar_world_xy(0, default.unwrapped._pose)
+    assert obs_default[0] == pytest.approx((WALL_FACE_X - sx) / math.cos(math.radians(5)), abs=0.01)
+    default.close()
+
+
+@pytest.mark.parametrize(
+    "sonars", [(1, 2), (1, 1, 2, 3, 4, 5), (0, 1, 2, 3, 4, 16), [2, 3, 4, 5, 10, 13]]
+)
+def test_bad_sonar_set_refused(sonars: object) -> None:
+    with pytest.raises(ValueError, match="WanderConfig.sonars="):
+        WanderConfig(sonars=sonars)  # type: ignore[arg-type]
 
 
 def test_sonar_noise_is_seeded(arena: str) -> None:
