@@ -53,27 +53,47 @@ class RandomController:
 
 class BraitenbergController:
     """A hand-wired obstacle avoider (no learning): steer away from the nearer side, slow down
-    as the front gets close, turn on the spot when anything in front is nearer than 0.45 m.
+    as the front gets close, and turn on the spot when anything in front is nearer than
+    ``stop_m``, until the two middle sonars read ``clear_m`` more than that and the outer two
+    more than ``stop_m``.
 
     Observation order (sim/env.py): front-left (30°), front-left inner (10°), front-right inner
-    (-10°), front-right (-30°), rear-right, rear-left. In the default office with the run3
-    reward it averages about 0.5 reward, no crash and ~450 mm/s over 6000 cycles.
+    (-10°), front-right (-30°), rear-right, rear-left. The turn keeps the direction it started
+    with (towards the side that was more open): a robot squarely facing a wall sees the same on
+    both sides and would otherwise dither between the two. The approach never drops below
+    ``min_speed``, so that the robot does reach ``stop_m`` instead of creeping towards it for
+    ever. In the default office with the run3 reward it averages about 0.6 reward, no crash
+    and ~560 mm/s over 20000 cycles (``reproduce/reference/table1.json``).
     """
 
     network: Network | None = None
 
-    def __init__(self, stop_m: float = 0.45, slow_span_m: float = 1.2) -> None:
+    def __init__(
+        self,
+        stop_m: float = 0.45,
+        slow_span_m: float = 1.2,
+        clear_m: float = 0.25,
+        min_speed: float = 0.15,
+    ) -> None:
         self.stop_m = stop_m
         self.slow_span_m = slow_span_m
+        self.clear_m = clear_m
+        self.min_speed = min_speed
+        self.spin = 0
+        """0 while driving; +1 / −1 while turning on the spot to the left / right."""
 
     def step(self, observation: np.ndarray, reward: float) -> np.ndarray:
         o = observation
         front = min(o[1], o[2])
+        nearest = min(front, o[0], o[3])
+        if self.spin == 0 and nearest < self.stop_m:
+            self.spin = 1 if o[0] + o[1] > o[2] + o[3] else -1
+        elif self.spin != 0 and front > self.stop_m + self.clear_m and nearest > self.stop_m:
+            self.spin = 0
+        if self.spin:
+            return np.array([-0.5 * self.spin, 0.5 * self.spin], dtype=np.float32)
         turn = float(np.clip(0.4 * (o[0] - o[3]) + 0.2 * (o[1] - o[2]), -0.5, 0.5))
-        if min(front, o[0], o[3]) < self.stop_m:
-            spin = [-0.5, 0.5] if o[0] + o[1] > o[2] + o[3] else [0.5, -0.5]
-            return np.array(spin, dtype=np.float32)
-        v = float(np.clip((front - self.stop_m) / self.slow_span_m, 0.0, 1.0))
+        v = float(np.clip((front - self.stop_m) / self.slow_span_m, self.min_speed, 1.0))
         return np.array([v - turn, v + turn], dtype=np.float32)
 
 

@@ -159,7 +159,7 @@ def _controller_state(controller: Controller, tensors: dict[str, torch.Tensor]) 
             "left": controller._left,
         }
     if isinstance(controller, BraitenbergController):
-        return {"kind": "braitenberg"}
+        return {"kind": "braitenberg", "spin": controller.spin}
     raise TypeError(f"no checkpoint support for controller {type(controller).__name__}")
 
 
@@ -249,7 +249,9 @@ def _restore_controller(
         controller.rng.bit_generator.state = state["rng"]
         controller._left = int(state["left"])
         controller._action = tensors["controller.action"].numpy().copy()
-    elif not (isinstance(controller, BraitenbergController) and kind == "braitenberg"):
+    elif isinstance(controller, BraitenbergController) and kind == "braitenberg":
+        controller.spin = int(state.get("spin", 0))  # (files before the turn's state: 0)
+    else:
         raise RunCheckpointError(f"{source}: checkpoint of a {kind!r} controller")
 
 

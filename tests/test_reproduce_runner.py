@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -19,7 +21,7 @@ from reproduce.runner import (
     seed_independent,
     table1_values,
 )
-from sim import PeoplebotWanderEnv
+from sim import PeoplebotWanderEnv, WanderConfig
 
 CYCLES = 300
 
@@ -125,6 +127,30 @@ def test_braitenberg_wanders_without_crashing():
     assert r.table1["crashes"] == 0
     assert r.table1["average_speed"] > 250.0
     assert r.table1["average_reward"] > 0.2
+
+
+def test_braitenberg_turns_away_from_a_wall_it_faces_squarely(tmp_path):
+    # a wall across x = 2 m (face at 1.975 m), the robot facing it with its middle sonars
+    # 0.40 m from it: all four front sonars read alike, and the turn on the spot must still
+    # start at once, keep one direction until the front is clear, and end in driving away
+    path = tmp_path / "wall.map"
+    path.write_text('2D-Map\nCairn: RobotHome 0 0 0 "" ICON "h"\nLINES\n2000 -9000 2000 9000\n')
+    env = PeoplebotWanderEnv(WanderConfig(world=str(path), start_pose=(1.41, 0.0, 0.0)))
+    obs, _ = env.reset(seed=0)
+    assert max(obs[:4]) - min(obs[:4]) < 0.1 and max(obs[:4]) < 0.45
+    ctrl = BraitenbergController()
+    spins, crashes = [], 0
+    for _ in range(150):
+        obs, _, _, _, info = env.step(ctrl.step(obs, 0.0))
+        spins.append(ctrl.spin)
+        crashes += info["crash"]
+    env.close()
+    turn = [i for i, s in enumerate(spins) if s != 0]
+    assert crashes == 0 and turn and turn[0] == 0
+    assert len({spins[i] for i in turn}) == 1  # one direction, no dithering
+    assert turn == list(range(turn[-1] + 1))  # one turn, then driving again
+    assert spins[-1] == 0 and abs(info["pose"][2]) > math.radians(60)
+    assert info["pose"][0] < 1.0  # it left the wall
 
 
 def test_random_controller_holds_commands_and_moves():

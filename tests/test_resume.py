@@ -20,6 +20,7 @@ from safetensors.torch import save as st_save
 
 from growsnn_torch import checkpoint as net_ckpt
 from reproduce import resume, table1
+from reproduce.baselines import BraitenbergController
 from reproduce.config import ExperimentConfig
 from reproduce.parallel import run_many
 from reproduce.runner import run_one
@@ -119,6 +120,19 @@ def test_a_random_baseline_with_noise_and_a_stuck_sonar_resumes_exactly(tmp_path
     path = tmp_path / "b.ckpt.safetensors"
     run_one(cfg, 4, checkpoint=path, checkpoint_every=130)
     assert same_run(run_one(cfg, 4, checkpoint=path, resume=True), ref)
+
+
+def test_a_braitenberg_turn_survives_a_checkpoint():
+    # the avoider keeps turning on the spot until the front is clear: that state is saved
+    tensors: dict = {}
+    turning = BraitenbergController()
+    turning.spin = -1
+    state = resume._controller_state(turning, tensors)
+    fresh = BraitenbergController()
+    resume._restore_controller(fresh, state, tensors, "test")
+    assert fresh.spin == -1
+    resume._restore_controller(fresh, {"kind": "braitenberg"}, {}, "an older file")
+    assert fresh.spin == 0
 
 
 SIGNAL_CHILD = """
