@@ -175,12 +175,12 @@ def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
 
 def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
     """docs/results.md: in AMROffice the reward rises in most runs but stays near zero, above
-    the random controller's; the crash rate falls in most runs too (since class axons where
-    punished), the crashes stay far outside the paper's band."""
+    the random controller's; the crash rate falls in about half of them, and the crashes stay
+    far outside the paper's band."""
     doc = _load("table1_amroffice.json")
     learning = doc["learning"]
     assert learning["reward_improved"] > len(doc["runs"]) / 2
-    assert learning["crash_rate_fell"] > len(doc["runs"]) / 2
+    assert 0.4 * len(doc["runs"]) <= learning["crash_rate_fell"] <= 0.6 * len(doc["runs"])
     assert doc["rows"]["crashes"]["avg"] > 3 * paper.TABLE1["crashes"][1]
     ours = doc["rows"]["average_reward"]["avg"]
     assert doc["baselines"]["random"]["rows"]["average_reward"]["avg"] < ours < 0.03
@@ -193,20 +193,30 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
 
 
 def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
-    """docs/results.md: at 10 seeds (the stored 5 included) Run 3 ends with the highest late
-    reward, and Run 3 vs Run 1 is significant at 5 % (Welch), as the docs say."""
+    """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) Run 3 ends with
+    the highest late reward, but Run 3 vs Run 1 is not significant at 5 % (Welch), as the docs
+    say; the 20 seeds run after seeing that (post hoc, and said so) are."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
+    twenty = _load("fig5_20seeds.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
     assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
-    assert test["difference"] > 0 and test["welch_p"] < 0.05
+    assert test["difference"] > 0 and test["welch_p"] > 0.05
     for group, late5 in five["late_reward"].items():  # the first 5 seeds are the stored ones
         assert doc["late_reward"][group]["per_seed"][:5] == late5["per_seed"]
+        assert (
+            twenty["late_reward"][group]["per_seed"][:10] == doc["late_reward"][group]["per_seed"]
+        )
+    late20 = {g: v["mean"] for g, v in twenty["late_reward"].items()}
+    assert late20["Run 3 (run3)"] > max(late20["Run 2 (run2)"], late20["Run 1 (run1)"])
+    assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] < 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
-    assert f"Welch p = **{test['welch_p']:.4f}**" in results, "docs/results.md quotes another p"
-    assert "significant at 5 % at both" in results
+    results = " ".join(results.split())
+    assert f"Welch p = **{test['welch_p']:.2f}**" in results, "docs/results.md quotes another p"
+    assert f"Welch p = **{twenty['test']['welch_p']:.3f}**" in results
+    assert "not significant at 10 seeds" in results and "post hoc" in results
 
 
 def test_stored_handwired_learning_keeps_the_crash_band_not_the_reward_and_docs_say_so() -> None:
