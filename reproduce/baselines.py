@@ -62,8 +62,8 @@ class BraitenbergController:
     with (towards the side that was more open): a robot squarely facing a wall sees the same on
     both sides and would otherwise dither between the two. The approach never drops below
     ``min_speed``, so that the robot does reach ``stop_m`` instead of creeping towards it for
-    ever. In the default office with the run3 reward it averages about 0.6 reward, no crash
-    and ~560 mm/s over 20000 cycles (``reproduce/reference/table1.json``).
+    ever. In the default office with the run3 reward it averages about 0.7 reward, no crash
+    and ~620 mm/s over 20000 cycles (``reproduce/reference/table1.json``).
     """
 
     network: Network | None = None

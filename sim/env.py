@@ -122,7 +122,7 @@ class WanderConfig:
         if not (
             isinstance(self.sonars, tuple)
             and len(self.sonars) == len(rb.SONAR_INDICES)
-            and all(isinstance(i, int) and 0 <= i < n_all for i in self.sonars)
+            and all(type(i) is int and 0 <= i < n_all for i in self.sonars)
             and len(set(self.sonars)) == len(self.sonars)
         ):
             raise ValueError(

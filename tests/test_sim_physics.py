@@ -224,7 +224,14 @@ def test_sonar_set_is_configurable(arena: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "sonars", [(1, 2), (1, 1, 2, 3, 4, 5), (0, 1, 2, 3, 4, 16), [2, 3, 4, 5, 10, 13]]
+    "sonars",
+    [
+        (1, 2),
+        (1, 1, 2, 3, 4, 5),
+        (0, 1, 2, 3, 4, 16),
+        [2, 3, 4, 5, 10, 13],
+        (True, 3, 4, 5, 10, 13),
+    ],
 )
 def test_bad_sonar_set_refused(sonars: object) -> None:
     with pytest.raises(ValueError, match="WanderConfig.sonars="):
