@@ -149,12 +149,12 @@ def add_class_axon(net: Network) -> bool:
     Returns whether an axon was added.
     """
     c = net.config
-    dt, at = net.dendrites, net.axons
-    dens = np.flatnonzero(dt.view("alive") & ~dt.view("combination"))
     if c.class_axon_anneal_cycles > 0.0:
         keep = math.exp(-net.cycle / c.class_axon_anneal_cycles)
         if float(torch.rand((), generator=net.generator)) > keep:
             return False
+    dt, at = net.dendrites, net.axons
+    dens = np.flatnonzero(dt.view("alive") & ~dt.view("combination"))
     if c.class_axons_where_punished and net.reward_mean >= 0.0:
         owners = dt.view("owner")[dens]
         dens = dens[net.neurons.view("reward_potential")[owners] < 0.0]
