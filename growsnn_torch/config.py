@@ -123,6 +123,12 @@ class NetworkConfig:
     """Initial weight of a learned (non-local) inhibitory axon."""
     position_spread: float = 0.15
     """Scale of the preference for predecessors with similar relative position."""
+    input_positions: tuple[float, ...] | None = None
+    """Relative positions in [0, 1] of the input neurons in their layer, by index — what
+    "similar relative positions" (Sect. 5) compares. None: evenly spread in index order."""
+    output_positions: tuple[float, ...] | None = None
+    """Relative positions in [0, 1] of the output neurons in their layer, by index. None:
+    evenly spread in index order."""
 
     # --- local inhibition (Sect. 5 and 6) ------------------------------------------
     local_inhibition: bool = True
@@ -145,6 +151,10 @@ class NetworkConfig:
             value = getattr(self, f.name)
             if isinstance(getattr(NetworkConfig, f.name), float) and type(value) is int:
                 object.__setattr__(self, f.name, float(value))
+        for name in _POSITION_KEYS:
+            value = getattr(self, name)
+            if isinstance(value, list | tuple) and all(type(v) in (int, float) for v in value):
+                object.__setattr__(self, name, tuple(float(v) for v in value))
         _validate(self)
 
     def replace(self, **changes: Any) -> NetworkConfig:
@@ -159,6 +169,8 @@ def to_dict(config: NetworkConfig) -> dict[str, Any]:
         value = getattr(config, f.name)
         if f.name == "output_pairs":
             value = [list(p) for p in value]
+        elif f.name in _POSITION_KEYS and value is not None:
+            value = list(value)
         out[f.name] = value
     return out
 
@@ -184,6 +196,14 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
             return tuple((int(a), int(b)) for a, b in value)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{name}={value!r}: expected a list of [int, int] pairs") from exc
+    if name in _POSITION_KEYS:
+        if value is None:
+            return None
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise ConfigError(f"{name}={value!r}: expected null or a list of numbers in [0, 1]")
+        return tuple(float(v) for v in value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{name}={value!r}: expected true or false")
@@ -200,6 +220,9 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
         return float(value)
     return value
 
+
+#: Keys whose value is null or one relative position per neuron of a layer.
+_POSITION_KEYS = ("input_positions", "output_positions")
 
 _UNIT = (0.0, 1.0)
 _RANGES: dict[str, tuple[float, float]] = {
@@ -266,6 +289,20 @@ def _validate(c: NetworkConfig) -> None:
     for name in ("local_inhibition", "class_axons_where_punished", "class_axon_prefers_position"):
         if not isinstance(getattr(c, name), bool):
             raise ConfigError(f"{name}={getattr(c, name)!r}: expected true or false")
+    for name, count in (("input_positions", c.n_inputs), ("output_positions", c.n_outputs)):
+        positions = getattr(c, name)
+        if positions is None:
+            continue
+        if (
+            not isinstance(positions, tuple)
+            or len(positions) != count
+            or not all(
+                isinstance(v, float) and math.isfinite(v) and 0.0 <= v <= 1.0 for v in positions
+            )
+        ):
+            raise ConfigError(
+                f"{name}={positions!r}: expected null or {count} numbers in [0, 1], one per neuron"
+            )
     for pair in c.output_pairs:
         if (
             not isinstance(pair, tuple | list)

@@ -312,7 +312,7 @@ class Network:
                 kind=INPUT,
                 threshold=config.input_threshold,
                 decay=config.input_decay,
-                position=_spread(k, config.n_inputs),
+                position=_position(config.input_positions, k, config.n_inputs),
                 born=0,
             )
         for k in range(config.n_outputs):
@@ -321,7 +321,7 @@ class Network:
                 kind=OUTPUT,
                 threshold=config.neuron_threshold,
                 decay=config.potential_decay,
-                position=_spread(k, config.n_outputs),
+                position=_position(config.output_positions, k, config.n_outputs),
                 born=0,
             )
         if config.local_inhibition:
@@ -1125,8 +1125,11 @@ def _warm_up(config: NetworkConfig) -> None:
     net.step(current, -0.5)
 
 
-def _spread(k: int, count: int) -> float:
-    """Relative position of neuron k of `count` in its layer, evenly spread over [0, 1]."""
+def _position(positions: tuple[float, ...] | None, k: int, count: int) -> float:
+    """Relative position of neuron k of `count` in its layer: the configured one, else evenly
+    spread over [0, 1] in index order."""
+    if positions is not None:
+        return positions[k]
     return 0.5 if count == 1 else k / (count - 1)
 
 

@@ -67,6 +67,28 @@ def test_first_step_connects_each_output_to_one_input_by_one_axon_on_one_dendrit
     assert net.summary().excitatory_axons == 4
 
 
+def test_configured_layer_positions_place_the_neurons_and_steer_the_first_connection() -> None:
+    """input_positions / output_positions replace the even spread; with the two forward
+    neurons' places swapped (the robot experiment's crossed layout), output 0 first connects
+    near position 2/3 and output 2 near 0 — the other side of the input layer than before."""
+    crossed = NetworkConfig(output_positions=(2 / 3, 1 / 3, 0, 1))
+    assert crossed.output_positions == (2 / 3, 1 / 3, 0.0, 1.0)
+    assert from_dict(to_dict(crossed)) == crossed
+    reversed_inputs = NetworkConfig(input_positions=tuple(1 - k / 11 for k in range(12)))
+    assert Network.initial(reversed_inputs).neurons.position[:12].tolist() == pytest.approx(
+        [1 - k / 11 for k in range(12)]
+    )
+    first = {0: [], 2: []}
+    for seed in range(100):
+        net = Network.initial(crossed, seed=seed)
+        assert net.neurons.position[12:16].tolist() == pytest.approx([2 / 3, 1 / 3, 0, 1])
+        net.step(torch.zeros(12), 0.0)
+        for out in first:
+            (ax,) = axons_into(net, dendrites_of(net, 12 + out)[0])
+            first[out].append(float(net.neurons.position[int(net.axons.source[ax])]))
+    assert sum(first[0]) / 100 > 0.5 > 0.25 > sum(first[2]) / 100
+
+
 def test_first_connection_prefers_a_predecessor_with_similar_relative_position() -> None:
     """Over 300 seeds: the nearest input is the most frequent choice of each output, the
     mean position gap is far below a uniform choice's, and the choice is still random."""
@@ -977,6 +999,11 @@ def test_config_round_trips_through_plain_data() -> None:
         ({"output_pairs": [[0, 4]]}, r"output_pairs entry \(0, 4\): expected two different"),
         ({"output_pairs": [[1, 1]]}, r"output_pairs entry \(1, 1\)"),
         ({"n_outputs": 2}, r"output_pairs entry \(2, 3\)"),  # default pairs need 4 outputs
+        ({"output_positions": [0.0, 1.0]}, r"output_positions=\(0.0, 1.0\): expected null or 4"),
+        ({"output_positions": [0, 0.5, 1, 1.5]}, r"output_positions=.*numbers in \[0, 1\]"),
+        ({"input_positions": "left"}, r"input_positions='left': expected null or a list"),
+        ({"input_positions": [True] * 12}, r"input_positions=.*expected null or a list"),
+        ({"output_positions": [math.nan, 0, 0, 0]}, r"output_positions=\(nan"),
     ],
 )
 def test_config_refuses_bad_keys_and_values_with_a_one_line_message(data, message) -> None:

@@ -63,6 +63,7 @@ def test_overrides_set_nested_keys_with_json_values():
             "controller=braitenberg",
             "reward_config.slow_penalty=0.1",
             "sonars=[1, 3, 4, 6, 10, 13]",
+            "network.output_positions=[0.6667, 0.3333, 0, 1]",
         ]
     )
     assert c.network.eta_a == 0.02 and c.coding.motor_gain == 1.0
@@ -70,6 +71,8 @@ def test_overrides_set_nested_keys_with_json_values():
     assert c.faults == (SensorFault(2, "stuck", 50),) and c.controller == "braitenberg"
     assert c.reward_config.slow_penalty == 0.1
     assert c.sonars == (1, 3, 4, 6, 10, 13) and c.wander_config().sonars == c.sonars
+    assert c.network.output_positions == (0.6667, 0.3333, 0.0, 1.0)
+    assert c.network.input_positions is None
     assert parse_assignment("world = x.map") == ("world", "x.map")
     assert parse_assignment("network.local_inhibition=False") == ("network.local_inhibition", False)
 
@@ -100,6 +103,8 @@ def test_overrides_set_nested_keys_with_json_values():
         ("sonars=[1, 3, 4, 6, 10]", "sonars"),
         ("sonars=[1, 3, 4, 6, 10, 16]", "sonars"),
         ("sonars=3", "sonars"),
+        ("network.output_positions=[0, 1]", "output_positions"),
+        ("network.input_positions=[2]", "input_positions"),
     ],
 )
 def test_bad_overrides_raise_one_line_naming_the_key(text, needle):
