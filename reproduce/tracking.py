@@ -84,9 +84,13 @@ def artifact_location(uri: str, experiment: str) -> str | None:
 
 def create_sqlite_store(uri: str) -> None:
     """Create a new sqlite store atomically: MLflow builds its tables in a temporary file
-    beside the database, which is then renamed into place. MLflow's own creation is a series
+    beside the database, which is then linked into place. MLflow's own creation is a series
     of migrations; a process killed half way left a database that every later start refused
-    ("table ... already exists"). Leftovers of such a killed creation are removed."""
+    ("table ... already exists"). Leftovers of such a killed creation are removed. Two
+    processes that create the same store at once (two notebooks, or two scripts in one
+    folder) both build one; the first to link it wins and the other's is dropped. A rename
+    would have replaced the winner's database under its open connections, whose next write
+    then fails ("attempt to write a readonly database", sqlite's DBMOVED)."""
     prefix = "sqlite:///"
     if not uri.startswith(prefix):
         return
@@ -96,12 +100,21 @@ def create_sqlite_store(uri: str) -> None:
     from mlflow import MlflowClient
 
     db.parent.mkdir(parents=True, exist_ok=True)
-    for old in db.parent.glob(f".{db.name}.*.creating"):
-        if not _alive(old.suffixes[-2].lstrip(".")):  # left by a process that was killed
+    stem = f".{db.name}."
+    for old in db.parent.glob(f"{stem}*.creating"):
+        if not _alive(old.name[len(stem) :].split(".")[0]):  # left by a killed process
             old.unlink(missing_ok=True)
-    tmp = db.parent / f".{db.name}.{os.getpid()}.creating"
+    tmp = db.parent / f"{stem}{os.getpid()}.{os.urandom(4).hex()}.creating"
     MlflowClient(tracking_uri=prefix + str(tmp)).search_experiments(max_results=1)
-    os.replace(tmp, db)
+    try:
+        os.link(tmp, db)  # atomic, and never replaces an existing file
+    except FileExistsError:
+        pass  # another process created the store first: use its
+    except OSError:  # a file system without hard links: a rename, if nobody was first
+        if not db.exists():
+            os.replace(tmp, db)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _alive(pid: str) -> bool:

@@ -200,6 +200,56 @@ def test_default_local_store_in_the_working_directory(tmp_path, monkeypatch):
     assert client.get_metric_history(cid, "reward_smoothed")
 
 
+def test_a_store_created_twice_at_once_keeps_the_first_and_its_open_connections(
+    tmp_path, monkeypatch
+):
+    """Two processes creating one sqlite store at once (two notebooks in one folder): the
+    second, finishing its tables after the first store is in place and in use, must not
+    replace it. It did (os.replace), and the first process's next write failed with "attempt
+    to write a readonly database"."""
+    from mlflow import MlflowClient
+
+    from reproduce import tracking
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    first: list[MlflowClient] = []
+
+    class SlowCreator(MlflowClient):  # the second process; the first finishes meanwhile
+        def search_experiments(self, *args, **kwargs):
+            result = super().search_experiments(*args, **kwargs)
+            if not first:
+                monkeypatch.setattr("mlflow.MlflowClient", MlflowClient)
+                tracking.create_sqlite_store(uri)  # the first process creates the store ...
+                client = MlflowClient(tracking_uri=uri)
+                client.create_experiment("first")  # ... and uses it
+                first.append(client)
+            return result
+
+    monkeypatch.setattr("mlflow.MlflowClient", SlowCreator)
+    tracking.create_sqlite_store(uri)
+    monkeypatch.setattr("mlflow.MlflowClient", MlflowClient)
+    (client,) = first
+    client.create_experiment("second write")  # the readonly-database error was here
+    names = {e.name for e in MlflowClient(tracking_uri=uri).search_experiments()}
+    assert {"first", "second write"} <= names
+    assert not list(tmp_path.glob(".mlflow.db.*.creating"))  # the loser's file is removed
+
+
+def test_a_killed_creations_leftover_is_removed_a_live_ones_kept(tmp_path):
+    from mlflow import MlflowClient
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+    dead = tmp_path / f".mlflow.db.{gone}.0a1b2c3d.creating"
+    live = tmp_path / f".mlflow.db.{os.getpid()}.4e5f6a7b.creating"
+    dead.write_bytes(b"half a migration")
+    live.write_bytes(b"")
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    tracking.create_sqlite_store(uri)
+    assert not dead.exists() and live.exists()
+    MlflowClient(tracking_uri=uri).create_experiment("works")
+
+
 def test_fig5_logs_its_summary_with_variant_labels_mlflow_refuses_raw(tmp_path, monkeypatch):
     """fig5's variant labels ("Run 1 (run1)") carry characters MLflow refuses in metric names;
     the full-size reproduction failed there after its runs had finished."""
