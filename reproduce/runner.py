@@ -44,6 +44,8 @@ TABLE1_ROWS = (
     "excitatory_dendrites",
     "inhibitory_axons",
 )
+#: Sonars per observation (the experiment's ``sonars`` are always six, Sect. 6).
+NUM_SONARS = 6
 #: Per-cycle record columns and their dtypes.
 CYCLE_COLUMNS: dict[str, Any] = {
     "reward": np.float64,
@@ -56,7 +58,11 @@ CYCLE_COLUMNS: dict[str, Any] = {
     "yaw": np.float64,
     "action_left": np.float32,
     "action_right": np.float32,
+    **{f"sonar_{k}": np.float32 for k in range(NUM_SONARS)},
 }
+"""``sonar_k``: the reading (m) of the k-th sonar of ``sonars`` that the controller acted on in
+this cycle (the observation before its step). Results stored before these columns existed
+load with them NaN."""
 #: Network-size columns, one row every ``record_every`` cycles (``size_cycle`` = cycles done).
 SIZE_COLUMNS = (
     "size_cycle",
@@ -101,8 +107,9 @@ class RunRecords:
 
     @classmethod
     def from_arrays(cls, arrays: Any) -> RunRecords:
+        n = len(arrays["cycle.reward"])
         return cls(
-            cycle={k: np.asarray(arrays[f"cycle.{k}"]) for k in CYCLE_COLUMNS},
+            cycle={k: _column(arrays, k, n) for k in CYCLE_COLUMNS},
             size={k: np.asarray(arrays[f"size.{k}"]) for k in SIZE_COLUMNS},
             start_pose=np.asarray(arrays["start_pose"]),
         )
@@ -115,6 +122,14 @@ class RunRecords:
     def crash_xy(self) -> np.ndarray:
         c = self.cycle
         return np.column_stack([c["x"][c["crash"]], c["y"][c["crash"]]])
+
+
+def _column(arrays: Any, name: str, n: int) -> np.ndarray:
+    """A stored per-cycle column; the sonar columns of records older than them are NaN."""
+    key = f"cycle.{name}"
+    if key not in arrays and name.startswith("sonar_"):
+        return np.full(n, np.nan, dtype=CYCLE_COLUMNS[name])
+    return np.asarray(arrays[key])
 
 
 @dataclass
@@ -240,7 +255,7 @@ def run_one(
 def _restore_records(records: RunRecords, state: resume_.LoopState) -> None:
     done = state.cycle
     for k, col in records.cycle.items():
-        col[:done] = state.arrays[f"cycle.{k}"]
+        col[:done] = _column(state.arrays, k, done)
     for k, col in records.size.items():
         saved = state.arrays[f"size.{k}"]
         col[: len(saved)] = saved
@@ -309,6 +324,7 @@ def _loop(
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
     bf, br, px, py, pyaw = c["bumper_front"], c["bumper_rear"], c["x"], c["y"], c["yaw"]
     al, ar = c["action_left"], c["action_right"]
+    sonar = [c[f"sonar_{k}"] for k in range(NUM_SONARS)]
     sizes = [s[k] for k in SIZE_COLUMNS]
     network = controller.network
     events = network.events if network is not None else None
@@ -323,6 +339,8 @@ def _loop(
     while start < cycles:
         end = min((start // block + 1) * block, cycles)
         for t in range(start, end):
+            for col, reading in zip(sonar, obs, strict=True):
+                col[t] = reading
             action = controller.step(obs, reward)
             obs, reward, _, _, info = env.step(action)
             rew[t] = reward
@@ -456,6 +474,7 @@ __all__ = [
     "CYCLE_COLUMNS",
     "DEFAULT_BLOCK",
     "DETERMINISTIC_CONTROLLERS",
+    "NUM_SONARS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
     "Reporter",

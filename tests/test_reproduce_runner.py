@@ -13,9 +13,11 @@ from growsnn_torch.draw import to_graph_dict
 from reproduce.baselines import BraitenbergController, HandWiredController, RandomController
 from reproduce.config import ExperimentConfig
 from reproduce.runner import (
+    NUM_SONARS,
     SIZE_COLUMNS,
     TABLE1_ROWS,
     Reporter,
+    RunRecords,
     replay,
     run_one,
     seed_independent,
@@ -76,15 +78,30 @@ def test_same_seed_same_run_and_the_loop_is_the_plain_gym_loop(grown):
     env = PeoplebotWanderEnv(config.wander_config())
     ctrl = SpikingController(config.network, config.coding, seed=3)
     obs, _ = env.reset(seed=3)
-    reward, rewards, neurons = 0.0, [], []
+    reward, rewards, neurons, seen = 0.0, [], [], []
     for _ in range(CYCLES):
+        seen.append(obs)  # what the controller acts on in this cycle
         obs, reward, *_ = env.step(ctrl.step(obs, reward))
         rewards.append(reward)
         neurons.append(ctrl.network.summary().neurons)  # summary every cycle
     env.close()
     assert np.array_equal(np.array(rewards), grown.records.cycle["reward"])
+    recorded = np.column_stack([grown.records.cycle[f"sonar_{k}"] for k in range(NUM_SONARS)])
+    assert np.array_equal(np.array(seen, dtype=np.float32), recorded)
     assert np.array_equal(np.array(neurons), grown.records.size["neurons"])
     assert run_one(ExperimentConfig(cycles=CYCLES), seed=4).table1 != grown.table1
+
+
+def test_records_stored_before_the_sonar_columns_load_with_them_nan(grown):
+    arrays = {k: v for k, v in grown.records.to_arrays().items() if ".sonar_" not in k}
+    old = RunRecords.from_arrays(arrays)
+    for k, v in grown.records.cycle.items():
+        if k.startswith("sonar_"):
+            assert old.cycle[k].dtype == v.dtype and np.isnan(old.cycle[k]).all()
+        else:
+            assert np.array_equal(old.cycle[k], v), k
+    with pytest.raises(KeyError):  # any other missing column is still an error
+        RunRecords.from_arrays({k: v for k, v in arrays.items() if k != "cycle.crash"})
 
 
 def test_record_every_thins_the_size_samples_only():
