@@ -151,10 +151,8 @@ class NetworkConfig:
             value = getattr(self, f.name)
             if isinstance(getattr(NetworkConfig, f.name), float) and type(value) is int:
                 object.__setattr__(self, f.name, float(value))
-        for name in _POSITION_KEYS:
-            value = getattr(self, name)
-            if isinstance(value, list | tuple) and all(type(v) in (int, float) for v in value):
-                object.__setattr__(self, name, tuple(float(v) for v in value))
+        for name in _POSITION_KEYS:  # lists and integers, as from_dict takes them
+            object.__setattr__(self, name, _coerce(name, getattr(self, name), None))
         _validate(self)
 
     def replace(self, **changes: Any) -> NetworkConfig:
