@@ -30,7 +30,7 @@ from sim import PeoplebotWanderEnv
 
 from . import resume as resume_
 from .baselines import BraitenbergController, Controller, HandWiredController, RandomController
-from .config import ExperimentConfig
+from .config import NUM_SONARS, ExperimentConfig
 
 #: Table 1's nine rows (paper order), as snake_case keys.
 TABLE1_ROWS = (
@@ -44,8 +44,6 @@ TABLE1_ROWS = (
     "excitatory_dendrites",
     "inhibitory_axons",
 )
-#: Sonars per observation (the experiment's ``sonars`` are always six, Sect. 6).
-NUM_SONARS = 6
 #: Per-cycle record columns and their dtypes.
 CYCLE_COLUMNS: dict[str, Any] = {
     "reward": np.float64,

@@ -209,8 +209,6 @@ def test_a_store_created_twice_at_once_keeps_the_first_and_its_open_connections(
     to write a readonly database"."""
     from mlflow import MlflowClient
 
-    from reproduce import tracking
-
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     first: list[MlflowClient] = []
 
