@@ -46,16 +46,32 @@ SECTIONS: dict[str, type] = {
 }
 
 
+#: Output positions of the robot's network (left forward, left backward, right forward, right
+#: backward): the two forward neurons' places swapped against the even spread, so that "similar
+#: relative position" (Sect. 5) offers a left-side "far" input to the right wheel's forward
+#: neuron first. 2/3 and 1/3 to four places, the values the stored runs were measured with.
+CROSSED_OUTPUT_POSITIONS = (0.6667, 0.3333, 0.0, 1.0)
+
+
 def robot_network() -> NetworkConfig:
     """The network of the robot experiment: the library's defaults (the paper's rule) plus
     delayed punishment (docs/model.md, deviation 27), which lets a collision's −1 reach the
-    approach to it (117 → 38.7 crashes per Table 1 run), and class axons where punished
+    approach to it (117 → 38.7 crashes per Table 1 run), class axons where punished
     (deviation 28), which stops the occasional class axons from rewiring what earns reward
-    (38.7 → 25.5; docs/results.md). The library keeps both off: delayed punishment is meant
-    for rare strong punishment, and where punishment lasts for many cycles (the small tasks
-    of tests/test_learning.py) it multiplies it; the class-axon rule is ours, not the paper's."""
+    (38.7 → 25.5; docs/results.md), and two of the paper's open constants chosen for the
+    robot (twelfth session, docs/results.md "Learning rate and layout"): the crossed output
+    layout (:data:`CROSSED_OUTPUT_POSITIONS`) and η_a = 0.04, which together took the crashes
+    from 16.6 to 12.6 per run on Table 1's seeds and from 21.3 to 11.8 on seeds 50–99. The
+    library keeps its own defaults: delayed punishment is meant for rare strong punishment,
+    and where punishment lasts for many cycles (the small tasks of tests/test_learning.py) it
+    multiplies it; the class-axon rule is ours, not the paper's; the layout and the rate are
+    this robot's."""
     return NetworkConfig(
-        punishment_trace_decay=0.95, punishment_trace_gain=2.0, class_axons_where_punished=True
+        punishment_trace_decay=0.95,
+        punishment_trace_gain=2.0,
+        class_axons_where_punished=True,
+        eta_a=0.04,
+        output_positions=CROSSED_OUTPUT_POSITIONS,
     )
 
 

@@ -45,12 +45,13 @@ FULL_IN_BAND = {
     "average_reward",
     "max_speed",
     "average_speed",
+    "crashes",
     "neurons",
     "excitatory_axons",
     "excitatory_dendrites",
     "inhibitory_axons",
 }
-FULL_OUT_OF_BAND = {"crashes"}
+FULL_OUT_OF_BAND: set[str] = set()
 
 
 def test_full_reference_is_the_paper_protocol() -> None:
@@ -120,18 +121,23 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
 
 def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None:
     """docs/results.md: Fig. 6 (local inhibition beats none) holds over 5 seeds at p < 0.05
-    by Welch's test and by the rank test in the stored full-size data; without local
-    inhibition no seed reaches a sustained positive phase. The docs quote both p-values."""
+    by Welch's test and by the rank test in the stored full-size data, and every robot
+    without local inhibition ends low. The paper's stronger claim (no phase of significant
+    positive feedback at all without it) fails for two seeds, whose first quarter is positive
+    (the crossed layout's start, taken apart later): the docs say so and name them."""
     better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
     doc = _load("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
     assert test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
-    assert max(doc["late_reward"][worse]["per_seed"]) < 0.05
+    assert max(doc["late_reward"][worse]["per_seed"]) < 0.1
+    good_start = [r["seed"] for r in doc["runs"][worse] if r["extra"]["reward_first_quarter"] > 0.2]
+    assert good_start == [0, 1]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     assert f"Welch p = **{test['welch_p']:.2g}**" in results
     assert f"(Mann–Whitney p = {test['mannwhitney_p']:.3f}" in results
+    assert "**no longer holds for every seed**: two of the five robots" in " ".join(results.split())
     assert {better, worse} <= set(doc["runs"]) and all(
         len(doc["runs"][g]) == 5 for g in (better, worse)
     )
@@ -157,13 +163,14 @@ AMROFFICE_IN_BAND = {
     "neurons",
     "excitatory_axons",
     "excitatory_dendrites",
+    "inhibitory_axons",
 }
 
 
 @pytest.mark.parametrize("row", TABLE1_ROWS)
 def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
     """docs/results.md: in the paper's own world (AMROffice.map, enclosed) the defaults do not
-    learn the task — reward and crash rows out of band, speeds and topology in."""
+    learn the task — reward and crash rows out of band, speeds, topology and inhibition in."""
     doc = _load("table1_amroffice.json")
     assert doc["config"]["world"].endswith("AMROffice.map")
     assert len(doc["runs"]) == paper.TABLE1_RUNS
@@ -193,9 +200,9 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
 
 
 def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
-    """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) Run 3 ends with
-    the highest late reward, but Run 3 vs Run 1 is not significant at 5 % (Welch), as the docs
-    say; the 20 seeds run after seeing that (post hoc, and said so) are."""
+    """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) and at 20
+    (first run post hoc in the tenth session, and said so) Run 3 ends with the highest late
+    reward, and Run 3 vs Run 1 is significant at 5 % (Welch) at both sizes."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
     twenty = _load("fig5_20seeds.json")
@@ -203,7 +210,7 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
     assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
-    assert test["difference"] > 0 and test["welch_p"] > 0.05
+    assert test["difference"] > 0 and test["welch_p"] < 0.05
     for group, late5 in five["late_reward"].items():  # the first 5 seeds are the stored ones
         assert doc["late_reward"][group]["per_seed"][:5] == late5["per_seed"]
         assert (
@@ -214,9 +221,9 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
     assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] < 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     results = " ".join(results.split())
-    assert f"Welch p = **{test['welch_p']:.2f}**" in results, "docs/results.md quotes another p"
-    assert f"Welch p = **{twenty['test']['welch_p']:.3f}**" in results
-    assert "not significant at 10 seeds" in results and "post hoc" in results
+    assert f"Welch p = **{test['welch_p']:.2g}**" in results, "docs/results.md quotes another p"
+    assert f"Welch p = **{twenty['test']['welch_p']:.2g}**" in results
+    assert "significant at 10 seeds too" in results and "post hoc" in results
 
 
 def test_stored_handwired_learning_keeps_the_crash_band_not_the_reward_and_docs_say_so() -> None:

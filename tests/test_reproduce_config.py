@@ -7,7 +7,14 @@ import json
 import pytest
 
 from growsnn_torch import ControllerConfig, NetworkConfig
-from reproduce.config import ConfigError, ExperimentConfig, flatten, parse_assignment
+from reproduce.config import (
+    CROSSED_OUTPUT_POSITIONS,
+    ConfigError,
+    ExperimentConfig,
+    flatten,
+    parse_assignment,
+    robot_network,
+)
 from sim import SensorFault
 
 
@@ -115,6 +122,7 @@ def test_bad_overrides_raise_one_line_naming_the_key(text, needle):
 
 def test_flatten_gives_dotted_keys():
     flat = flatten(ExperimentConfig().to_dict())
-    assert flat["network.eta_a"] == NetworkConfig().eta_a
+    assert flat["network.eta_a"] == robot_network().eta_a
+    assert flat["network.output_positions"] == list(CROSSED_OUTPUT_POSITIONS)
     assert "coding.motor_gain" in flat and "drive.track_m" in flat
     assert flat["faults"] == []

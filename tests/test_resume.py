@@ -29,7 +29,7 @@ from sim import PeoplebotWanderEnv, SensorFault
 REPO = Path(__file__).resolve().parents[1]
 #: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
 CFG = ExperimentConfig(cycles=1200)
-SEED = 7  # a run with contact (78 of 1200 cycles pressed): checkpoints must wait for it
+SEED = 6  # a run with contact (149 of 1200 cycles pressed): checkpoints must wait for it
 
 
 def same_run(a, b) -> bool:
