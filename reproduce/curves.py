@@ -21,6 +21,9 @@ SMOOTH_WINDOW = 200
 CURVE_POINTS = 400
 #: Late reward: the mean over this last fraction of a run.
 LATE_FRACTION = 0.25
+#: Smoothed reward above which a cycle counts as positive feedback in :func:`positive_share`:
+#: half the paper's Table 1 average reward (0.20).
+POSITIVE_LEVEL = 0.1
 
 
 def smooth(reward: np.ndarray, window: int = SMOOTH_WINDOW) -> np.ndarray:
@@ -37,6 +40,21 @@ def late_reward(reward: np.ndarray, fraction: float = LATE_FRACTION) -> float:
     n = len(reward)
     k = max(1, int(round(n * fraction)))
     return float(np.mean(reward[n - k :]))
+
+
+def positive_share(
+    reward: np.ndarray,
+    fraction: float = LATE_FRACTION,
+    level: float = POSITIVE_LEVEL,
+    window: int = SMOOTH_WINDOW,
+) -> float:
+    """Share of the last ``fraction`` of a run in which the smoothed reward (:func:`smooth`) is
+    above ``level``: how steadily the run earns positive feedback at its end, the measure of
+    Fig. 5's "most stable" reward. A robot that stands still scores 0, one whose positive
+    phases come and go scores their share, one that keeps driving scores near 1."""
+    n = len(reward)
+    k = max(1, int(round(n * fraction)))
+    return float(np.mean(smooth(reward, window)[n - k :] > level))
 
 
 @dataclass
@@ -142,10 +160,12 @@ __all__ = [
     "CURVE_POINTS",
     "Curve",
     "LATE_FRACTION",
+    "POSITIVE_LEVEL",
     "SMOOTH_WINDOW",
     "compare",
     "curve",
     "describe_test",
     "late_reward",
+    "positive_share",
     "smooth",
 ]

@@ -13,7 +13,17 @@ from typing import Any
 
 from . import cli
 from .config import ExperimentConfig
-from .curves import LATE_FRACTION, SMOOTH_WINDOW, Curve, compare, curve, describe_test, late_reward
+from .curves import (
+    LATE_FRACTION,
+    POSITIVE_LEVEL,
+    SMOOTH_WINDOW,
+    Curve,
+    compare,
+    curve,
+    describe_test,
+    late_reward,
+    positive_share,
+)
 from .parallel import run_many
 from .plots import plot_curves
 from .runner import RunResult, seed_everything, table1_row
@@ -68,6 +78,10 @@ def run_figure(
         plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
         cli.write_json(js, doc)
         summary = {f"late_reward.{k}.mean": v["mean"] for k, v in doc["late_reward"].items()}
+        summary |= {
+            f"late_positive_share.{k}.mean": v["mean"]
+            for k, v in doc["late_positive_share"].items()
+        }
         summary |= {f"test.{k}": doc["test"][k] for k in ("welch_p", "mannwhitney_p", "difference")}
         tracker.log_summary(summary)
         tracker.log_artifacts([png, js])
@@ -77,6 +91,11 @@ def run_figure(
     for label, v in doc["late_reward"].items():
         per_seed = ", ".join(f"{x:.3f}" for x in v["per_seed"])
         print(f"  {label:>28}: late reward mean {v['mean']:.3f}  (per seed: {per_seed})")
+    for label, v in doc["late_positive_share"].items():
+        print(
+            f"  {label:>28}: share of the last quarter above {POSITIVE_LEVEL} (smoothed) "
+            f"{v['mean']:.2f}"
+        )
     print(describe_test(doc["test"]))
     print(f"wrote {png}, {js}")
     return doc
@@ -94,6 +113,10 @@ def figure_doc(
         label: [late_reward(r.records.cycle["reward"]) for r in runs]
         for label, runs in by_variant.items()
     }
+    positive = {
+        label: [positive_share(r.records.cycle["reward"]) for r in runs]
+        for label, runs in by_variant.items()
+    }
     a, b = test_pair
     return {
         "seeds": list(seeds),
@@ -103,6 +126,11 @@ def figure_doc(
         "late_reward": {
             label: {"per_seed": values, "mean": sum(values) / len(values)}
             for label, values in late.items()
+        },
+        "positive_level": POSITIVE_LEVEL,
+        "late_positive_share": {
+            label: {"per_seed": values, "mean": sum(values) / len(values)}
+            for label, values in positive.items()
         },
         "test": compare(late[a], late[b], a, b),
         "runs": {label: [table1_row(r) for r in runs] for label, runs in by_variant.items()},

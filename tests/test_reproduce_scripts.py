@@ -9,9 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from reproduce import fig5, fig6, paper, table1
+from reproduce.curves import positive_share
 from reproduce.runner import TABLE1_ROWS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -104,6 +106,9 @@ def test_figure_scripts_write_png_and_json(tmp_path, name):
             lo <= m <= hi
             for lo, m, hi in zip(c["band95_lo"], c["mean"], c["band95_hi"], strict=True)
         )
+    assert doc["late_positive_share"].keys() == doc["late_reward"].keys()
+    for v in doc["late_positive_share"].values():
+        assert len(v["per_seed"]) == 2 and all(0.0 <= x <= 1.0 for x in v["per_seed"])
     t = doc["test"]
     assert t["n"] == [2, 2] and "Welch" in t["test"] and t["welch_p"] is not None
     assert 0.0 <= t["welch_p"] <= 1.0
@@ -113,6 +118,22 @@ def test_figure_scripts_write_png_and_json(tmp_path, name):
         assert flags == [False, True]
     else:
         assert [c["reward"] for c in doc["configs"].values()] == ["run1", "run2", "run3"]
+
+
+def test_positive_share_is_the_late_share_of_smoothed_reward_above_the_level():
+    """Fig. 5's "most stable" measure: the share of the last quarter in which the 200-cycle
+    smoothed reward is above 0.1."""
+    still = np.zeros(4000)
+    assert positive_share(still) == 0.0
+    driving = np.full(4000, 0.5)
+    driving[::100] = -1.0  # a crash every 10 s does not stop it from counting as positive
+    assert positive_share(driving) == 1.0
+    # Positive from cycle 3000 to 3499 only: the smoothed reward exceeds 0.1 once more than 40
+    # of the last 200 cycles earned 0.5 (from cycle 3040) and until fewer than 40 do (3659).
+    burst = np.zeros(4000)
+    burst[3000:3500] = 0.5
+    assert positive_share(burst) == pytest.approx(0.62, abs=0.002)
+    assert positive_share(burst, level=0.3) < positive_share(burst)
 
 
 BAD = [
