@@ -123,19 +123,20 @@ def figure_doc(
         "smooth_window": SMOOTH_WINDOW,
         "late_fraction": LATE_FRACTION,
         "curves": {label: c.to_dict() for label, c in curves.items()},
-        "late_reward": {
-            label: {"per_seed": values, "mean": sum(values) / len(values)}
-            for label, values in late.items()
-        },
+        "late_reward": _per_seed_and_mean(late),
         "positive_level": POSITIVE_LEVEL,
-        "late_positive_share": {
-            label: {"per_seed": values, "mean": sum(values) / len(values)}
-            for label, values in positive.items()
-        },
+        "late_positive_share": _per_seed_and_mean(positive),
         "test": compare(late[a], late[b], a, b),
         "runs": {label: [table1_row(r) for r in runs] for label, runs in by_variant.items()},
         "configs": {label: c.to_dict() for label, c in variants.items()},
         "config_hashes": {label: c.config_hash() for label, c in variants.items()},
+    }
+
+
+def _per_seed_and_mean(values: Mapping[str, list[float]]) -> dict[str, dict[str, Any]]:
+    return {
+        label: {"per_seed": per_seed, "mean": sum(per_seed) / len(per_seed)}
+        for label, per_seed in values.items()
     }
 
 

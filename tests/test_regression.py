@@ -218,6 +218,9 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
         )
     late20 = {g: v["mean"] for g, v in twenty["late_reward"].items()}
     assert late20["Run 3 (run3)"] > max(late20["Run 2 (run2)"], late20["Run 1 (run1)"])
+    assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] < 0.05
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    results = " ".join(results.split())
     # "most stable": Run 3 spends the largest share of its last quarter in positive feedback
     for stored in (five, doc, twenty):
         share = {g: v["mean"] for g, v in stored["late_positive_share"].items()}
@@ -225,12 +228,7 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
         quoted = " / ".join(
             f"{share[g]:.2f}" for g in ("Run 1 (run1)", "Run 2 (run2)", "Run 3 (run3)")
         )
-        assert quoted in " ".join(
-            (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8").split()
-        ), f"docs/results.md does not quote the positive shares {quoted}"
-    assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] < 0.05
-    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
-    results = " ".join(results.split())
+        assert quoted in results, f"docs/results.md does not quote the positive shares {quoted}"
     assert f"Welch p = **{test['welch_p']:.2g}**" in results, "docs/results.md quotes another p"
     assert f"Welch p = **{twenty['test']['welch_p']:.2g}**" in results
     assert "significant at 10 seeds too" in results and "post hoc" in results
