@@ -78,6 +78,8 @@ def plot_network(network: Network, path: str | os.PathLike[str] | None = None) -
     """Layers as columns (inputs left, outputs right), neurons at their relative position in
     the layer; excitatory axons blue (opacity by weight), local inhibitory axons red (arcs
     within a layer), learned inhibitory axons orange dashed."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import to_rgba
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import FancyArrowPatch
@@ -106,16 +108,17 @@ def plot_network(network: Network, path: str | os.PathLike[str] | None = None) -
     inhibitory = at.inhibitory[: at.n].numpy()
     local = at.local[: at.n].numpy()
     wmax = max(float(weight[a_alive].max()) if a_alive.any() else 1.0, 1e-9)
-    for row in np.flatnonzero(a_alive):
-        p, q = xy[src[row]], xy[dst[row]]
-        if not inhibitory[row]:
-            alpha = 0.15 + 0.85 * min(1.0, float(weight[row]) / wmax)
-            ax.plot(*zip(p, q, strict=True), color="tab:blue", lw=1.0, alpha=alpha, zorder=1)
-            continue
+    # the excitatory axons as one artist, opacity by weight (a Line2D each cost ~0.3 ms)
+    exc = np.flatnonzero(a_alive & ~inhibitory)
+    colours = np.tile(to_rgba("tab:blue"), (exc.size, 1))
+    colours[:, 3] = 0.15 + 0.85 * np.minimum(1.0, weight[exc].astype(float) / wmax)
+    segments = np.stack([xy[src[exc]], xy[dst[exc]]], axis=1)
+    ax.add_collection(LineCollection(segments, colors=colours, linewidths=1.0, zorder=1))
+    for row in np.flatnonzero(a_alive & inhibitory):
         colour, style = ("tab:red", "-") if local[row] else ("tab:orange", "--")
         arrow = FancyArrowPatch(
-            tuple(p),
-            tuple(q),
+            tuple(xy[src[row]]),
+            tuple(xy[dst[row]]),
             connectionstyle="arc3,rad=0.35",
             arrowstyle="-|>",
             mutation_scale=8,
@@ -136,7 +139,7 @@ def plot_network(network: Network, path: str | os.PathLike[str] | None = None) -
     ax.set_ylim(-0.1, 1.1)
     ax.set_title(
         f"cycle {network.cycle}: {s.neurons} neurons, {s.excitatory_axons} excitatory axons, "
-        f"{s.excitatory_dendrites} dendrites, {s.local_inhibitory_axons} local + "
+        f"{s.excitatory_dendrites} dendrites,\n{s.local_inhibitory_axons} local + "
         f"{s.learned_inhibitory_axons} learned inhibitory axons",
         fontsize="small",
     )
@@ -149,6 +152,12 @@ def plot_network(network: Network, path: str | os.PathLike[str] | None = None) -
         Line2D([], [], color="tab:orange", ls="--", label="learned inhibitory"),
     ]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.06), ncol=6, fontsize=7)
+    # margins fixed in inches (title above, tick labels and legend below) instead of
+    # bbox_inches="tight", which lays out every text once more to measure it
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(
+        left=0.15 / width, right=1 - 0.15 / width, bottom=0.62 / height, top=1 - 0.45 / height
+    )
     if path is not None:
-        fig.savefig(path, dpi=110, bbox_inches="tight")
+        fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})  # fast zlib: ~+10 % bytes
     return fig

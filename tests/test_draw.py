@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import torch
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from growsnn_torch import Network, NetworkConfig, plot_network, to_graph_dict, to_networkx
@@ -55,5 +56,7 @@ def test_drawing_returns_a_figure_with_every_connection(tmp_path) -> None:
     assert isinstance(fig, Figure) and (tmp_path / "net.png").stat().st_size > 1000
     ax = fig.axes[0]
     s = net.summary()
-    assert len(ax.lines) == s.excitatory_axons  # excitatory axons are lines
+    # excitatory axons are the segments of one line collection, inhibitory ones arrows
+    (axons,) = [c for c in ax.collections if isinstance(c, LineCollection)]
+    assert len(axons.get_segments()) == s.excitatory_axons
     assert len(ax.patches) == s.inhibitory_axons  # inhibitory axons are arrows
