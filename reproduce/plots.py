@@ -20,6 +20,18 @@ if TYPE_CHECKING:
     from .runner import RunResult
 
 
+def import_matplotlib() -> None:
+    """Import what the figures draw with (matplotlib's ``Figure``, the Agg canvas and PIL's
+    PNG writer): 0.3–0.45 s once per process, which a live run's reporter pays when it is
+    made (:class:`reproduce.tracking.MlflowReporter`) rather than in a hook between blocks
+    of control cycles, where it would stall the loop."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    from PIL import Image
+
+    Image.preinit()  # the image plugins PIL loads at its first save
+
+
 def plot_trajectory(result: RunResult, path: str | os.PathLike[str] | None = None) -> Figure:
     """Top-down plot of one run's path and crashes in its world (sim.plot.plot_trajectory)."""
     from sim import resolve_world
@@ -71,4 +83,4 @@ def plot_curves(
     return fig
 
 
-__all__ = ["plot_curves", "plot_network", "plot_trajectory"]
+__all__ = ["import_matplotlib", "plot_curves", "plot_network", "plot_trajectory"]

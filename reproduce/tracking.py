@@ -46,6 +46,7 @@ import growsnn_torch
 from .config import ExperimentConfig, flatten
 from .curves import SMOOTH_WINDOW
 from .parallel import git_commit
+from .plots import import_matplotlib
 from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
 
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
@@ -239,6 +240,7 @@ class MlflowReporter(Reporter, _Logger):
         self._every = 1
         self._step = 1
         self._network = False
+        import_matplotlib()  # the artifacts' figures: a one-time import, not in a hook
 
     def on_run_start(self, config: ExperimentConfig, seed: int) -> None:
         commit = git_commit()

@@ -146,6 +146,48 @@ def test_network_size_is_logged_where_it_changes_and_draws_the_same_line(monkeyp
     assert points["wall_s"][0][0] == config.cycles and "table1.total_reward" in points
 
 
+_NO_IMPORT_IN_HOOKS = """
+import sys
+from types import SimpleNamespace
+from reproduce.config import ExperimentConfig
+from reproduce.runner import run_one
+from reproduce.tracking import MlflowReporter
+
+class Client:
+    def create_run(self, experiment_id, tags=None, run_name=None):
+        return SimpleNamespace(info=SimpleNamespace(run_id="run"))
+    def log_batch(self, run_id, metrics=(), params=(), tags=()):
+        pass
+    def log_artifacts(self, run_id, folder):
+        self.artifacts = sorted(p.name for p in __import__("pathlib").Path(folder).iterdir())
+    def set_terminated(self, run_id, status="FINISHED"):
+        pass
+
+client = Client()
+light = "matplotlib" not in sys.modules
+reporter = MlflowReporter(client, "0")
+before = set(sys.modules)
+run_one(ExperimentConfig(cycles=300), 0, reporters=(reporter,))
+new = sorted(m for m in set(sys.modules) - before if m.split(".")[0] in ("matplotlib", "PIL"))
+print(light, client.artifacts, new)
+"""
+
+
+def test_a_live_runs_hooks_import_no_plotting_module(tmp_path):
+    """The reporter imports matplotlib when it is made, not in a hook between two blocks of
+    control cycles (0.3-0.45 s once per process: a stall of the loop); the run's figures
+    are still drawn."""
+    out = subprocess.run(
+        [sys.executable, "-c", _NO_IMPORT_IN_HOOKS],
+        capture_output=True, text=True, check=True, cwd=tmp_path, timeout=300,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )  # fmt: skip
+    line = out.stdout.strip().splitlines()[-1]
+    assert line.startswith("True "), line  # importing reproduce.tracking stays light
+    assert "'network.png'" in line and "'trajectory.png'" in line, line
+    assert line.endswith(" []"), line  # no matplotlib or PIL module imported during the run
+
+
 def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
     from mlflow import MlflowClient
 
