@@ -24,7 +24,8 @@ none). Figures:
   dense-weight-matrix design on as many neurons (only where it is small enough to run);
 - ``tracking_overhead``: ``run_one`` with a live MLflow reporter (a temporary sqlite store)
   against the same run with tracking off, alternated, best of each (20000 cycles, 1000 in
-  ``--quick``); ``tracking_overhead_in_run``: the tracked run against itself minus the time
+  ``--quick``), ``tracking_overhead_cpu`` the same in process CPU time;
+  ``tracking_overhead_in_run``: the tracked run against itself minus the time
   spent in the reporter's hooks; ``tracking_overhead_in_run_cpu``: the same in process CPU
   time;
 - ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
@@ -72,6 +73,7 @@ TARGETS = {
     "scaling_loglog_slope": "value <= 1.1",
     "scaling_1000000_synapses_ms": "value <= 15 ms and ratio <= 1.5x",
     "tracking_overhead": "ratio <= 1.05x",
+    "tracking_overhead_cpu": "ratio <= 1.05x",
     "tracking_overhead_in_run": "ratio <= 1.05x",
     "tracking_overhead_in_run_cpu": "ratio <= 1.05x",
     "table1_wall_min": "value <= 5 min",
@@ -307,7 +309,9 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
     ``tracking_overhead_in_run_cpu`` the same in process CPU time, which a loaded machine
     inflates much less. The two runs of the first figure are seconds apart on a loaded
     machine; the others are measured within one run. The tracked run is the first one this
-    process logs, so its hooks also import matplotlib and load its fonts (once per process)."""
+    process logs; its reporter imports matplotlib when it is made, outside the run (since
+    24a8939; before, the run's last hook did): ``reporter_setup_s`` times that, and
+    ``store_setup_s`` the creation of the store and the parent run."""
     import tempfile
 
     from reproduce.config import ExperimentConfig
@@ -316,7 +320,9 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
 
     config = ExperimentConfig(cycles=cycles, controller="growsnn")
     off: list[float] = []
+    off_cpu: list[float] = []
     on: list[float] = []
+    reporter_setup: list[float] = []
     hooks: list[float] = []
     on_cpu: list[float] = []
     hooks_cpu: list[float] = []
@@ -327,10 +333,13 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
         parent = tracker.start(config, {"bench": "tracking"})
         setup_s = time.perf_counter() - t0
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run_one(config, seed)
             off.append(time.perf_counter() - t0)
+            off_cpu.append(time.process_time() - c0)
+            t0 = time.perf_counter()  # (the first one imports matplotlib: once per process)
             reporter = _TimedReporter(MlflowReporter(tracker.client, tracker.experiment_id, parent))
+            reporter_setup.append(time.perf_counter() - t0)
             t0, c0 = time.perf_counter(), time.process_time()
             run_one(config, seed, reporters=(reporter,))
             on.append(time.perf_counter() - t0)
@@ -344,17 +353,20 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
     info = {
         "cycles": cycles,
         "off_s": off,
+        "off_cpu_s": off_cpu,
         "on_s": on,
         "hook_s": hooks,
         "on_cpu_s": on_cpu,
         "hook_cpu_s": hooks_cpu,
         "hook_full_gc_s": hooks_gc,
         "store_setup_s": setup_s,
+        "reporter_setup_s": reporter_setup,
     }
     best = int(np.argmin(in_run))
     cpu = int(np.argmin(in_run_cpu))
     entries = [
         _entry("tracking_overhead", min(on), "s", min(off)),
+        _entry("tracking_overhead_cpu", min(on_cpu), "s", min(off_cpu)),
         _entry("tracking_overhead_in_run", on[best], "s", on[best] - hooks[best]),
         _entry("tracking_overhead_in_run_cpu", on_cpu[cpu], "s", on_cpu[cpu] - hooks_cpu[cpu]),
     ]

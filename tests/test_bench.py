@@ -44,6 +44,7 @@ EXPECTED = {
     "dense_10000_synapses_ms",
     "scaling_loglog_slope",
     "tracking_overhead",
+    "tracking_overhead_cpu",
     "tracking_overhead_in_run",
     "tracking_overhead_in_run_cpu",
     "table1_wall_min",
