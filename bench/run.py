@@ -9,6 +9,9 @@ none). Figures:
 - ``network_cycle_us``: median µs of ``Network.step`` (growth checks included) on a network
   grown to about 40 neurons with random input and then frozen, against the plain-numpy
   reference of the same equations (``bench/numpy_reference.py``), timings interleaved;
+- ``network_cycle_op_floor_us``: the torch operations one such cycle dispatches (counted)
+  times the median cost of the cheapest one (an in-place multiply on as many floats),
+  measured in the same run: what any eager design with that many operations costs at least;
 - ``closed_loop_cycle_ms``: wall time per control cycle of ``reproduce.runner.run_one`` with
   the growsnn controller, against the physics floor (``bench/sim_floor.measure_sim_cycle``,
   same world and cycles, fixed wheel commands, no controller); ``closed_loop_cycle_cpu_ms``:
@@ -50,6 +53,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +115,7 @@ def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dic
     clock = time.perf_counter
     ours: list[float] = []
     theirs: list[float] = []
+    one_op: list[float] = []  # the cheapest op's cost, measured between the blocks
     for _ in range(repeats):
         for t in range(cycles):
             t0 = clock()
@@ -120,6 +125,7 @@ def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dic
             t0 = clock()
             ref.step(currents[t], rewards[t])
             theirs.append(clock() - t0)
+        one_op.append(one_op_us(net.neurons.n, blocks=max(1, cycles // 100)))
     warm = min(len(ours) // 10, 50)
     ours_us = statistics.median(ours[warm:]) * 1e6
     ref_us = statistics.median(theirs[warm:]) * 1e6
@@ -130,7 +136,43 @@ def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dic
         "layers": s.layers,
         "grown_cycles": net.cycle - cycles * repeats,
     }
+    ops = count_torch_ops(lambda: net.step(currents_t[0], rewards[0]))
+    size["torch_ops_per_cycle"] = ops
+    size["one_op_us"] = statistics.median(one_op)
     return _entry("network_cycle_us", ours_us, "us", ref_us), size
+
+
+def count_torch_ops(call: Callable[[], object]) -> int:
+    """ATen operations that one ``call()`` dispatches (every kernel call, views included)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Count(TorchDispatchMode):
+        n = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            Count.n += 1
+            return func(*args, **(kwargs or {}))
+
+    with Count():
+        call()
+    return Count.n
+
+
+def one_op_us(size: int, blocks: int, calls: int = 100) -> float:
+    """Median µs of the cheapest kind of torch call on tensors of ``size`` floats (an
+    in-place multiply, ``Tensor.mul_``, in inference mode), over ``blocks`` blocks of
+    ``calls`` calls: what each of a cycle's operations costs at least, Python binding and
+    dispatch included."""
+    x, y = torch.ones(size), torch.ones(size)
+    clock = time.perf_counter
+    per_call = []
+    with torch.inference_mode():
+        for _ in range(blocks):
+            t0 = clock()
+            for _ in range(calls):
+                x.mul_(y)
+            per_call.append((clock() - t0) / calls)
+    return statistics.median(per_call) * 1e6
 
 
 # ---------------------------------------------------------------------- (b–d) closed loop
@@ -424,7 +466,10 @@ def main(argv: list[str] | None = None) -> int:
     t1_entry, t1_info = table1_estimate(
         loop_info, loop_info["floor_mean_ms"], min(track_info["hook_s"])
     )
-    entries = [cycle_entry, *loop_entries, *scale_entries, *track_entries, t1_entry]
+    op_floor = _entry(
+        "network_cycle_op_floor_us", size["torch_ops_per_cycle"] * size["one_op_us"], "us"
+    )
+    entries = [cycle_entry, op_floor, *loop_entries, *scale_entries, *track_entries, t1_entry]
     for e in entries:
         for k in ("value", "baseline", "ratio"):
             if e[k] is not None and not math.isfinite(e[k]):
@@ -449,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
     (out / "bench.json").write_text(json.dumps({"figures": entries, "meta": meta}, indent=2))
     print(
         f"network: {size['neurons']} neurons, {size['axons']} axons, "
-        f"{size['dendrites']} dendrites, {size['layers']} layers; "
+        f"{size['dendrites']} dendrites, {size['layers']} layers, "
+        f"{size['torch_ops_per_cycle']} torch ops per cycle at >= {size['one_op_us']:.2f} us; "
         f"closed loop {loop_cycles} cycles at {loop_info['physics_hz']} Hz physics"
     )
     print(f"{'figure':<30}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")

@@ -26,6 +26,7 @@ from growsnn_torch.invariants import check_invariants  # noqa: E402
 
 EXPECTED = {
     "network_cycle_us",
+    "network_cycle_op_floor_us",
     "closed_loop_cycle_ms",
     "closed_loop_cycle_cpu_ms",
     "controller_latency_p50_us",
@@ -120,3 +121,25 @@ def test_bench_run_quick_writes_json(tmp_path):
             assert math.isfinite(e["ratio"]) and e["ratio"] > 0
     assert figures["network_cycle_us"]["baseline"] is not None
     assert figures["closed_loop_cycle_ms"]["baseline"] is not None
+
+
+def test_op_count_counts_every_kernel_call_of_a_network_cycle():
+    """The op floor's count: two known calls give 2; a network cycle dispatches as many
+    operations whichever way it is counted twice, and more with delayed punishment's trace."""
+    from run import count_torch_ops
+
+    x, y = torch.ones(4), torch.ones(4)
+    assert count_torch_ops(lambda: (x.mul_(y), torch.add(x, y, out=y))) == 2
+    from numpy_reference import frozen_config
+
+    grown = NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0)
+    counts = {}
+    for decay in (0.0, 0.95):
+        net = grow_network(seed=0, target_neurons=24, target_axons=80, config=grown)
+        net.config = frozen_config(NetworkConfig(punishment_trace_decay=decay))
+        current = torch.rand(net.config.n_inputs)
+        net.step(current, 0.1)  # compiled: the counted cycles are ordinary ones
+        first = count_torch_ops(lambda net=net, current=current: net.step(current, 0.1))
+        assert first == count_torch_ops(lambda net=net, current=current: net.step(current, 0.1))
+        counts[decay] = first
+    assert 40 < counts[0.0] < counts[0.95]
