@@ -6,7 +6,9 @@ All draw on bare Agg ``Figure`` objects (no pyplot state, no GUI backend).
 
 from __future__ import annotations
 
+import gc
 import os
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,12 +26,17 @@ def import_matplotlib() -> None:
     """Import what the figures draw with (matplotlib's ``Figure``, the Agg canvas and PIL's
     PNG writer): 0.3–0.45 s once per process, which a live run's reporter pays when it is
     made (:class:`reproduce.tracking.MlflowReporter`) rather than in a hook between blocks
-    of control cycles, where it would stall the loop."""
+    of control cycles, where it would stall the loop. The first call also runs the full
+    garbage collection that the import's ~40k new objects make due (0.1–0.3 s), which
+    would otherwise fall into whichever later code allocates: a run's hooks."""
+    if "matplotlib.backends.backend_agg" in sys.modules:
+        return
     import matplotlib.backends.backend_agg  # noqa: F401
     import matplotlib.figure  # noqa: F401
     from PIL import Image
 
     Image.preinit()  # the image plugins PIL loads at its first save
+    gc.collect()
 
 
 def plot_trajectory(result: RunResult, path: str | os.PathLike[str] | None = None) -> Figure:
