@@ -26,8 +26,10 @@ none). Figures:
   ``scaling_loglog_slope`` (fit over all sizes); ``dense_<N>_synapses_ms``: the
   dense-weight-matrix design on as many neurons (only where it is small enough to run);
 - ``tracking_overhead``: ``run_one`` with a live MLflow reporter (a temporary sqlite store)
-  against the same run with tracking off, alternated, best of each (20000 cycles, 1000 in
-  ``--quick``), ``tracking_overhead_cpu`` the same in process CPU time;
+  against the same run with tracking off, mean of each over 2 pairs of 20000-cycle runs in
+  the order off, on, on, off (1 pair of 1000 in ``--quick``): this machine's speed drifts by
+  several % per minute, and a steady drift cancels in those means, not in a best-of-each;
+  ``tracking_overhead_cpu`` the same in process CPU time;
   ``tracking_overhead_in_run``: the tracked run against itself minus the time
   spent in the reporter's hooks; ``tracking_overhead_in_run_cpu``: the same in process CPU
   time;
@@ -343,7 +345,8 @@ class _TimedReporter:
 
 def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dict], dict]:
     """Wall seconds of ``run_one`` with a live MLflow reporter (nested under a parent run in
-    a temporary sqlite store, artifacts included) and without, alternated; best of each.
+    a temporary sqlite store, artifacts included) and without, in ``repeats`` pairs ordered
+    off-on, on-off, ...; the figure compares the means.
 
     Also, from the tracked runs alone, the time spent inside the reporter's hooks (all of
     tracking: reporters are called only between blocks of cycles and at the run's start and
@@ -374,11 +377,14 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
         tracker = Tracker("bench", paper="bench", uri=f"sqlite:///{tmp}/mlflow.db")
         parent = tracker.start(config, {"bench": "tracking"})
         setup_s = time.perf_counter() - t0
-        for _ in range(repeats):
+
+        def untracked() -> None:
             t0, c0 = time.perf_counter(), time.process_time()
             run_one(config, seed)
             off.append(time.perf_counter() - t0)
             off_cpu.append(time.process_time() - c0)
+
+        def tracked() -> None:
             t0 = time.perf_counter()  # (the first one imports matplotlib: once per process)
             reporter = _TimedReporter(MlflowReporter(tracker.client, tracker.experiment_id, parent))
             reporter_setup.append(time.perf_counter() - t0)
@@ -389,6 +395,10 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
             hooks.append(reporter.seconds)
             hooks_cpu.append(reporter.cpu_seconds)
             hooks_gc.append(reporter.full_gc_seconds)
+
+        for i in range(repeats):  # off-on, on-off, ...: a steady drift cancels in the means
+            for run in (untracked, tracked) if i % 2 == 0 else (tracked, untracked):
+                run()
         tracker.__exit__(None, None, None)
     in_run = [w / (w - h) for w, h in zip(on, hooks, strict=True)]
     in_run_cpu = [w / (w - h) for w, h in zip(on_cpu, hooks_cpu, strict=True)]
@@ -407,8 +417,8 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
     best = int(np.argmin(in_run))
     cpu = int(np.argmin(in_run_cpu))
     entries = [
-        _entry("tracking_overhead", min(on), "s", min(off)),
-        _entry("tracking_overhead_cpu", min(on_cpu), "s", min(off_cpu)),
+        _entry("tracking_overhead", statistics.mean(on), "s", statistics.mean(off)),
+        _entry("tracking_overhead_cpu", statistics.mean(on_cpu), "s", statistics.mean(off_cpu)),
         _entry("tracking_overhead_in_run", on[best], "s", on[best] - hooks[best]),
         _entry("tracking_overhead_in_run_cpu", on_cpu[cpu], "s", on_cpu[cpu] - hooks_cpu[cpu]),
     ]
@@ -462,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [10**3, 10**4, 10**5] if args.quick else [10**3, 10**4, 10**5, 10**6]
     scale_entries, scale_info = scaling_entries(sizes, 100 if args.quick else 200, 10**4)
     # the paper's run length in the full bench: the reporter's cost is mostly per run
-    track_entries, track_info = measure_tracking(1000 if args.quick else 20000, 1)
+    track_entries, track_info = measure_tracking(*((1000, 1) if args.quick else (20000, 2)))
     t1_entry, t1_info = table1_estimate(
         loop_info, loop_info["floor_mean_ms"], min(track_info["hook_s"])
     )
