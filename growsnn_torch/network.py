@@ -531,8 +531,10 @@ class Network:
         if c.punishment_trace_decay > 0.0:
             self._delayed_punishment(topo, learning_reward <= c.punishment_level)
         # Eq. 9: a learned inhibitory axon is unchanged while φ_i < 0 (local ones are fixed).
-        torch.lt(b.pre, topo.synapse_frozen_below, out=b.frozen)
-        b.change.masked_fill_(b.frozen, k.zero)
+        # (Without learned inhibitory axons, as in most robot networks, nothing is frozen.)
+        if topo.learned_inh_axons.numel():
+            torch.lt(b.pre, topo.synapse_frozen_below, out=b.frozen)
+            b.change.masked_fill_(b.frozen, k.zero)
         # (The forward pass gathered the dendrite weights; they have not changed since.)
         torch.index_select(at.weight, 0, topo.learned_axon_rows, out=b.learned_axon_weight)
         b.weight.add_(b.change).clamp_(k.zero, k.one)
