@@ -18,7 +18,12 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from numpy_reference import NumpyReference, check_agreement, grow_network  # noqa: E402
+from numpy_reference import (  # noqa: E402
+    NumpyReference,
+    check_agreement,
+    frozen_config,
+    grow_network,
+)
 from scaling import build_network, measure_scaling, synapse_count  # noqa: E402
 
 from growsnn_torch import NetworkConfig  # noqa: E402
@@ -124,14 +129,12 @@ def test_bench_run_quick_writes_json(tmp_path):
 
 
 def test_op_count_counts_every_kernel_call_of_a_network_cycle():
-    """The op floor's count: two known calls give 2; a network cycle dispatches as many
-    operations whichever way it is counted twice, and more with delayed punishment's trace."""
+    """The op floor's count: two known calls count 2; a frozen network's cycle counts the
+    same twice in a row, and more with delayed punishment's trace than without."""
     from run import count_torch_ops
 
     x, y = torch.ones(4), torch.ones(4)
     assert count_torch_ops(lambda: (x.mul_(y), torch.add(x, y, out=y))) == 2
-    from numpy_reference import frozen_config
-
     grown = NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0)
     counts = {}
     for decay in (0.0, 0.95):
