@@ -35,11 +35,15 @@ def smooth(reward: np.ndarray, window: int = SMOOTH_WINDOW) -> np.ndarray:
     return (c[t] - c[lo]) / (t - lo)
 
 
+def _last(values: np.ndarray, fraction: float) -> np.ndarray:
+    """The last ``fraction`` of ``values`` (at least one entry)."""
+    n = len(values)
+    return values[n - max(1, int(round(n * fraction))) :]
+
+
 def late_reward(reward: np.ndarray, fraction: float = LATE_FRACTION) -> float:
     """Mean reward over the last ``fraction`` of the run."""
-    n = len(reward)
-    k = max(1, int(round(n * fraction)))
-    return float(np.mean(reward[n - k :]))
+    return float(np.mean(_last(reward, fraction)))
 
 
 def positive_share(
@@ -52,9 +56,7 @@ def positive_share(
     above ``level``: how steadily the run earns positive feedback at its end, the measure of
     Fig. 5's "most stable" reward. A robot that stands still scores 0, one whose positive
     phases come and go scores their share, one that keeps driving scores near 1."""
-    n = len(reward)
-    k = max(1, int(round(n * fraction)))
-    return float(np.mean(smooth(reward, window)[n - k :] > level))
+    return float(np.mean(_last(smooth(reward, window), fraction) > level))
 
 
 @dataclass
