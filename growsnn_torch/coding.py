@@ -39,6 +39,21 @@ class PairedRateEncoder:
             raise ValueError(f"saturation={self.saturation}: expected a value above low={self.low}")
         if self.near_range is not None and not self.near_range > self.low:
             raise ValueError(f"near_range={self.near_range}: expected a value above low={self.low}")
+        # encode_array's float32 constants, made once (the fields are frozen)
+        f32 = np.float32
+        near = self.low + 1.0 if self.near_range is None else self.near_range
+        object.__setattr__(
+            self,
+            "_constants",
+            (
+                f32(self.low),
+                f32(self.saturation - self.low),
+                f32(near),
+                f32(near - self.low),
+                f32(0.0),
+                f32(1.0),
+            ),
+        )
 
     @property
     def num_inputs(self) -> int:
@@ -65,29 +80,35 @@ class PairedRateEncoder:
         the controller's per-cycle path (a handful of numpy ops on 6 values cost a few µs, the
         same torch ops ~10× more). The same IEEE single-precision operations on the same
         float32 constants as :meth:`encode` on a float32 tensor, so the currents are
-        bit-identical (tests/test_coding.py; checked for every float32 in [0, 5.5])."""
+        bit-identical (tests/test_coding.py; checked for every float32 in [0, 5.5]). Each
+        operation writes into ``out``'s halves, and ``ndarray.clip`` is the ufunc ``np.clip``
+        calls without its wrapper (~1.2 against ~2.8 µs)."""
         if values.shape != (self.num_sensors,):
             raise ValueError(
                 f"sensor values have shape {values.shape}; expected ({self.num_sensors},)"
             )
-        f32 = np.float32
-        zero, one = f32(0.0), f32(1.0)
-        np.clip((values - f32(self.low)) / f32(self.saturation - self.low), zero, one, out[0::2])
+        low, span, near, near_span, zero, one = self._constants
+        grows, shrinks = out[0::2], out[1::2]
+        np.subtract(values, low, out=grows)
+        grows /= span
+        grows.clip(zero, one, out=grows)
         if self.near_range is None:
-            np.subtract(one, out[0::2], out=out[1::2])
+            np.subtract(one, grows, out=shrinks)
         else:
-            span = f32(self.near_range - self.low)
-            np.clip((f32(self.near_range) - values) / span, zero, one, out[1::2])
+            np.subtract(near, values, out=shrinks)
+            shrinks /= near_span
+            shrinks.clip(zero, one, out=shrinks)
         return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class DifferenceRateDecoder:
     """Per motor, one output neuron drives it forward and one backward; the command follows
     the difference of their recent firing rates (Sect. 6), scaled by ``gain`` into [-1, 1].
 
     Rates are exponential moving averages of the spikes with factor ``rate_decay``.
-    ``pairs[m] = (forward_output, backward_output)`` for motor ``m``.
+    ``pairs[m] = (forward_output, backward_output)`` for motor ``m``. The fields are frozen;
+    the rates are the decoder's state (:attr:`rates`, :meth:`reset`).
     """
 
     pairs: tuple[tuple[int, int], ...] = ((0, 1), (2, 3))
@@ -98,11 +119,29 @@ class DifferenceRateDecoder:
         if not 0.0 <= self.rate_decay < 1.0:
             raise ValueError(f"rate_decay={self.rate_decay}: expected a value in [0, 1)")
         n = 1 + max(max(p) for p in self.pairs)
-        self._rate = torch.zeros(n, dtype=torch.float32)
-        self._fwd = torch.tensor([p[0] for p in self.pairs])
-        self._back = torch.tensor([p[1] for p in self.pairs])
-        self._fwd_np = self._fwd.numpy()
-        self._back_np = self._back.numpy()
+        fwd = torch.tensor([p[0] for p in self.pairs])
+        back = torch.tensor([p[1] for p in self.pairs])
+        rate = torch.zeros(n, dtype=torch.float32)
+        f32 = np.float32
+        for name, value in (
+            ("_rate", rate),
+            ("_fwd", fwd),
+            ("_back", back),
+            # decode_array's indices and float32 constants, made once
+            ("_fwd_np", fwd.numpy()),
+            ("_back_np", back.numpy()),
+            (
+                "_constants",
+                (
+                    f32(self.rate_decay),
+                    f32(1.0 - self.rate_decay),
+                    f32(self.gain),
+                    f32(-1.0),
+                    f32(1.0),
+                ),
+            ),
+        ):
+            object.__setattr__(self, name, value)
 
     def reset(self) -> None:
         self._rate.zero_()
@@ -122,12 +161,13 @@ class DifferenceRateDecoder:
         per-cycle path. Same float32 operations, so bit-identical for 0/1 spikes (the rate
         update ``rate·decay + (1 − decay)·spike`` has an exact product, with or without a
         fused multiply-add in torch). Returns a new float32 array."""
-        f32 = np.float32
-        rate = self._rate.numpy()
-        rate *= f32(self.rate_decay)
-        rate += f32(1.0 - self.rate_decay) * output_spikes
+        decay, complement, gain, low, high = self._constants
+        rate = self._rate.numpy()  # (a view made per call: a cached one would not survive a copy)
+        rate *= decay
+        rate += complement * output_spikes
         diff = rate[self._fwd_np] - rate[self._back_np]
-        return np.clip(diff * f32(self.gain), f32(-1.0), f32(1.0))
+        diff *= gain
+        return diff.clip(low, high, out=diff)
 
 
 __all__ = ["DifferenceRateDecoder", "PairedRateEncoder"]

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -83,3 +86,29 @@ def test_numpy_coding_paths_give_the_same_bits_as_the_torch_ones() -> None:
         want = a.decode(torch.from_numpy(spikes)).numpy()
         assert b.decode_array(spikes).tobytes() == want.tobytes()
     assert a.rates.numpy().tobytes() == b.rates.numpy().tobytes()
+
+
+def test_coders_are_frozen_so_their_precomputed_constants_cannot_go_stale() -> None:
+    """encode_array / decode_array use float32 constants made at construction; changing a
+    field afterwards would leave them stale, so the fields refuse it (a new coder, e.g. with
+    ``dataclasses.replace``, recomputes them)."""
+    enc = PairedRateEncoder(6, low=0.1, saturation=5.0, near_range=1.0)
+    dec = DifferenceRateDecoder(rate_decay=0.8, gain=1.5)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        enc.saturation = 2.5  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        dec.gain = 1.0  # type: ignore[misc]
+    values = np.array([0.1, 1.3, 2.5, 3.0, 0.5, 5.0], np.float32)
+    out = np.empty(12, np.float32)
+    replaced = dataclasses.replace(enc, saturation=2.5)
+    want = replaced.encode(torch.from_numpy(values)).numpy()
+    assert replaced.encode_array(values, out).tobytes() == want.tobytes()
+    half = dataclasses.replace(dec, gain=1.0)
+    spikes = np.array([1.0, 0.0, 0.0, 1.0], np.float32)
+    assert half.decode_array(spikes).tolist() == pytest.approx([0.2, -0.2])
+    assert dec.decode_array(spikes).tolist() == pytest.approx([0.3, -0.3])
+    # a copy's rates (what a checkpoint stores) follow its own decode_array
+    copied = copy.deepcopy(dec)
+    copied.decode_array(spikes)
+    assert copied.rates.tolist() == pytest.approx([0.36, 0.0, 0.0, 0.36])
+    assert dec.rates.tolist() == pytest.approx([0.2, 0.0, 0.0, 0.2])
