@@ -16,6 +16,9 @@ none). Figures:
   the growsnn controller, against the physics floor (``bench/sim_floor.measure_sim_cycle``,
   same world and cycles, fixed wheel commands, no controller); ``closed_loop_cycle_cpu_ms``:
   the same in process CPU time (a loaded machine inflates wall time, much less CPU time);
+  ``closed_loop_without_controller_ms``: that loop minus the controller's mean step time,
+  against the same floor: what the loop would cost with a free controller. ``meta`` gives
+  ``controller_budget_us``, the controller time per cycle that 1.3× leaves after it;
 - ``controller_latency_{p50,p99,p99.9,max}_us``: ``controller.step`` latencies over that
   learning run (growth and pruning cycles included); ``controller_latency_cpu_*_us``: the
   same in the thread's CPU time (on a shared machine a step's wall time includes waiting
@@ -267,9 +270,13 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
     floor = measure_sim_cycle(cycles, "office", loop["physics_hz"])
     floor_ms = floor["mean_ms"]
     lat = loop["latency_us"]
+    # the loop without the controller's own time: physics (slower than the floor's, as the
+    # robot drives differently and the network's work evicts pybullet's caches), recording
+    rest_ms = loop["per_cycle_ms"] - lat["mean"] / 1e3
     entries = [
         _entry("closed_loop_cycle_ms", loop["per_cycle_ms"], "ms", floor_ms),
         _entry("closed_loop_cycle_cpu_ms", loop["cpu_per_cycle_ms"], "ms", floor["cpu_mean_ms"]),
+        _entry("closed_loop_without_controller_ms", rest_ms, "ms", floor_ms),
         _entry("controller_latency_p50_us", lat["p50"], "us"),
         _entry("controller_latency_p99_us", lat["p99"], "us"),
         _entry("controller_latency_p99.9_us", lat["p99.9"], "us"),
@@ -285,6 +292,8 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
     info["floor_mean_ms"] = floor_ms
     info["floor_reset_s"] = floor["reset_s"]
     info["latency_mean_us"] = lat["mean"]
+    # what a 1.3x loop leaves the controller per cycle, given the rest of this loop
+    info["controller_budget_us"] = (1.3 * floor_ms - rest_ms) * 1e3
     return entries, info
 
 
@@ -508,10 +517,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{size['torch_ops_per_cycle']} torch ops per cycle at >= {size['one_op_us']:.2f} us; "
         f"closed loop {loop_cycles} cycles at {loop_info['physics_hz']} Hz physics"
     )
-    print(f"{'figure':<30}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")
+    print(f"{'figure':<34}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")
     for e in entries:
         print(
-            f"{e['name']:<30}{_fmt(e['value']):>10} {e['unit']:<5}{_fmt(e['baseline']):>10}"
+            f"{e['name']:<34}{_fmt(e['value']):>10} {e['unit']:<5}{_fmt(e['baseline']):>10}"
             f"{_fmt(e['ratio']):>8}  {TARGETS.get(e['name'], '')}"
         )
     print(f"wrote {out / 'bench.json'} in {meta['bench_wall_s']:.0f} s")

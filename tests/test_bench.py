@@ -34,6 +34,7 @@ EXPECTED = {
     "network_cycle_op_floor_us",
     "closed_loop_cycle_ms",
     "closed_loop_cycle_cpu_ms",
+    "closed_loop_without_controller_ms",
     "controller_latency_p50_us",
     "controller_latency_p99_us",
     "controller_latency_p99.9_us",
