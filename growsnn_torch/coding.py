@@ -41,6 +41,7 @@ class PairedRateEncoder:
             raise ValueError(f"near_range={self.near_range}: expected a value above low={self.low}")
         # encode_array's float32 constants, made once (the fields are frozen)
         f32 = np.float32
+        # (without near_range, encode_array does not read the two near constants: any value)
         near = self.low + 1.0 if self.near_range is None else self.near_range
         object.__setattr__(
             self,
