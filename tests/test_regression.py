@@ -117,6 +117,10 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
     lo, hi, _ = paper.TABLE1["inhibitory_axons"]
     learned = [4 + r["extra"]["inhibitory_axons_learned"] for r in doc["runs"]]
     assert lo <= sum(learned) / len(learned) <= hi
+    local = sum(r["extra"]["inhibitory_axons_local"] for r in doc["runs"]) / len(doc["runs"])
+    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    quoted = f"{local:.2f} local + {sum(learned) / len(learned) - 4:.2f} learned on average"
+    assert quoted in " ".join(results.split()), f"docs/results.md does not say {quoted!r}"
 
 
 def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None:
@@ -178,6 +182,8 @@ def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
     lo, hi, _ = paper.TABLE1[row]
     avg = doc["rows"][row]["avg"]
     assert (lo <= avg <= hi) == (row in AMROFFICE_IN_BAND), f"{row}: {avg:.2f} vs [{lo}, {hi}]"
+    readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
+    assert f"only {len(AMROFFICE_IN_BAND)} of 9 rows are in band" in " ".join(readme.split())
 
 
 def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
@@ -201,8 +207,8 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
 
 def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
     """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) and at 20
-    (first run post hoc in the tenth session, and said so) Run 3 ends with the highest late
-    reward, and Run 3 vs Run 1 is significant at 5 % (Welch) at both sizes."""
+    (first run post hoc, after a 10-seed test had failed, and said so) Run 3 ends with the
+    highest late reward, and Run 3 vs Run 1 is significant at 5 % (Welch) at both sizes."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
     twenty = _load("fig5_20seeds.json")
