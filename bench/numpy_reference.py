@@ -1,9 +1,9 @@
 """A plain-numpy reference of the per-cycle equations that ``Network.step`` runs (no growth).
 
 :class:`NumpyReference` copies a :class:`growsnn_torch.Network`'s compiled topology
-(``net._topo()``) and state into numpy arrays and then runs, each cycle, exactly the math of
-``Network._propagate``, ``Network._learn`` and the cheap threshold tests of
-``Network._structural_checks``:
+(``net.topology()``) and state into numpy arrays and then runs, each cycle, exactly the math
+of ``growsnn_torch.cycle.propagate``, ``growsnn_torch.cycle.learn`` and the cheap threshold
+tests of ``Network._structural_checks``:
 
 - input neurons: Eq. 5 with subtractive reset (``dynamics.integrate_and_fire_input``);
 - per non-input layer, in feed-forward order: Eq. 2 (dendrite input, a weighted bincount),
@@ -56,7 +56,7 @@ class NumpyReference:
     def __init__(self, net: Network) -> None:
         c: NetworkConfig = net.config
         self.c = c
-        topo = net._topo()
+        topo = net.topology()
         nt, dt, at = net.neurons, net.dendrites, net.axons
         n, d, a = nt.n, dt.n, at.n
         self.n = n
@@ -297,7 +297,7 @@ def check_agreement(net: Network, cycles: int = 300, seed: int = 0) -> dict[str,
     """
     if net.config.class_axon_rate > 0 or net.next_class_axon_cycle < 2**60:
         freeze(net)
-    net._topo()
+    net.topology()
     ref = NumpyReference(net)
     rng = np.random.default_rng(seed)
     currents = rng.random((cycles, net.config.n_inputs), dtype=np.float32)

@@ -71,6 +71,8 @@ sys.path.insert(1, str(HERE.parent))  # reproduce/ and sim/ when not installed
 from numpy_reference import NumpyReference, grow_network  # noqa: E402
 from scaling import measure_scaling  # noqa: E402
 
+from growsnn_torch import warm_up  # noqa: E402
+
 #: issue 5's targets, by figure name: (comparison, bound) on value or ratio
 TARGETS = {
     "network_cycle_us": "value <= 100 us and ratio <= 3x",
@@ -110,7 +112,7 @@ def measure_network_cycle(cycles: int, repeats: int, seed: int = 0) -> tuple[dic
     # cycles, which is what this figure measured from 817d8b3 to 715f469.
     net = grow_network(seed=seed, config=NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0))
     net.config = frozen_config(robot_network())
-    net._topo()
+    net.topology()
     ref = NumpyReference(net)
     s = net.summary()
     rng = np.random.default_rng(seed)
@@ -473,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker is not None:
         print(json.dumps(worker(args.worker)))
         return 0
+    warm_up()  # torch's one-off costs, before anything is timed
     t_start = time.perf_counter()
     net_cycles, repeats = (500, 3) if args.quick else (2000, 5)
     loop_cycles = 2000 if args.quick else 20000

@@ -7,7 +7,7 @@ from .controller import ControllerConfig, SpikingController
 from .draw import plot_network, to_graph_dict, to_networkx
 from .events import EventLog, GrowthEvent
 from .invariants import InvariantError, check_invariants
-from .network import Network, NetworkSummary
+from .network import Network, NetworkSummary, warm_up
 
 __all__ = [
     "CheckpointError",
@@ -28,4 +28,5 @@ __all__ = [
     "save",
     "to_graph_dict",
     "to_networkx",
+    "warm_up",
 ]

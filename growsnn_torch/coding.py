@@ -78,12 +78,10 @@ class PairedRateEncoder:
 
     def encode_array(self, values: np.ndarray, out: np.ndarray) -> np.ndarray:
         """:meth:`encode` for float32 numpy arrays, into ``out`` (float32, ``[2 num_sensors]``):
-        the controller's per-cycle path (a handful of numpy ops on 6 values cost a few µs, the
-        same torch ops ~10× more). The same IEEE single-precision operations on the same
-        float32 constants as :meth:`encode` on a float32 tensor, so the currents are
+        the controller's per-cycle path. The same IEEE single-precision operations on the
+        same float32 constants as :meth:`encode` on a float32 tensor, so the currents are
         bit-identical (tests/test_coding.py; checked for every float32 in [0, 5.5]). Each
-        operation writes into ``out``'s halves, and ``ndarray.clip`` is the ufunc ``np.clip``
-        calls without its wrapper (~1.2 against ~2.8 µs)."""
+        operation writes into ``out``'s halves."""
         if values.shape != (self.num_sensors,):
             raise ValueError(
                 f"sensor values have shape {values.shape}; expected ({self.num_sensors},)"

@@ -65,8 +65,8 @@ class SpikingController:
         """One control cycle. ``observation``: sensor values; ``reward`` in [-1, 1].
 
         Encoding and decoding run in numpy on buffers that share memory with the network's
-        tensors (the same float32 operations as the torch versions, so the same bits, at a
-        tenth of the per-call cost); only the network cycle runs in torch."""
+        tensors (the same float32 operations as the torch versions, so the same bits); only
+        the network cycle runs in torch."""
         values = np.asarray(observation, dtype=np.float32)
         self.encoder.encode_array(values, self._current_np)
         spikes = self.network.step(self._current, float(reward))

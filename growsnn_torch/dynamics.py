@@ -1,7 +1,9 @@
 """The paper's per-cycle equations as pure tensor functions (no state, no autograd).
 
-Each function names the equation it implements. :class:`growsnn_torch.network.Network`
-composes them over the index tables; tests check each one against hand computation.
+Each function names the equation it implements; tests check each one against hand
+computation. They are the readable reference of one control cycle: the network's cycle
+(:mod:`growsnn_torch.cycle`) calls them, or, where it splits an equation across the layers
+of its packed buffers, runs a fast copy that names the function here it copies.
 
 Every function returns a new tensor unless it is given ``out=`` (and, where it needs room for
 intermediate products, ``scratch=``): then it writes there and returns ``out``, allocating
@@ -28,7 +30,7 @@ def axon_output(
     input of their dendrite) or of Eq. 4 (inhibitory axons, subtracted from the input of their
     neuron). ``out`` may be ``presynaptic_spike``. With ``−w_a-`` for the inhibitory axons
     (the network's forward pass gathers them so) the products are Eq. 4's signed terms for
-    :func:`signed_neuron_input`: ``O · (−w) = −(O · w)`` exactly."""
+    :func:`growsnn_torch.cycle.signed_neuron_input`: ``O · (−w) = −(O · w)`` exactly."""
     return torch.mul(presynaptic_spike, axon_weight, out=out)
 
 
@@ -77,67 +79,16 @@ def neuron_input(
     return out.index_add_(0, inhibitory_target, inhibitory_output, alpha=-1)
 
 
-def dendrite_term(
-    dendrite_out: Tensor, dendrite_weight: Tensor, *, out: Tensor | None = None
-) -> Tensor:
-    """``O_d · w_d``: what a dendrite adds to the input of its neuron, a term of Eq. 4."""
-    return torch.mul(dendrite_out, dendrite_weight, out=out)
-
-
-def signed_neuron_input(terms: Tensor, target: Tensor, *, out: Tensor) -> Tensor:
-    """Eq. 4 as one sum: ``I_j = Σ O_d · w_d − Σ O_a- · w_a-`` over the signed ``terms``,
-    the dendrites' ``O_d · w_d`` (:func:`dendrite_term`) followed by the inhibitory axons'
-    ``O_a- · (−w_a-)``; ``target`` indexes ``out`` (zeroed by the caller), which they are
-    added into. The additions per neuron are those of :func:`neuron_input` in the same order
-    (its dendrites, then ``+ (−O·w)`` where it adds ``O·w`` times −1), so the same bits."""
-    return out.index_add_(0, target, terms)
-
-
-def leak(potential: Tensor, decay: Tensor, *, out: Tensor | None = None) -> Tensor:
-    """The first term of Eq. 5, ``δ P_j(t)``: it does not depend on this cycle's spikes, so
-    the network applies it to every layer at once before the feed-forward pass."""
-    return torch.mul(potential, decay, out=out)
-
-
-def fire(
-    leaked: Tensor,
-    neuron_in: Tensor,
-    threshold: Tensor,
-    *,
-    out: Tensor | None = None,
-    spike_out: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
-    """Eq. 5 given :func:`leak`'s ``δ P_j(t)``: ``P_j(t+1) = δ P_j(t) + I_j``; the neuron
-    fires when ``P ≥ θ_j``. Returns ``(P, spike)`` with spike as 0/1 floats; the reset to rest
-    of the neurons that fired is :func:`reset` (the network resets all layers at the end)."""
-    p = torch.add(leaked, neuron_in, out=out)
-    if spike_out is None:
-        return p, (p >= threshold).to(p.dtype)
-    return p, torch.ge(p, threshold, out=spike_out)
-
-
-def reset(
-    potential: Tensor, fired: Tensor, *, out: Tensor | None = None, rest: Scalar = 0.0
-) -> Tensor:
-    """Eq. 5's reset: a neuron that fired goes back to rest (``rest``: 0, or a 0-dim tensor
-    holding 0). No refractory period."""
-    if out is None:
-        return potential.masked_fill(fired, rest)
-    if out is not potential:
-        out.copy_(potential)
-    return out.masked_fill_(fired, rest)
-
-
 def integrate_and_fire(
     potential: Tensor, neuron_in: Tensor, decay: Tensor, threshold: Tensor
 ) -> tuple[Tensor, Tensor]:
     """Eq. 5: ``P_j(t+1) = δ P_j(t) + I_j``; fire when ``P ≥ θ_j``, then reset to rest (0).
 
     No refractory period. Returns ``(new_potential, spike)`` with spike as 0/1 floats.
-    :func:`leak`, :func:`fire` and :func:`reset` are its three steps.
     """
-    p, spike = fire(leak(potential, decay), neuron_in, threshold)
-    return reset(p, spike.bool()), spike
+    p = torch.add(torch.mul(potential, decay), neuron_in)
+    spike = (p >= threshold).to(p.dtype)
+    return p.masked_fill(spike.bool(), 0.0), spike
 
 
 def integrate_and_fire_input(
@@ -347,22 +298,17 @@ __all__ = [
     "dendrite_change",
     "dendrite_input",
     "dendrite_output",
-    "dendrite_term",
     "eligibility_trace",
     "equal_shares",
     "excitatory_axon_change",
-    "fire",
     "inhibitory_axon_change",
     "integrate_and_fire",
     "input_remainder_cap",
     "integrate_and_fire_input",
-    "leak",
     "neuron_input",
     "normalise_per_owner",
     "presynaptic_activity",
-    "reset",
     "reward_potential",
-    "signed_neuron_input",
     "trace",
     "weight_change",
 ]

@@ -1,36 +1,50 @@
-"""Growth and pruning (Sect. 5 of the paper): the rare structural changes of the network.
+"""Growth and pruning rules (Sect. 5 of the paper): which row edit to make, and when.
 
 These functions run only when a per-cycle tensor test in :meth:`Network.step` finds
 something to do (a weak connection, a reward potential over θ_R, the next occasional class
-axon), so they may walk rows in Python; each change is recorded in ``net.events``.
+axon), so they may walk rows in Python. The edits themselves, each recorded in
+``net.events``, are :mod:`growsnn_torch.edit`'s.
 
 Their row queries (which rows are alive, in a layer, on a dendrite) read the table columns
-through numpy views (:meth:`Table.view`): on these small tables a numpy call costs ~0.1–1 µs
-against ~1–3 µs for torch's, and a growth call makes dozens. The float tests and every
-random draw stay torch operations (the same values, the same draws from the generator).
+through numpy views (:meth:`Table.view`); the float tests and every random draw stay torch
+operations (the same values, the same draws from the generator).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from .edit import (
+    Editable,
+    add_dendrite,
+    add_excitatory_axon,
+    add_inhibitory_axon,
+    add_neuron,
+    insert_layer,
+    remove_axons,
+    remove_dendrites,
+    remove_neurons,
+)
 from .tables import HIDDEN, INPUT
 
-if TYPE_CHECKING:
-    from .network import Network
+
+class Growing(Editable, Protocol):
+    """What the rules read besides the tables: the seeded generator of every random draw,
+    whether the size ceiling was logged, and the running mean reward of
+    ``class_axons_where_punished``."""
+
+    generator: torch.Generator
+    ceiling_logged: bool
+    reward_mean: float
 
 
 # ---------------------------------------------------------------------- helpers
-def _uid_n(net: Network, row: int) -> int:
-    return net.neurons.item("uid", row)
-
-
-def _prefer_position(net: Network, candidates: Tensor, position: float) -> int:
+def _prefer_position(net: Growing, candidates: Tensor, position: float) -> int:
     """Sample a candidate row, preferring a similar relative position (Sect. 5)."""
     pos = net.neurons.position[candidates]
     # exp(−|pos − position| / spread), in place on the one new tensor
@@ -39,7 +53,7 @@ def _prefer_position(net: Network, candidates: Tensor, position: float) -> int:
     return int(candidates[pick])
 
 
-def _at_ceiling(net: Network, new_neurons: int, new_axons: int) -> bool:
+def _at_ceiling(net: Growing, new_neurons: int, new_axons: int) -> bool:
     c = net.config
     full = (
         net.neurons.num_alive + new_neurons > c.max_neurons
@@ -56,52 +70,7 @@ def _at_ceiling(net: Network, new_neurons: int, new_axons: int) -> bool:
     return full
 
 
-def _add_dendrite(
-    net: Network, owner: int, weight: float, reason: str, combination: bool = False
-) -> int:
-    row = net.dendrites.add(owner=owner, weight=weight, born=net.cycle, combination=combination)
-    net.events.record(
-        net.cycle, "dendrite_created", reason, (net.dendrites.item("uid", row), _uid_n(net, owner))
-    )
-    return row
-
-
-def _add_excitatory(
-    net: Network, src: int, dendrite: int, weight: float, reason: str, joins: bool = False
-) -> int:
-    owner = net.dendrites.item("owner", dendrite)
-    row = net.axons.add(
-        source=src,
-        target_neuron=owner,
-        target_dendrite=dendrite,
-        weight=weight,
-        inhibitory=False,
-        local=False,
-        born=net.cycle,
-        joins=joins,
-    )
-    net.events.record(
-        net.cycle,
-        "axon_created",
-        reason,
-        (net.axons.item("uid", row), _uid_n(net, src), _uid_n(net, owner)),
-    )
-    return row
-
-
-def _renormalise(net: Network, owner: int) -> None:
-    d = net.dendrites
-    rows = torch.nonzero(d.alive[: d.n] & (d.owner[: d.n] == owner)).flatten()
-    if rows.numel() == 0:
-        return
-    total = d.weight[rows].sum()
-    if float(total) > 0:
-        d.weight[rows] = d.weight[rows] / total
-    else:
-        d.weight[rows] = 1.0 / rows.numel()
-
-
-def _predecessor_candidates(net: Network, row: int, previous_only: bool) -> Tensor:
+def _predecessor_candidates(net: Growing, row: int, previous_only: bool) -> Tensor:
     """Live neurons in the layer before ``row``'s (or in all earlier layers)."""
     nt = net.neurons
     alive = nt.view("alive")
@@ -113,7 +82,7 @@ def _predecessor_candidates(net: Network, row: int, previous_only: bool) -> Tens
 
 
 # ---------------------------------------------------------------------- growth rules
-def connect_inputless(net: Network) -> int:
+def connect_inputless(net: Growing) -> int:
     """Sect. 5: a neuron with no input connects to a predecessor in the previous layer with a
     similar relative position — one new excitatory axon on one new dendrite (a new class).
 
@@ -129,15 +98,13 @@ def connect_inputless(net: Network) -> int:
         if candidates.numel() == 0 or _at_ceiling(net, 0, 1):
             continue
         src = _prefer_position(net, candidates, nt.item("position", row))
-        den = _add_dendrite(net, row, 1.0, "no_input")
-        _add_excitatory(net, src, den, net.config.new_connection_weight, "no_input")
+        den = add_dendrite(net, row, 1.0, "no_input")
+        add_excitatory_axon(net, src, den, net.config.new_connection_weight, "no_input")
         done += 1
-    if done:
-        net._topology = None
     return done
 
 
-def add_class_axon(net: Network) -> bool:
+def add_class_axon(net: Growing) -> bool:
     """Sect. 5: "other neurons can be added to the class by creating new axons occasionally".
 
     Picks a random live class dendrite (not one that records a combination) and joins a new
@@ -173,12 +140,11 @@ def add_class_axon(net: Network) -> bool:
         src = _prefer_position(net, candidates, net.neurons.item("position", owner))
     else:
         src = int(candidates[int(torch.randint(candidates.numel(), (), generator=net.generator))])
-    _add_excitatory(net, src, den, c.class_axon_weight, "class_axon")
-    net._topology = None
+    add_excitatory_axon(net, src, den, c.class_axon_weight, "class_axon")
     return True
 
 
-def _stored_combinations(net: Network) -> dict[frozenset[int], int]:
+def _stored_combinations(net: Growing) -> dict[frozenset[int], int]:
     """Neurons that store an activation combination: every dendrite has exactly one axon.
 
     Maps the set of source rows to the neuron row (Sect. 5: "if this combination is not yet
@@ -224,7 +190,7 @@ def _reduce(combo: frozenset[int], stored_by_neuron: dict[int, frozenset[int]]) 
     )
 
 
-def grow_from_reward_potential(net: Network, row: int) -> int:
+def grow_from_reward_potential(net: Growing, row: int) -> int:
     """Sect. 5 / Eq. 10: neuron ``row`` has |R_j| ≥ θ_R. Evaluate its recently active, not
     young dendrites; store each influential axon combination in a (new) preceding neuron and
     join it to ``row`` — by an excitatory axon into the evaluated dendrite when R_j > 0, by an
@@ -265,33 +231,32 @@ def grow_from_reward_potential(net: Network, row: int) -> int:
             if _at_ceiling(net, 1, 2 * src.size + 1):
                 return created
             weights = at.weight[torch.from_numpy(ax)]
-            existing = _create_combination_neuron(net, row, torch.from_numpy(src), weights)
+            existing = create_combination_neuron(net, row, torch.from_numpy(src), weights)
             stored[combo] = existing
             stored_by_neuron[existing] = combo
             created += 1
         _join(net, existing, row, den if positive else -1)
-    net._topology = None
     return created
 
 
-def _join(net: Network, src: int, dst: int, dendrite: int) -> None:
+def _join(net: Growing, src: int, dst: int, dendrite: int) -> None:
     """Connect a combination neuron to the evaluated neuron unless already connected."""
     at = net.axons
     same = at.view("alive") & (at.view("source") == src) & (at.view("target_neuron") == dst)
     if dendrite >= 0:
         if (same & (at.view("target_dendrite") == dendrite)).any():
             return
-        _add_excitatory(
+        add_excitatory_axon(
             net, src, dendrite, net.config.new_connection_weight, "reward_positive", joins=True
         )
     else:
         if (same & at.view("inhibitory")).any():
             return
-        net._add_inhibitory(src, dst, local=False, reason="reward_negative")
+        add_inhibitory_axon(net, src, dst, local=False, reason="reward_negative")
 
 
-def _create_combination_neuron(
-    net: Network, evaluated: int, sources: Tensor, weights: Tensor
+def create_combination_neuron(
+    net: Growing, evaluated: int, sources: Tensor, weights: Tensor
 ) -> int:
     """A new hidden neuron with one dendrite per source axon (copied), in the layer before
     ``evaluated`` — or in a new layer created in front of it when a source lies in that layer
@@ -303,40 +268,36 @@ def _create_combination_neuron(
     mine = int(layer[evaluated])
     previous = int(layer[alive & (layer < mine)].max())
     if previous == 0 or (layer[sources.numpy()] == previous).any():
-        layer[alive & (layer >= mine)] += 1  # through the view: the table's column
         target = mine
-        net.events.record(net.cycle, "layer_created", "source_in_previous_layer", (target,))
+        insert_layer(net, target, "source_in_previous_layer")
     else:
         target = previous
     jitter = float(torch.randn((), generator=net.generator)) * 0.02
     position = min(1.0, max(0.0, float(nt.position[evaluated]) + jitter))
-    row = nt.add(
+    row = add_neuron(
+        net,
         layer=target,
         kind=HIDDEN,
-        threshold=c.neuron_threshold,
-        decay=c.potential_decay,
         position=position,
-        born=net.cycle,
-    )
-    net.events.record(
-        net.cycle, "neuron_created", "reward_potential", (_uid_n(net, row), _uid_n(net, evaluated))
+        reason="reward_potential",
+        evaluated=evaluated,
     )
     k = sources.numel()
     for s, w in zip(sources.tolist(), weights.tolist(), strict=True):
-        den = _add_dendrite(net, row, 1.0 / k, "combination", combination=True)
-        _add_excitatory(net, s, den, float(w), "combination")
+        den = add_dendrite(net, row, 1.0 / k, "combination", combination=True)
+        add_excitatory_axon(net, s, den, float(w), "combination")
     if c.local_inhibition:
         peers = np.flatnonzero(nt.view("alive") & (nt.view("layer") == target))
         for peer in peers.tolist():
             if peer == row:
                 continue
-            net._add_inhibitory(row, peer, local=True, reason="local_inhibition")
-            net._add_inhibitory(peer, row, local=True, reason="local_inhibition")
+            add_inhibitory_axon(net, row, peer, local=True, reason="local_inhibition")
+            add_inhibitory_axon(net, peer, row, local=True, reason="local_inhibition")
     return row
 
 
 # ---------------------------------------------------------------------- pruning
-def prune(net: Network) -> None:
+def prune(net: Growing) -> None:
     """Sect. 5: remove connections that learning weakened below the thresholds, then what
     they leave useless (dendrites without axons, hidden neurons without any output), so that
     no index dangles. Neurons left without input reconnect in ``connect_inputless``."""
@@ -344,16 +305,16 @@ def prune(net: Network) -> None:
     nt, dt, at = net.neurons, net.dendrites, net.axons
     a_alive = at.alive[: at.n]
     weak = a_alive & ~at.local[: at.n] & (at.weight[: at.n] < c.prune_threshold)
-    _remove_axons(net, torch.nonzero(weak).flatten(), "weak_weight")
+    remove_axons(net, torch.nonzero(weak).flatten(), "weak_weight")
     weak_d = dt.alive[: dt.n] & (dt.weight[: dt.n] < c.dendrite_prune_threshold)
-    _remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
+    remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
     while True:  # (row logic on numpy views, as in the growth rules)
         # dendrites that lost all axons
         fed = np.zeros(dt.n, dtype=bool)
         exc = at.view("alive") & ~at.view("inhibitory")
         fed[at.view("target_dendrite")[exc]] = True
         empty = np.flatnonzero(dt.view("alive") & ~fed)
-        _remove_dendrites(net, torch.from_numpy(empty), "no_axons")
+        remove_dendrites(net, torch.from_numpy(empty), "no_axons")
         # hidden neurons whose every outgoing (non-local) axon is gone
         live = at.view("alive") & ~at.view("local")
         has_out = np.zeros(nt.n, dtype=bool)
@@ -361,58 +322,14 @@ def prune(net: Network) -> None:
         useless = np.flatnonzero(nt.view("alive") & (nt.view("kind") == HIDDEN) & ~has_out)
         if useless.size == 0:
             break
-        _remove_neurons(net, torch.from_numpy(useless), "no_output")
-    net._topology = None
+        remove_neurons(net, torch.from_numpy(useless), "no_output")
 
 
-def _remove_axons(net: Network, rows: Tensor, reason: str) -> None:
-    at = net.axons
-    if rows.numel() == 0:
-        return
-    for r, s, t in zip(
-        rows.tolist(), at.source[rows].tolist(), at.target_neuron[rows].tolist(), strict=True
-    ):
-        net.events.record(
-            net.cycle, "axon_removed", reason, (at.item("uid", r), _uid_n(net, s), _uid_n(net, t))
-        )
-    at.kill(rows)
-
-
-def _remove_dendrites(net: Network, rows: Tensor, reason: str) -> None:
-    dt, at = net.dendrites, net.axons
-    if rows.numel() == 0:
-        return
-    owners = sorted(set(dt.owner[rows].tolist()))
-    for r, o in zip(rows.tolist(), dt.owner[rows].tolist(), strict=True):
-        net.events.record(
-            net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
-        )
-    dt.kill(rows)
-    # removed[d]: dendrite row d is one of `rows`; the extra last entry is what the -1 of
-    # an inhibitory axon's target_dendrite reads (False)
-    removed = np.zeros(dt.n + 1, dtype=bool)
-    removed[rows.numpy()] = True
-    into = at.view("alive") & removed[at.view("target_dendrite")]
-    _remove_axons(net, torch.from_numpy(np.flatnonzero(into)), "dendrite_removed")
-    for o in owners:
-        _renormalise(net, o)
-
-
-def _remove_neurons(net: Network, rows: Tensor, reason: str) -> None:
-    nt, dt, at = net.neurons, net.dendrites, net.axons
-    for r in rows.tolist():
-        net.events.record(net.cycle, "neuron_removed", reason, (_uid_n(net, r),))
-    nt.kill(rows)
-    gone = np.zeros(nt.n, dtype=bool)
-    gone[rows.numpy()] = True
-    touching = at.view("alive") & (gone[at.view("source")] | gone[at.view("target_neuron")])
-    _remove_axons(net, torch.from_numpy(np.flatnonzero(touching)), "neuron_removed")
-    dens = torch.from_numpy(np.flatnonzero(dt.view("alive") & gone[dt.view("owner")]))
-    for r, o in zip(dens.tolist(), dt.owner[dens].tolist(), strict=True):
-        net.events.record(
-            net.cycle, "dendrite_removed", reason, (dt.item("uid", r), _uid_n(net, o))
-        )
-    dt.kill(dens)
-
-
-__all__ = ["add_class_axon", "connect_inputless", "grow_from_reward_potential", "prune"]
+__all__ = [
+    "Growing",
+    "add_class_axon",
+    "connect_inputless",
+    "create_combination_neuron",
+    "grow_from_reward_potential",
+    "prune",
+]

@@ -67,23 +67,20 @@ class Table:
 
     def view(self, name: str) -> np.ndarray:
         """The live part (rows ``[0, n)``) of column ``name`` as a numpy array sharing its
-        memory: for row queries in Python, where numpy's calls cost less than torch's.
-        (Sliced in numpy: ~0.1 µs, against ~0.9 µs for a torch slice.)"""
+        memory: for row queries in Python."""
         return self._array(name)[: self.n]
 
     def item(self, name: str, row: int) -> int | float | bool:
-        """Column ``name`` at ``row`` as a Python number, read through the cached numpy array
-        (~0.2 µs, against ~1 µs for ``int(column[row])``: growth records a few uids per new
-        or removed row)."""
+        """Column ``name`` at ``row`` as a Python number, read through the cached numpy
+        array."""
         return self._array(name)[row].item()
 
     def _array(self, name: str) -> np.ndarray:
         """Column ``name`` over its whole capacity as a numpy array sharing its memory.
 
-        ``Tensor.numpy()`` costs ~0.6 µs hot and several µs in the control loop, and a
-        structural cycle asks for dozens, so the array is kept with the tensor it was made
-        from and made again only when the column is another tensor (``_reserve`` replaces
-        the columns when the table grows; nothing resizes a column in place)."""
+        The array is kept with the tensor it was made from and made again only when the
+        column is another tensor (``_reserve`` replaces the columns when the table grows;
+        nothing resizes a column in place)."""
         column = getattr(self, name)
         cached = self._arrays.get(name)
         if cached is None or cached[0] is not column:
@@ -123,11 +120,9 @@ class Table:
 
     def _append(self, **values: float | int | bool) -> int:
         """Append one live row holding ``values`` (0 in the columns not named); returns its
-        row. Growth appends rows one at a time, so each column's element is written through
-        its numpy view (the tensor's own memory): ~0.05 µs a write against ~2 µs for a torch
-        ``col[row] = x`` and ~4 µs for the tensor-indexed zeroing of :meth:`_new_rows`. The
-        values are cast to the column's dtype as torch casts them (a float is rounded to
-        float32 once), so the bits are the same."""
+        row. Each column's element is written through its numpy view (the tensor's own
+        memory). The values are cast to the column's dtype as torch casts them (a float is
+        rounded to float32 once), so the bits are the same."""
         self._reserve(1)
         row = self.n
         values = {"uid": self.next_uid, "alive": True, **values}

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from growsnn_torch import Network, SpikingController
+from growsnn_torch import Network, SpikingController, warm_up
 from sim import PeoplebotWanderEnv
 
 from . import resume as resume_
@@ -211,6 +211,7 @@ def run_one(
     seed_everything(seed)
     env = PeoplebotWanderEnv(config.wander_config())
     try:
+        warm_up(config.network)  # torch's one-off costs, before the real-time loop
         controller = make_controller(config, seed)
         for r in reporters:
             r.on_run_start(config, seed)

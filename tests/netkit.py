@@ -1,6 +1,6 @@
 """Helpers shared by the network-library tests: small configs and hand-built wiring.
 
-Wiring goes through the same growth helpers the library uses, so every hand-built network
+Wiring goes through the same row edits the library's growth uses, so every hand-built network
 is one the library itself could have produced (and ``check_invariants`` holds).
 """
 
@@ -9,12 +9,8 @@ from __future__ import annotations
 import torch
 
 from growsnn_torch import Network, NetworkConfig
-from growsnn_torch.growth import (
-    _add_dendrite,
-    _add_excitatory,
-    _create_combination_neuron,
-    _renormalise,
-)
+from growsnn_torch.edit import add_dendrite, add_excitatory_axon, renormalise
+from growsnn_torch.growth import create_combination_neuron
 
 MECH = {
     # Eqs. 2-5
@@ -69,19 +65,16 @@ def wire(net: Network, src: int, dst: int, weight: float = 0.5, dendrite: int | 
     """An excitatory axon ``src → dst`` into ``dendrite`` (a new one if None); dendrite
     weights of ``dst`` renormalised. Returns ``(dendrite_row, axon_row)``."""
     if dendrite is None:
-        dendrite = _add_dendrite(net, dst, 1.0, "test")
-        _renormalise(net, dst)
-    axon = _add_excitatory(net, src, dendrite, weight, "test")
-    net._topology = None
+        dendrite = add_dendrite(net, dst, 1.0, "test")
+        renormalise(net, dst)
+    axon = add_excitatory_axon(net, src, dendrite, weight, "test")
     return dendrite, axon
 
 
 def combination_neuron(net: Network, evaluated: int, sources: list[int], weight: float = 0.5):
     """A hidden neuron storing ``sources`` (one dendrite each), placed as growth places it."""
     src = torch.tensor(sources, dtype=torch.int64)
-    row = _create_combination_neuron(net, evaluated, src, torch.full((len(sources),), weight))
-    net._topology = None
-    return row
+    return create_combination_neuron(net, evaluated, src, torch.full((len(sources),), weight))
 
 
 def dendrites_of(net: Network, neuron: int) -> list[int]:

@@ -15,7 +15,10 @@ from growsnn_torch import NetworkConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "model.md"
-MODULES = "config|tables|dynamics|network|growth|events|invariants|checkpoint|coding|controller"
+MODULES = (
+    "config|tables|dynamics|compile|cycle|edit|network|growth|events|invariants|checkpoint"
+    "|coding|controller"
+)
 
 
 def _doc() -> str:

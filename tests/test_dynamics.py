@@ -14,7 +14,7 @@ import pytest
 import torch
 from netkit import axons_between, combination_neuron, dendrites_of, run, small_net, wire
 
-from growsnn_torch import Network, NetworkConfig
+from growsnn_torch import Network, NetworkConfig, cycle, edit
 from growsnn_torch import dynamics as eq
 
 T = torch.tensor
@@ -77,8 +77,8 @@ def test_eq4_weighted_dendrites_minus_inhibitory_axons() -> None:
     # I_0 = .8*.25 + .4*.75 - .5 = .2 + .3 - .5 = 0 ; I_1 = 1 - .2 = .8 ; I_2 = 0
     close(out, [0.0, 0.8, 0.0])
     # the same sum as one index_add over the signed terms [O_d·w_d | O_a-·(−w_a-)]
-    terms = torch.cat([eq.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
-    signed = eq.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(3))
+    terms = torch.cat([cycle.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
+    signed = cycle.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(3))
     close(signed, [0.0, 0.8, 0.0])
 
 
@@ -92,8 +92,8 @@ def test_eq4_as_one_signed_sum_gives_the_same_bits() -> None:
         torch.randint(0, 7, (30,), generator=g),
     )
     two_sums = eq.neuron_input(o_d, w_d, owner, eq.axon_output(inh_spike, inh_w), inh_target, 7)
-    terms = torch.cat([eq.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
-    one_sum = eq.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(7))
+    terms = torch.cat([cycle.dendrite_term(o_d, w_d), eq.axon_output(inh_spike, -inh_w)])
+    one_sum = cycle.signed_neuron_input(terms, torch.cat([owner, inh_target]), out=torch.zeros(7))
     assert torch.equal(one_sum, two_sums)
 
 
@@ -194,7 +194,7 @@ def test_eq6_counts_postsynaptic_neurons_not_axons_in_the_network() -> None:
     wire(net, 0, 2)
     wire(net, 0, 2)
     wire(net, 1, 3)
-    net._add_inhibitory(0, 3, local=False, reason="test")
+    edit.add_inhibitory_axon(net, 0, 3, local=False, reason="test")
     net.step(torch.zeros(2), 0.6)
     rho = net.neurons.reward
     assert float(rho[2]) == pytest.approx(0.6) and float(rho[3]) == pytest.approx(0.6)
@@ -266,7 +266,7 @@ def test_eq9_in_the_network_local_inhibition_fixed_learned_inhibition_adapted() 
     net = small_net()
     wire(net, 0, 2)
     wire(net, 1, 3)
-    learned = net._add_inhibitory(0, 2, local=False, reason="test")
+    learned = edit.add_inhibitory_axon(net, 0, 2, local=False, reason="test")
     local = axons_between(net, 3, 2, inhibitory=True) + axons_between(net, 2, 3)
     assert len(local) == 2 and bool(net.axons.local[local].all())
     before = net.axons.weight[local].clone()
@@ -280,7 +280,7 @@ def test_eq9_in_the_network_inactive_presynaptic_leaves_inhibition_unchanged() -
     net = small_net()
     wire(net, 0, 2)
     wire(net, 1, 3)
-    learned = net._add_inhibitory(1, 2, local=False, reason="test")
+    learned = edit.add_inhibitory_axon(net, 1, 2, local=False, reason="test")
     w0 = float(net.axons.weight[learned])
     run(net, [1.0, 0.0], -1.0, 30)  # input 1 silent: φ_i = -1 < 0
     assert float(net.axons.weight[learned]) == w0

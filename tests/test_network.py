@@ -4,6 +4,9 @@ invariants under random use, determinism, and refusal of bad input and bad confi
 from __future__ import annotations
 
 import math
+import random
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -20,7 +23,7 @@ from netkit import (
     wire,
 )
 
-from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants, growth
+from growsnn_torch import ConfigError, Network, NetworkConfig, check_invariants, growth, network
 from growsnn_torch.checkpoint import from_bytes, to_bytes
 from growsnn_torch.config import from_dict, to_dict
 from growsnn_torch.tables import HIDDEN, INPUT, OUTPUT
@@ -138,9 +141,9 @@ def test_cycle_processes_layers_in_feed_forward_order() -> None:
     h2 = combination_neuron(net, 2, [h1])
     wire(net, h2, 2)
     net.step(torch.zeros(2), 0.0)
-    order = [int(net.neurons.layer[li.neurons[0]]) for li in net._topo().layers]
+    order = [int(net.neurons.layer[li.neurons[0]]) for li in net.topology().layers]
     assert order == sorted(order) == [1, 2, 3]
-    for li in net._topo().layers:  # every excitatory source lies in an earlier layer
+    for li in net.topology().layers:  # every excitatory source lies in an earlier layer
         here = int(net.neurons.layer[li.neurons[0]])
         assert (net.neurons.layer[li.exc_source] < here).all()
 
@@ -873,21 +876,21 @@ def test_the_property_inputs_do_grow_prune_and_reach_the_ceiling() -> None:
 def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_bit(
     changes, monkeypatch
 ) -> None:
-    """_compile computes Eq. 6's gain and the equal shares in numpy float32: at every compile
-    of growing runs they have the bits of dynamics.backpropagate_reward (layer by layer, as
+    """compile_topology computes Eq. 6's gain and the equal shares in numpy float32: at every
+    compile of growing runs they have the bits of dynamics.backpropagate_reward (layer by layer, as
     the docs describe) and of dynamics.equal_shares on the compiled edges and owners."""
     import growsnn_torch.dynamics as eq
 
     def bits(x: torch.Tensor) -> torch.Tensor:
         return x.view(torch.int32)  # tells -0.0 from 0.0, unlike torch.equal
 
-    original = Network._compile
+    original = network.compile_topology
     checked = []
 
-    def compile_and_check(net: Network):
-        topo = original(net)
-        gain = torch.zeros(net.neurons.n)
-        gain[net.output_rows] = 1.0
+    def compile_and_check(neurons, dendrites, axons, config, constants=None):
+        topo = original(neurons, dendrites, axons, config, constants)
+        gain = torch.zeros(neurons.n)
+        gain[config.n_inputs : config.n_inputs + config.n_outputs] = 1.0
         for e in topo.reward_layers:
             value, has_post = eq.backpropagate_reward(
                 torch.index_select(gain, 0, torch.from_numpy(e.edge_post)),
@@ -904,7 +907,7 @@ def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_b
         checked.append(len(topo.reward_layers))
         return topo
 
-    monkeypatch.setattr(Network, "_compile", compile_and_check)
+    monkeypatch.setattr(network, "compile_topology", compile_and_check)
     for seed in (0, 1):
         base = {"theta_R_positive": 1.0, "theta_R_negative": 1.0, "class_axon_rate": 0.05}
         cfg = NetworkConfig(young_cycles=20, **(base | changes))
@@ -930,9 +933,9 @@ def _trajectory(seed: int, input_seed: int = 7, cycles: int = 500, compile_at_on
         s = net.step(torch.rand(12, generator=gen), reward).clone()
         spikes.append(s)
         reward = float((s[0] + s[2] - s[1] - s[3]).clamp(-1, 1)) * 0.5
-        deferred += net._topology is None
+        deferred += net.topology_is_stale
         if compile_at_once:
-            net._topo()
+            net.topology()
     return torch.stack(spikes), net, deferred
 
 
@@ -960,6 +963,71 @@ def test_compiling_at_the_next_step_gives_the_same_run_as_compiling_at_once() ->
     s2, n2, _ = _trajectory(11, compile_at_once=True)
     assert deferred >= 10
     _assert_same_run(s1, n1, s2, n2)
+
+
+def test_the_topology_is_stale_exactly_when_the_event_log_changed_since_the_compile() -> None:
+    net = small_net()
+    assert net.topology_is_stale  # never compiled
+    run(net, [0.0, 0.0], 0.0, 1)
+    assert not net.topology_is_stale  # the first step compiled (and connected the outputs)
+    before = net.topology()
+    run(net, [0.0, 0.0], 0.0, 3)  # nothing fires: no structural change
+    assert not net.topology_is_stale and net.topology() is before
+    events = net.events.total
+    wire(net, 0, 2)  # a hand edit records its events
+    assert net.events.total > events and net.topology_is_stale
+    run(net, [0.0, 0.0], 0.0, 1)
+    assert not net.topology_is_stale and net.topology() is not before
+
+
+_WARM_UP_RUN = """
+import hashlib, sys, torch
+import growsnn_torch
+from growsnn_torch import Network, NetworkConfig
+cfg = NetworkConfig(
+    theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, class_axon_rate=0.05
+)
+if sys.argv[1] == "warm":
+    growsnn_torch.warm_up(cfg)
+net = Network.initial(cfg, seed=3)
+gen = torch.Generator().manual_seed(5)
+h = hashlib.sha256()
+for _ in range(400):
+    reward = float(torch.rand((), generator=gen)) * 2 - 1
+    h.update(net.step(torch.rand(12, generator=gen), reward).numpy().tobytes())
+for table in (net.neurons, net.dendrites, net.axons):
+    for name, column in sorted(table.columns().items()):
+        h.update(name.encode() + column.numpy().tobytes())
+h.update(repr(net.events.to_records()).encode())
+print(h.hexdigest(), net.events.count("axon_created"), net.events.count("neuron_created"))
+"""
+
+
+def test_results_do_not_depend_on_whether_the_warm_up_ran() -> None:
+    """The same run in a fresh process without and with growsnn_torch.warm_up first (the
+    first network of a process used to warm up as a side effect of its constructor)."""
+    cold, warm = (
+        subprocess.run(
+            [sys.executable, "-c", _WARM_UP_RUN, mode],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=300,
+        ).stdout
+        for mode in ("cold", "warm")
+    )
+    assert cold == warm
+    _, axons, neurons = cold.split()
+    assert int(axons) > 20 and int(neurons) > 0  # the run grew
+
+
+def test_the_warm_up_leaves_the_global_random_states_alone() -> None:
+    # (the runner seeds these globals: a warm-up that drew from them would shift a run)
+    numpy_state = np.random.get_state()[1].copy()  # noqa: NPY002
+    torch_state, python_state = torch.get_rng_state(), random.getstate()
+    network.warm_up(NetworkConfig(neuron_noise_std=0.1))
+    assert torch.equal(torch.get_rng_state(), torch_state) and random.getstate() == python_state
+    assert np.array_equal(np.random.get_state()[1], numpy_state)  # noqa: NPY002
 
 
 def test_different_seeds_give_different_networks() -> None:
