@@ -466,7 +466,7 @@ def compile_reward_edges(
     output_rows: slice,
 ) -> list[RewardEdges]:
     """Eq. 6's edges by the layer of their source (numpy columns and rows, as in
-    :meth:`_compile`)."""
+    :func:`compile_topology`)."""
     n = max(layer.size, 1)
     src = np.concatenate([source[exc_rows], source[inh_rows]])
     post = np.concatenate([target_neuron[exc_rows], target_neuron[inh_rows]])
@@ -668,3 +668,16 @@ def _carve(dtype: torch.dtype, **sizes: int) -> dict[str, Tensor]:
     """Zeroed 1-D tensors of the given sizes, as views of one block (one allocation)."""
     block = torch.zeros(sum(sizes.values()), dtype=dtype)
     return dict(zip(sizes, block.split_with_sizes(list(sizes.values())), strict=True))
+
+
+__all__ = [
+    "Constants",
+    "CycleBuffers",
+    "LayerIndex",
+    "PackedRows",
+    "RewardEdges",
+    "Topology",
+    "compile_reward_edges",
+    "compile_topology",
+    "reward_gain",
+]
