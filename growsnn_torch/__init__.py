@@ -4,9 +4,10 @@ from .checkpoint import CheckpointError, load, save
 from .coding import DifferenceRateDecoder, PairedRateEncoder
 from .config import ConfigError, NetworkConfig
 from .controller import ControllerConfig, SpikingController
-from .draw import plot_network, to_graph_dict, to_networkx
+from .draw import io_labels, plot_network, plot_raster, to_graph_dict, to_networkx
 from .events import EventLog, GrowthEvent
 from .invariants import InvariantError, check_invariants
+from .monitors import RateMonitor, SpikeMonitor
 from .network import Network, NetworkSummary
 
 __all__ = [
@@ -21,10 +22,14 @@ __all__ = [
     "NetworkConfig",
     "NetworkSummary",
     "PairedRateEncoder",
+    "RateMonitor",
+    "SpikeMonitor",
     "SpikingController",
     "check_invariants",
+    "io_labels",
     "load",
     "plot_network",
+    "plot_raster",
     "save",
     "to_graph_dict",
     "to_networkx",

@@ -84,6 +84,21 @@ def combination_neuron(net: Network, evaluated: int, sources: list[int], weight:
     return row
 
 
+def many_hidden(count: int = 40) -> tuple[Network, list[int]]:
+    """A :func:`small_net` (local inhibition on) with input k wired to output 2 + k and
+    ``count`` hidden neurons, each from input ``k % 2`` into output ``2 + k % 2``: a network
+    to prune. Returns it and the hidden rows."""
+    net = small_net(local_inhibition=True)
+    wire(net, 0, 2)
+    wire(net, 1, 3)
+    hidden = []
+    for k in range(count):
+        h = combination_neuron(net, 2 + k % 2, [k % 2])
+        wire(net, h, 2 + k % 2, dendrite=dendrites_of(net, 2 + k % 2)[0])
+        hidden.append(h)
+    return net, hidden
+
+
 def dendrites_of(net: Network, neuron: int) -> list[int]:
     d = net.dendrites
     rows = d.alive_rows()

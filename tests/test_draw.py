@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from growsnn_torch import Network, NetworkConfig, plot_network, to_graph_dict, to_networkx
+from growsnn_torch import (
+    Network,
+    NetworkConfig,
+    io_labels,
+    plot_network,
+    to_graph_dict,
+    to_networkx,
+)
 
 
 def _grown(seed: int = 3, cycles: int = 1500) -> Network:
@@ -60,3 +68,20 @@ def test_drawing_returns_a_figure_with_every_connection(tmp_path) -> None:
     (axons,) = [c for c in ax.collections if isinstance(c, LineCollection)]
     assert len(axons.get_segments()) == s.excitatory_axons
     assert len(ax.patches) == s.inhibitory_axons  # inhibitory axons are arrows
+
+
+def test_drawing_labels_inputs_and_outputs_into_a_given_panel() -> None:
+    net = _grown()
+    names_in = [f"s{k // 2} {'grows' if k % 2 == 0 else 'shrinks'}" for k in range(12)]
+    names_out = ["left fwd", "left back", "right fwd", "right back"]
+    labels = io_labels(net, names_in, names_out)
+    assert labels[int(net.neurons.uid[0])] == "s0 grows"
+    assert labels[int(net.neurons.uid[net.output_rows][3])] == "right back"
+    fig = Figure(figsize=(12, 6))
+    left, right = fig.subplots(1, 2)
+    assert plot_network(net, ax=right, labels=labels) is fig
+    texts = [t.get_text() for t in right.texts]
+    assert sorted(texts) == sorted(names_in + names_out)
+    assert not left.texts and not left.collections  # only the given panel was drawn into
+    with pytest.raises(ValueError, match="3 output names: expected 4"):
+        io_labels(net, names_in, names_out[:3])

@@ -7,7 +7,7 @@ import math
 import pickle
 
 import torch
-from netkit import combination_neuron, dendrites_of, small_net, wire
+from netkit import many_hidden
 
 from growsnn_torch import check_invariants
 from growsnn_torch.tables import AxonTable, DendriteTable, NeuronTable
@@ -86,14 +86,7 @@ def test_rows_of_uids_finds_live_rows_and_refuses_dead_or_unknown_uids() -> None
 
 def test_network_compaction_after_many_prunes_remaps_every_reference() -> None:
     """Grow 40 hidden neurons, prune most of them, compact: no index dangles."""
-    net = small_net(local_inhibition=True)
-    wire(net, 0, 2)
-    wire(net, 1, 3)
-    hidden = []
-    for k in range(40):
-        h = combination_neuron(net, 2 + k % 2, [k % 2])
-        wire(net, h, 2 + k % 2, dendrite=dendrites_of(net, 2 + k % 2)[0])
-        hidden.append(h)
+    net, hidden = many_hidden(40)
     net.step(torch.zeros(2), 0.0)
     check_invariants(net)
     keep = hidden[::5]
