@@ -65,7 +65,7 @@ if TYPE_CHECKING:
 FORMATS = ("mp4", "gif")
 #: Frame size in inches (16:9); ``--dpi`` sets the pixels: 80 → 1280x720.
 FRAME_INCHES = (16.0, 9.0)
-DEFAULT_DPI = {"mp4": 80, "gif": 50}
+DEFAULT_DPI = {"mp4": 80, "gif": 60}
 WHEELS = ("left", "right")
 """Motor ``m`` of the decoder drives wheel ``WHEELS[m]`` (the env's action is (left, right))."""
 
@@ -101,7 +101,7 @@ class Args:
     fps: int = cli.flag(10, "frames per second of the video", cli.positive_int)
     raster_seconds: float = cli.flag(10.0, "seconds of spikes in the raster", positive_float)
     dpi: int | None = cli.flag(
-        None, "pixels per inch of the 16x9 inch frame (default: 80 for mp4, 50 for gif)",
+        None, "pixels per inch of the 16x9 inch frame (default: 80 for mp4, 60 for gif)",
         cli.positive_int,
     )  # fmt: skip
     view_m: float | None = cli.flag(
