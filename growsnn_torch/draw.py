@@ -103,10 +103,14 @@ def plot_network(
     *,
     ax: Axes | None = None,
     labels: Mapping[int, str] | None = None,
+    activity: Mapping[int, float] | None = None,
 ) -> Figure:
     """Layers as columns (inputs left, outputs right), neurons at their relative position in
     the layer; excitatory axons blue (opacity by weight), local inhibitory axons red (arcs
     within a layer), learned inhibitory axons orange dashed.
+
+    ``activity`` (uid → firing rate in spikes per cycle, e.g. :meth:`RateMonitor.rates`)
+    draws a yellow halo behind each neuron that fired, its area growing with the rate.
 
     ``labels`` (uid → text, e.g. from :func:`io_labels`) are written beside their neurons:
     left of the first layer's, right of the others'. With ``ax`` the drawing goes into those
@@ -165,6 +169,13 @@ def plot_network(
             zorder=2,
         )
         ax.add_patch(arrow)
+    if activity:
+        uid = nt.uid[: nt.n].numpy()
+        rows = np.flatnonzero(alive)
+        rate = np.array([activity.get(int(uid[r]), 0.0) for r in rows], dtype=float)
+        lit = rate > 0
+        area = 60.0 + 540.0 * np.clip(rate[lit], 0.0, 1.0)
+        ax.scatter(xy[rows[lit], 0], xy[rows[lit], 1], s=area, c="gold", alpha=0.7, zorder=2.5)
     for k, colour in _KIND_COLOUR.items():
         rows = np.flatnonzero(alive & (kind == k))
         ax.scatter(xy[rows, 0], xy[rows, 1], s=60, c=colour, edgecolors="k", zorder=3)
@@ -206,7 +217,14 @@ def plot_network(
         Line2D([], [], color="tab:red", label="local inhibitory"),
         Line2D([], [], color="tab:orange", ls="--", label="learned inhibitory"),
     ]
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.06), ncol=6, fontsize=7)
+    if activity:
+        handles.append(
+            Line2D([], [], marker="o", ls="", ms=10, color="gold", alpha=0.7, label="fired (rate)")
+        )
+    ax.legend(
+        handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.06), ncol=len(handles),
+        fontsize=7,
+    )  # fmt: skip
     if own_figure:
         # margins fixed in inches (title above, tick labels and legend below) instead of
         # bbox_inches="tight", which lays out every text once more to measure it
@@ -277,6 +295,8 @@ def plot_raster(
     labels = labels or {}
     ticks = [(y_of[u], text) for u, text in labels.items() if u in y_of]
     ax.set_yticks([t for t, _ in ticks], [text for _, text in ticks], fontsize=7)
+    if not ticks:
+        ax.set_ylabel("neurons by layer" if network is not None else "neurons by uid")
     ax.set_ylim(-0.7, max(len(order), 1) - 0.3)
     ax.set_xlim(start * scale, max(end, start + 1) * scale)
     ax.set_xlabel("time (s)" if seconds_per_cycle else "control cycle")

@@ -9,9 +9,11 @@ Each frame (every ``--every`` cycles) shows three panels:
 * the world from above (``sim.plot.plot_trajectory``): walls, the path so far, crashes as red
   crosses, the robot's footprint and its six sonar cones (30°, as long as each reading; red
   below the near range of the coding), numbered in observation order;
-* the network (``growsnn_torch.plot_network``) with its sonar inputs and motor outputs
-  labelled: input ``2k`` is sonar ``k``'s "far" neuron (its current grows with the reading),
-  ``2k+1`` its "near" neuron; each wheel has a forward and a backward output neuron;
+* the network (``growsnn_torch.plot_network``), a yellow halo behind each neuron that fired
+  since the last frame (``growsnn_torch.RateMonitor``, larger for a higher rate), its sonar
+  inputs and motor outputs labelled: input ``2k`` is sonar ``k``'s "far" neuron (its
+  current grows with the reading), ``2k+1`` its "near" neuron; each wheel has a forward and a
+  backward output neuron;
 * a spike raster of the last ``--raster-seconds`` (``growsnn_torch.SpikeMonitor`` and
   ``plot_raster``), neurons by layer, inputs at the bottom.
 
@@ -47,7 +49,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import growsnn_torch
-from growsnn_torch import Network, SpikeMonitor, io_labels, plot_network, plot_raster
+from growsnn_torch import (
+    Network,
+    RateMonitor,
+    SpikeMonitor,
+    io_labels,
+    plot_network,
+    plot_raster,
+)
 from growsnn_torch.checkpoint import CheckpointError, from_bytes
 from reproduce import cli
 from reproduce.config import ConfigError, ExperimentConfig, check_world
@@ -270,12 +279,14 @@ class FramePainter:
         self,
         network: Network,
         monitor: SpikeMonitor,
+        rates: RateMonitor,
         poses: np.ndarray,
         crashes: np.ndarray,
         sonar_m: np.ndarray,
         title: str,
     ) -> np.ndarray:
-        """The frame as an (H, W, 3) uint8 array. ``poses``: (n, 3) x, y, yaw so far."""
+        """The frame as an (H, W, 3) uint8 array. ``poses``: (n, 3) x, y, yaw so far;
+        ``rates``: the firing rates since the last frame, as halos in the network panel."""
         for ax in (self.world_ax, self.network_ax, self.raster_ax):
             ax.clear()
         plot_trajectory(self.world, poses, crashes, ax=self.world_ax)
@@ -284,7 +295,7 @@ class FramePainter:
             x, y, half = poses[-1][0], poses[-1][1], self.view_m / 2
             self.world_ax.set_xlim(x - half, x + half)
             self.world_ax.set_ylim(y - half, y + half)
-        plot_network(network, ax=self.network_ax, labels=self.labels)
+        plot_network(network, ax=self.network_ax, labels=self.labels, activity=rates.rates())
         plot_raster(
             monitor,
             network,
@@ -357,6 +368,7 @@ def record_video(start: Start, args: Args, out: Path) -> dict[str, Any]:
         network = controller.network
         first_cycle = network.cycle
         monitor = SpikeMonitor(capacity=window)
+        rates = RateMonitor(window=args.every)
         painter = FramePainter(config, network, dpi, args.view_m, window)
         obs, info = env.reset(seed=seed)
         poses = np.zeros((args.cycles + 1, 3))
@@ -371,6 +383,7 @@ def record_video(start: Start, args: Args, out: Path) -> dict[str, Any]:
                 obs, reward, _, _, info = env.step(action)
                 network = controller.network
                 monitor.record(network)
+                rates.record(network)
                 poses[t] = info["pose"]
                 total_reward += reward
                 if info["crash"]:
@@ -382,7 +395,9 @@ def record_video(start: Start, args: Args, out: Path) -> dict[str, Any]:
                         f"reward {reward:+.2f}, crashes {len(crash_xy)}"
                     )
                     crashes_arr = np.array(crash_xy, dtype=float).reshape(-1, 2)
-                    frame = painter.draw(network, monitor, poses[: t + 1], crashes_arr, obs, title)
+                    frame = painter.draw(
+                        network, monitor, rates, poses[: t + 1], crashes_arr, obs, title
+                    )
                     writer.append_data(frame)
                     frames += 1
                 bar.update()

@@ -85,3 +85,15 @@ def test_drawing_labels_inputs_and_outputs_into_a_given_panel() -> None:
     assert not left.texts and not left.collections  # only the given panel was drawn into
     with pytest.raises(ValueError, match="3 output names: expected 4"):
         io_labels(net, names_in, names_out[:3])
+
+
+def test_drawing_shows_each_neurons_firing_rate_as_a_halo() -> None:
+    net = _grown()
+    outputs = net.neurons.uid[net.output_rows].tolist()
+    activity = {outputs[0]: 1.0, outputs[1]: 0.25, outputs[2]: 0.0, 10**9: 0.5}  # (unknown uid)
+    ax = plot_network(net, activity=activity).axes[0]
+    halos = [c for c in ax.collections if c.get_zorder() == 2.5]
+    (halo,) = halos
+    assert sorted(halo.get_sizes().tolist()) == [60.0 + 540.0 * 0.25, 600.0]  # the two that fired
+    assert "fired (rate)" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert not [c for c in plot_network(net).axes[0].collections if c.get_zorder() == 2.5]
