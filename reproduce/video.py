@@ -28,7 +28,9 @@ parameters are the stored ones (``--set network.*`` is refused), the rest is the
 configuration (``--from-run``) or the flags'.
 
 Writes OUT/run.mp4 (or OUT/run.gif), OUT/last_frame.png, OUT/video.json (configuration, seed,
-source, frames, crashes, final network size) and OUT/network.safetensors (the final network).
+source, frames, crashes, final network size), OUT/network.safetensors (the final network)
+and, for a stored network, OUT/start_network.safetensors (the network it started from, so that
+the MLflow run alone can repeat the video).
 Tracked in MLflow (experiment "video": params = configuration and flags, the video and those
 files as artifacts) unless ``--no-mlflow``. A bad flag or file stops the script with one line
 and exit code 2 before anything is written.
@@ -444,9 +446,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             run_name=f"video seed {start.seed}",
             tags={"source": start.source, "seed": str(start.seed)},
         )
+        files = ["video.json", "last_frame.png", "network.safetensors"]
+        if start.network is not None:  # saved before it drives on (and changes)
+            growsnn_torch.save(start.network, out / "start_network.safetensors")
+            files.append("start_network.safetensors")
         summary = record_video(start, args, out)
         cli.write_json(out / "video.json", summary)
-        files = ["video.json", "last_frame.png", "network.safetensors"]
         tracker.log_artifacts([out / summary["video"], *(out / f for f in files)])
         tracker.log_summary(
             {"frames": summary["frames"], "crashes": summary["crashes"],

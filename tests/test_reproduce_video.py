@@ -13,6 +13,8 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+import growsnn_torch
+from growsnn_torch import to_graph_dict
 from reproduce import video
 from reproduce.config import ExperimentConfig
 from reproduce.parallel import save_result
@@ -33,6 +35,12 @@ def run_video(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
         text=True,
         timeout=300,
     )
+
+
+def stored(path: Path) -> growsnn_torch.Network:
+    """The network in a network or run checkpoint, as the script reads it."""
+    parser = video.cli.Parser(prog="test")
+    return video.stored_network(parser, video.Args(from_checkpoint=path))[2]
 
 
 def frame_count(path: Path) -> int:
@@ -118,6 +126,9 @@ def test_a_checkpoint_drives_on_and_the_video_is_an_mlflow_artifact(
     assert run.data.params["cycles"] == "20"
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"run.mp4", "last_frame.png", "video.json", "network.safetensors"} <= artifacts
+    assert "start_network.safetensors" in artifacts
+    started = growsnn_torch.load(tmp_path / "out" / "start_network.safetensors")
+    assert started.cycle == start and to_graph_dict(started) == to_graph_dict(stored(path))
 
 
 @pytest.mark.parametrize(
