@@ -4,7 +4,7 @@
     python reproduce/video.py --from-run out/runs/<hash>_<seed>.json --cycles 2000
     python reproduce/video.py --from-checkpoint network.safetensors --format gif
 
-Each frame (every ``--every`` cycles) shows three panels:
+Each frame (every ``--every`` cycles, and one at the last cycle) shows three panels:
 
 * the world from above (``sim.plot.plot_trajectory``): walls, the path so far, crashes as red
   crosses, the robot's footprint and its six sonar cones (30°, as long as each reading; red

@@ -179,3 +179,19 @@ def test_labels_name_every_input_and_output_of_the_robot() -> None:
         "right wheel backward",
     ]
     assert np.unique(names + motors).size == 16
+
+
+def test_a_run_stopped_part_way_leaves_no_half_written_video(tmp_path, monkeypatch) -> None:
+    drawn = []
+    real_draw = video.FramePainter.draw
+
+    def draw_then_stop(self, *args):
+        if drawn:
+            raise KeyboardInterrupt  # Ctrl-C while the second frame is drawn
+        drawn.append(1)
+        return real_draw(self, *args)
+
+    monkeypatch.setattr(video.FramePainter, "draw", draw_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        video.main(["--cycles", "20", "--every", "10", "--out", str(tmp_path), *TINY])
+    assert drawn == [1] and list(tmp_path.iterdir()) == []
