@@ -120,7 +120,7 @@ class RateMonitor:
 
     def rates(self) -> dict[int, float]:
         """uid → spikes per cycle over the window, for every neuron alive at the last record
-        (0.0 before anything is recorded: an empty dict)."""
+        (an empty dict before the first record)."""
         n = self.recorded
         return {int(u): self._counts[int(u)] / n for u in self._alive} if n else {}
 
