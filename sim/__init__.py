@@ -8,6 +8,7 @@ from gymnasium.envs.registration import register, registry
 
 from .env import PeoplebotWanderEnv, SensorFault, WanderConfig
 from .mapfile import Cairn, MapFile, MapFormatError, load_map, parse_map
+from .resolve import resolve_world
 from .rewards import (
     REWARDS,
     RewardConfig,
@@ -20,7 +21,7 @@ from .rewards import (
     make_reward,
 )
 from .robot import DriveLimits
-from .worlds import Box, Segment, World, office_world, resolve_world
+from .worlds import Box, Segment, World, office_world
 
 ENV_ID = "growsnn/PeoplebotWander-v0"
 

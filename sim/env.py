@@ -22,8 +22,10 @@ from gymnasium import spaces
 
 from . import robot as rb
 from ._pybullet import import_pybullet_quietly
+from .geometry import sonar_rays, world_boxes, wrap_angle, yaw_of_quaternion
+from .resolve import resolve_world
 from .rewards import RewardConfig, RewardFunction, RewardInput, make_reward
-from .worlds import World, resolve_world
+from .worlds import World
 
 p = import_pybullet_quietly()
 
@@ -137,63 +139,11 @@ class WanderConfig:
             )
 
 
-def _yaw(q: tuple[float, float, float, float]) -> float:
-    x, y, z, w = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def sonar_rays(
-    rays_per_sonar: int, sonars: tuple[tuple[float, float, float], ...] = rb.SONARS
-) -> tuple[np.ndarray, np.ndarray]:
-    """Ray start/end points (x, y, z) in the robot frame for the sonars' 30° cones
-    (``sonars``: (x mm, y mm, heading deg) each, as in ``sim.robot.ALL_SONARS``).
-
-    Rays are spread evenly over the cone, both edges included (one ray: the axis only); z is
-    the sonar plane's height above the floor. Returned as (n, 3) float64 arrays.
-    """
-    z = rb.SONAR_HEIGHT_M
-    half = math.radians(rb.SONAR_BEAM_DEG) / 2
-    offsets = (
-        [0.0]
-        if rays_per_sonar == 1
-        else [-half + 2 * half * i / (rays_per_sonar - 1) for i in range(rays_per_sonar)]
-    )
-    starts, ends = [], []
-    for x_mm, y_mm, h_deg in sonars:
-        x, y, h = x_mm / 1000, y_mm / 1000, math.radians(h_deg)
-        for o in offsets:
-            starts.append([x, y, z])
-            ends.append(
-                [x + rb.SONAR_MAX_M * math.cos(h + o), y + rb.SONAR_MAX_M * math.sin(h + o), z]
-            )
-    return np.array(starts, np.float64), np.array(ends, np.float64)
-
-
 #: The 12 triangles of a box whose 8 corners are indexed (ix, iy, iz) → 4·ix + 2·iy + iz.
 _BOX_FACES = (
     (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
     (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
 )  # fmt: skip
-
-
-def world_boxes(world: World) -> np.ndarray:
-    """All walls and boxes as (n, 6) rows: centre x, y, half length, half width, yaw, height.
-
-    Each wall is extended by half its thickness at both ends so that corners close.
-    """
-    rows = []
-    t = world.wall_thickness
-    for s in world.walls:
-        yaw = math.atan2(s.y2 - s.y1, s.x2 - s.x1)
-        cx, cy = (s.x1 + s.x2) / 2, (s.y1 + s.y2) / 2
-        rows.append((cx, cy, s.length / 2 + t / 2, t / 2, yaw, world.wall_height))
-    for b in world.boxes:
-        rows.append((b.cx, b.cy, b.sx / 2, b.sy / 2, b.yaw, b.height))
-    return np.array(rows, np.float64).reshape(-1, 6)
 
 
 def build_static_world(client: int, world: World) -> list[int]:
@@ -369,7 +319,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _read_pose(self) -> tuple[float, float, float]:
         pos, orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=self._client)
-        return (pos[0], pos[1], _yaw(orn))
+        return (pos[0], pos[1], yaw_of_quaternion(orn))
 
     # ------------------------------------------------------------------ sensing
     def _sonar(self) -> np.ndarray:
@@ -447,7 +397,7 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         x0, y0, yaw0 = self._pose
         self._pose = x, y, yaw = self._read_pose()
         dx, dy = x - x0, y - y0
-        dyaw = _wrap(yaw - yaw0)
+        dyaw = wrap_angle(yaw - yaw0)
         mid = yaw0 + dyaw / 2
         dt = self.config.cycle_s
         v = (dx * math.cos(mid) + dy * math.sin(mid)) / dt

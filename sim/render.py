@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from . import robot as rb
+from .geometry import box_corners, footprint, world_boxes
 from .worlds import World
 
 __all__ = ["TopDownRenderer"]
@@ -16,14 +17,6 @@ _FLOOR = np.array([245, 245, 240], np.uint8)
 _ROBOT = np.array([200, 30, 30], np.uint8)
 _RAY = np.array([30, 120, 220], np.uint8)
 _HIT = np.array([0, 160, 0], np.uint8)
-
-
-def _octagon() -> np.ndarray:
-    hx, hy, c = rb.LENGTH_M / 2, rb.WIDTH_M / 2, 0.08
-    return np.array(
-        [(hx, hy - c), (hx - c, hy), (-hx + c, hy), (-hx, hy - c)]
-        + [(-hx, -hy + c), (-hx + c, -hy), (hx - c, -hy), (hx, -hy + c)]
-    )
 
 
 def _fill_polygon(img: np.ndarray, poly_px: np.ndarray, color: np.ndarray) -> None:
@@ -68,15 +61,8 @@ class TopDownRenderer:
         self.height = int(math.ceil((ymax - ymin + 2 * margin_m) * self.scale))
         bg = np.empty((self.height, self.width, 3), np.uint8)
         bg[:] = _FLOOR
-        from .env import world_boxes
-
-        for cx, cy, hx, hy, yaw, _h in world_boxes(world):
-            c, s = math.cos(yaw), math.sin(yaw)
-            corners = [
-                (cx + c * dx - s * dy, cy + s * dx + c * dy)
-                for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))
-            ]
-            pts = self.to_px(np.array(corners))
+        for corners in box_corners(world_boxes(world)):
+            pts = self.to_px(corners)
             # keep walls at least ~1.5 px thick so thin map lines stay visible
             centre = pts.mean(axis=0)
             d = pts - centre
@@ -106,7 +92,7 @@ class TopDownRenderer:
         x, y, yaw = pose
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s], [s, c]])
-        body = _octagon() @ rot.T + (x, y)
+        body = footprint() @ rot.T + (x, y)
         _fill_polygon(img, self.to_px(body), _ROBOT)
         for (sx, sy, sh), r in zip(self.sonars, sonar_m, strict=True):
             p0 = np.array([sx / 1000, sy / 1000]) @ rot.T + (x, y)

@@ -1,6 +1,7 @@
 """World geometry: wall segments and boxes in metres, plus the built-in office.
 
-A :class:`World` is plain data (no pybullet); :mod:`sim.env` turns it into merged static bodies.
+A :class:`World` is plain data (no pybullet); :mod:`sim.env` turns it into merged static bodies,
+:mod:`sim.resolve` picks a World by name or ``.map`` path.
 The built-in office (``"office"``) is the project's own design, about 20 m x 12 m: a corridor
 across the middle, three rooms below it, three above, 1.4 m doorways, furniture-like boxes.
 """
@@ -9,14 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 __all__ = [
     "Box",
     "Segment",
     "World",
     "office_world",
-    "resolve_world",
 ]
 
 
@@ -148,17 +147,3 @@ def office_world() -> World:
     return World(
         name="office", walls=tuple(walls), boxes=boxes, start_pose=(10.0, 10.0, math.pi / 2)
     )
-
-
-def resolve_world(spec: str) -> World:
-    """``"office"`` → the built-in office; anything else is a path to a MobileRobots ``.map``."""
-    if spec == "office":
-        return office_world()
-    path = Path(spec)
-    if path.suffix.lower() != ".map":
-        raise ValueError(f"world={spec!r}; expected 'office' or a path to a .map file")
-    if not path.is_file():
-        raise ValueError(f"world={spec!r}: no such .map file")
-    from .mapfile import load_map
-
-    return load_map(path).to_world()

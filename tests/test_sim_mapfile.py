@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim import MapFormatError, PeoplebotWanderEnv, WanderConfig, load_map, parse_map
-from sim.worlds import resolve_world
+from sim.resolve import resolve_world
 
 SMALL = """2D-Map
 MinPos: -1000 -1000
