@@ -21,12 +21,17 @@ from .rewards import (
     make_reward,
 )
 from .robot import DriveLimits
+from .vector import PeoplebotWanderVectorEnv
 from .worlds import Box, Segment, World, office_world
 
 ENV_ID = "growsnn/PeoplebotWander-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="sim.env:PeoplebotWanderEnv")
+    register(
+        id=ENV_ID,
+        entry_point="sim.env:PeoplebotWanderEnv",
+        max_episode_steps=WanderConfig().max_cycles,
+    )
 
 __all__ = [
     "ENV_ID",
@@ -37,6 +42,7 @@ __all__ = [
     "MapFile",
     "MapFormatError",
     "PeoplebotWanderEnv",
+    "PeoplebotWanderVectorEnv",
     "RewardConfig",
     "RewardFunction",
     "RewardInput",

@@ -12,9 +12,8 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
 from importlib import resources
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -22,17 +21,20 @@ from gymnasium import spaces
 
 from . import robot as rb
 from ._pybullet import import_pybullet_quietly
-from .geometry import sonar_rays, world_boxes, wrap_angle, yaw_of_quaternion
+from .bullet_world import build_static_world, connect, has_display
+from .config import SensorFault, WanderConfig
+from .fleet import KinematicFleet
+from .geometry import sonar_rays, wrap_angle, yaw_of_quaternion
 from .resolve import resolve_world
-from .rewards import RewardConfig, RewardFunction, RewardInput, make_reward
+from .rewards import RewardFunction, RewardInput, make_reward
 from .worlds import World
 
 p = import_pybullet_quietly()
 
-__all__ = ["PeoplebotWanderEnv", "SensorFault", "WanderConfig"]
+__all__ = ["PeoplebotWanderEnv", "SensorFault", "WanderConfig", "wander_spaces"]
 
 #: A bumper counts as pressed when an obstacle is within this distance of it (switch travel).
-BUMPER_TRAVEL_M = 0.003
+BUMPER_TRAVEL_M = rb.BUMPER_TRAVEL_M
 #: Torque limit of each wheel motor (N·m): 26 N at the rim, ~4x what the 0.6 m/s² ramp needs
 #: for the 19 kg robot but below the wheels' traction, so against a wall the wheels stall
 #: instead of spinning on the floor (as a PeopleBot's do).
@@ -44,154 +46,11 @@ STALL_TOLERANCE_M_S = 0.1
 SETTLE_STEPS = 20
 
 
-@dataclass(frozen=True)
-class SensorFault:
-    """Sonar ``sonar`` (0..5, observation order) fails from control cycle ``from_cycle`` on.
-
-    ``dead``: no echo any more, reads the maximum range 5.0 m. ``stuck``: keeps the reading it
-    had at ``from_cycle`` (or ``value_m`` if given).
-    """
-
-    sonar: int
-    kind: Literal["dead", "stuck"]
-    from_cycle: int
-    value_m: float | None = None
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.sonar, int) and 0 <= self.sonar < len(rb.SONARS)):
-            raise ValueError(f"SensorFault.sonar={self.sonar!r}; expected an int in 0..5")
-        if self.kind not in ("dead", "stuck"):
-            raise ValueError(f"SensorFault.kind={self.kind!r}; expected 'dead' or 'stuck'")
-        if not (isinstance(self.from_cycle, int) and self.from_cycle >= 0):
-            raise ValueError(f"SensorFault.from_cycle={self.from_cycle!r}; expected an int >= 0")
-        if self.value_m is not None:
-            if self.kind != "stuck":
-                raise ValueError(f"SensorFault.value_m={self.value_m!r}; only for kind='stuck'")
-            if not (rb.SONAR_MIN_M <= self.value_m <= rb.SONAR_MAX_M):
-                raise ValueError(f"SensorFault.value_m={self.value_m!r}; expected in [0.1, 5.0]")
-
-
-@dataclass(frozen=True)
-class WanderConfig:
-    """Configuration of :class:`PeoplebotWanderEnv` (see docs/sim.md for each choice)."""
-
-    world: str = "office"
-    max_cycles: int = 20000
-    reward: str = "run3"
-    reward_config: RewardConfig = field(default_factory=RewardConfig)
-    sonar_noise_std_m: float = 0.0
-    faults: tuple[SensorFault, ...] = ()
-    physics_hz: int = 50
-    solver_iterations: int = 10
-    rays_per_sonar: int = 5
-    sonars: tuple[int, ...] = rb.SONAR_INDICES
-    """Which six of the 16 lower-ring sonars (indices into ``sim.robot.ALL_SONARS``) feed the
-    observation, in observation order: front-left, two front, front-right, rear-right,
-    rear-left (docs/sim.md)."""
-    start_pose: tuple[float, float, float] | None = None
-    drive: rb.DriveLimits = field(default_factory=rb.DriveLimits)
-
-    #: Robot time per control cycle (s); fixed by MobileSim/ARIA's 100 ms cycle.
-    cycle_s = 0.1
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.world, str) or not self.world:
-            raise ValueError(f"WanderConfig.world={self.world!r}; expected 'office' or a .map path")
-        if not (isinstance(self.max_cycles, int) and self.max_cycles >= 1):
-            raise ValueError(f"WanderConfig.max_cycles={self.max_cycles!r}; expected an int >= 1")
-        if self.reward not in ("run1", "run2", "run3"):
-            raise ValueError(f"WanderConfig.reward={self.reward!r}; expected run1, run2 or run3")
-        if not (math.isfinite(self.sonar_noise_std_m) and self.sonar_noise_std_m >= 0):
-            raise ValueError(
-                f"WanderConfig.sonar_noise_std_m={self.sonar_noise_std_m!r}; expected >= 0"
-            )
-        if not all(isinstance(f, SensorFault) for f in self.faults):
-            raise ValueError(f"WanderConfig.faults={self.faults!r}; expected SensorFault items")
-        if not (isinstance(self.physics_hz, int) and self.physics_hz >= 10):
-            raise ValueError(f"WanderConfig.physics_hz={self.physics_hz!r}; expected an int >= 10")
-        if self.physics_hz % 10:
-            raise ValueError(
-                f"WanderConfig.physics_hz={self.physics_hz}; expected a multiple of 10 "
-                "(whole substeps per 100 ms cycle)"
-            )
-        if not (isinstance(self.solver_iterations, int) and self.solver_iterations >= 1):
-            raise ValueError(
-                f"WanderConfig.solver_iterations={self.solver_iterations!r}; expected >= 1"
-            )
-        if not (isinstance(self.rays_per_sonar, int) and self.rays_per_sonar >= 1):
-            raise ValueError(f"WanderConfig.rays_per_sonar={self.rays_per_sonar!r}; expected >= 1")
-        n_all = len(rb.ALL_SONARS)
-        if not (
-            isinstance(self.sonars, tuple)
-            and len(self.sonars) == len(rb.SONAR_INDICES)
-            and all(type(i) is int and 0 <= i < n_all for i in self.sonars)
-            and len(set(self.sonars)) == len(self.sonars)
-        ):
-            raise ValueError(
-                f"WanderConfig.sonars={self.sonars!r}; expected {len(rb.SONAR_INDICES)} distinct "
-                f"indices in 0..{n_all - 1} (sim.robot.ALL_SONARS)"
-            )
-        if self.start_pose is not None and (
-            len(self.start_pose) != 3 or not all(math.isfinite(v) for v in self.start_pose)
-        ):
-            raise ValueError(
-                f"WanderConfig.start_pose={self.start_pose!r}; expected (x m, y m, yaw rad)"
-            )
-
-
-#: The 12 triangles of a box whose 8 corners are indexed (ix, iy, iz) → 4·ix + 2·iy + iz.
-_BOX_FACES = (
-    (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
-    (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
-)  # fmt: skip
-
-
-def build_static_world(client: int, world: World) -> list[int]:
-    """The floor plane and ONE static triangle-mesh body holding every wall and box.
-
-    A single concave mesh (Bullet's BVH triangle mesh) keeps the cost of a step and of a ray
-    independent of the number of wall segments (pybullet's compound shapes silently keep only
-    16 children, and hundreds of separate bodies make rays 3x slower). Returns the body ids.
-    """
-    floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
-    bodies = [p.createMultiBody(0, floor, physicsClientId=client)]
-    rows = world_boxes(world)
-    signs = np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)], np.float64)
-    verts: list[list[float]] = []
-    idx: list[int] = []
-    for cx, cy, hx, hy, yaw, h in rows:
-        c, s = math.cos(yaw), math.sin(yaw)
-        base = len(verts)
-        for dx, dy in signs * (hx, hy):
-            x, y = cx + c * dx - s * dy, cy + s * dx + c * dy
-            verts.append([x, y, 0.0])
-            verts.append([x, y, h])
-        idx.extend(base + i for f in _BOX_FACES for i in f)
-    shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts, indices=idx, physicsClientId=client)
-    # Visual twins for pybullet's TinyRenderer (render_mode="rgb_array"); physics ignores them.
-    look = p.createVisualShape(
-        p.GEOM_MESH,
-        vertices=verts,
-        indices=idx,
-        rgbaColor=[0.55, 0.55, 0.6, 1.0],
-        physicsClientId=client,
-    )
-    bodies.append(p.createMultiBody(0, shape, look, physicsClientId=client))
-    (x0, y0, x1, y1) = world.bounds
-    floor_look = p.createVisualShape(
-        p.GEOM_BOX,
-        halfExtents=[(x1 - x0) / 2 + 1, (y1 - y0) / 2 + 1, 0.001],
-        rgbaColor=[0.93, 0.92, 0.88, 1.0],
-        physicsClientId=client,
-    )
-    p.createMultiBody(
-        0,
-        -1,
-        floor_look,
-        basePosition=[(x0 + x1) / 2, (y0 + y1) / 2, -0.001],
-        physicsClientId=client,
-    )
-    return bodies
+def wander_spaces(config: WanderConfig) -> tuple[spaces.Box, spaces.Box]:
+    """(observation space, action space) of one robot: ``len(config.sonars)`` sonar ranges in
+    [0, 5] m (float32), and (left, right) wheel commands in [-1, 1] (float32)."""
+    obs = spaces.Box(0.0, rb.SONAR_MAX_M, (len(config.sonars),), np.float32)
+    return obs, spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
 class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -204,17 +63,20 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
             config = WanderConfig()
         if not isinstance(config, WanderConfig):
             raise ValueError(f"config={config!r}; expected a WanderConfig or None")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        modes = type(self).metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
             raise ValueError(
                 f"render_mode={render_mode!r}; expected None, 'rgb_array', 'top_down' or 'human'"
             )
+        if not has_display():
+            # what this machine can show: Gymnasium's checker tries every listed mode
+            self.metadata = {**self.metadata, "render_modes": [m for m in modes if m != "human"]}
         self.config = config
         self.render_mode = render_mode
         self.world: World = resolve_world(config.world)
         #: (x mm, y mm, heading deg) of the sonars in observation order
         self.sonars = tuple(rb.ALL_SONARS[i] for i in config.sonars)
-        self.observation_space = spaces.Box(0.0, rb.SONAR_MAX_M, (len(self.sonars),), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space, self.action_space = wander_spaces(config)
         self.reward_fn: RewardFunction = make_reward(config.reward, config.reward_config)
         self.ramp = rb.VelocityRamp(config.drive)
         self._substeps = config.physics_hz // 10
@@ -227,9 +89,14 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ray_local_y = local[:, 1].copy()
         self._ray_buf = np.full_like(local, rb.SONAR_HEIGHT_M)
         self._urdf = str(resources.files("sim") / "peoplebot.urdf")
-        self._client = p.connect(p.GUI if render_mode == "human" else p.DIRECT)
+        self._client = connect(gui=render_mode == "human")
         self._renderer: Any = None
         self._built = False
+        #: kinematic mode: the robot's engine (a fleet of one in this env's client)
+        self._fleet = (
+            KinematicFleet([config], self._client) if config.physics == "kinematic" else None
+        )
+        self._render_body: int | None = None
         self._faults = tuple(sorted(config.faults, key=lambda f: f.from_cycle))
         self._init_counters()
 
@@ -362,6 +229,8 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        if self._fleet is not None:
+            return self._reset_kinematic()
         self._build()
         self.ramp.reset()
         self.reward_fn.reset()
@@ -372,6 +241,32 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         info = self._info(False, False, False, 0.0, (0.0, 0.0), {})
         return obs, info
 
+    def _reset_kinematic(self) -> tuple[np.ndarray, dict[str, Any]]:
+        fleet = self._fleet
+        self._init_counters()
+        obs = fleet.reset(0, self.np_random)
+        self._built = True
+        self._last_obs = obs
+        self._pose = fleet.pose(0)
+        if self.render_mode == "human":
+            self.render()
+        return obs, fleet.reset_info(0)
+
+    def _step_kinematic(
+        self, left: float, right: float
+    ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        fleet = self._fleet
+        out = fleet.step(np.zeros(1, np.int64), np.array([[left, right]]))
+        self.cycle = int(out.cycle[0])
+        self.crashes = int(out.crashes[0])
+        self.distance_m = float(out.distance_m[0])
+        self._last_obs = obs = out.obs[0]
+        info = out.info(0)
+        self._pose = info["pose"]
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(out.reward[0]), False, bool(out.truncated[0]), info
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._built:
             raise RuntimeError("step() before reset(); call reset(seed=...) first")
@@ -381,6 +276,8 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         left, right = a.tolist()
         if not (math.isfinite(left) and math.isfinite(right)):
             raise ValueError(f"action={action!r}; expected 2 finite wheel commands in [-1, 1]")
+        if self._fleet is not None:
+            return self._step_kinematic(left, right)
         left = min(max(left, -1.0), 1.0)
         right = min(max(right, -1.0), 1.0)
         v_t, w_t = self.ramp.targets(left, right)
@@ -473,6 +370,8 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         ``"top_down"``: a map view of walls, robot and sonar beams (numpy raster)."""
         if self.render_mode == "rgb_array":
             return self._tiny_render()
+        if self.render_mode == "human" and self._fleet is not None:
+            self._show_kinematic_robot()
         if self.render_mode != "top_down":
             return None
         if self._renderer is None:
@@ -481,7 +380,25 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = TopDownRenderer(self.world, sonars=self.sonars)
         return self._renderer.draw(self._pose, self._last_obs)
 
+    def _show_kinematic_robot(self) -> None:
+        """Kinematic mode: a visual PeopleBot at the pose, outside every collision group (so
+        no ray ever sees it) and only for pictures."""
+        c = self._client
+        if self._render_body is None:
+            self._render_body = p.loadURDF(self._urdf, physicsClientId=c)
+            for link in range(-1, p.getNumJoints(self._render_body, physicsClientId=c)):
+                p.setCollisionFilterGroupMask(self._render_body, link, 0, 0, physicsClientId=c)
+        x, y, yaw = self._pose
+        p.resetBasePositionAndOrientation(
+            self._render_body,
+            [x, y, rb.BASE_HEIGHT_M],
+            p.getQuaternionFromEuler([0, 0, yaw]),
+            physicsClientId=c,
+        )
+
     def _tiny_render(self, width: int = 320, height: int = 240) -> np.ndarray:
+        if self._fleet is not None:
+            self._show_kinematic_robot()
         x, y, yaw = self._pose
         eye = [x - 2.5 * math.cos(yaw), y - 2.5 * math.sin(yaw), 2.2]
         view = p.computeViewMatrix(eye, [x + math.cos(yaw), y + math.sin(yaw), 0.3], [0, 0, 1])
@@ -509,6 +426,8 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if not self._built:
             raise RuntimeError("get_state() before reset()")
+        if self._fleet is not None:
+            return self._fleet.get_state(0)
         fd, path = tempfile.mkstemp(suffix=".bullet")
         os.close(fd)
         try:
@@ -535,6 +454,14 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         """Restore what :meth:`get_state` returned (world must be the same config's)."""
         if not self._built:
             self.reset()
+        if self._fleet is not None:
+            self._fleet.set_state(0, state, self.np_random)
+            self.cycle = int(state["cycle"])
+            self.crashes = int(state["crashes"])
+            self.distance_m = float(state["distance_m"])
+            self._last_obs = self._fleet.last_obs[0].copy()
+            self._pose = self._fleet.pose(0)
+            return
         fd, path = tempfile.mkstemp(suffix=".bullet")
         try:
             with os.fdopen(fd, "wb") as fh:

@@ -30,6 +30,12 @@ SONAR_HEIGHT_M = 0.35
 SONAR_MIN_M = 0.1
 SONAR_MAX_M = 5.0
 SONAR_BEAM_DEG = 30.0
+#: A bumper counts as pressed when an obstacle is within this distance of it (switch travel).
+BUMPER_TRAVEL_M = 0.003
+#: Bottom and top of the bumper shells above the floor (m): obstacles lower than the bottom
+#: pass under the robot.
+BUMPER_BOTTOM_M = 0.06
+BUMPER_TOP_M = 0.30
 
 #: The 16 sonars of the lower rings: (x mm, y mm, heading deg), +x forward, +y left.
 ALL_SONARS: tuple[tuple[float, float, float], ...] = (

@@ -1,0 +1,348 @@
+"""N kinematic PeopleBots, each in its own copy of a static world, stepped together.
+
+The engine of ``WanderConfig(physics="kinematic")``: :class:`sim.env.PeoplebotWanderEnv` runs a
+fleet of one, :class:`sim.vector.PeoplebotWanderVectorEnv` a fleet of N. pybullet holds only
+the static worlds (one client per distinct world, built once); the robots are no pybullet
+bodies at all: their motion and contacts are :mod:`sim.kinematics` (numpy, against the
+worlds' rectangles), and one ``rayTestBatch`` per world and cycle reads every robot's sonars
+(the rays, 0.35 m above the floor, could not hit a robot's 0.30 m high bumper shells anyway).
+So no robot can see, touch or push another, and a robot's run is bit-identical to its run
+alone (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import robot as rb
+from ._pybullet import import_pybullet_quietly
+from .bullet_world import build_static_world, connect
+from .config import WanderConfig
+from .geometry import sonar_rays
+from .kinematics import ContactModel, DriveArrays, cos_sin, drive_cycle
+from .resolve import resolve_world
+from .rewards import RewardFunction, RewardInput, make_reward
+
+p = import_pybullet_quietly()
+
+__all__ = ["CycleBatch", "KinematicFleet"]
+
+#: pybullet's limit of rays per ``rayTestBatch`` call.
+MAX_RAYS_PER_BATCH = 16384
+
+
+@dataclass(frozen=True)
+class CycleBatch:
+    """One control cycle of the robots ``idx`` of a fleet, as arrays over those robots."""
+
+    idx: np.ndarray
+    obs: np.ndarray  # (n, 6) float32
+    reward: np.ndarray  # (n,) float64
+    truncated: np.ndarray  # (n,) bool
+    front: np.ndarray
+    rear: np.ndarray
+    crash: np.ndarray
+    crashes: np.ndarray  # (n,) int64
+    speed_mm_s: np.ndarray
+    wheels_mm_s: np.ndarray  # (n, 2)
+    pose: np.ndarray  # (n, 3), yaw wrapped into [-pi, pi)
+    distance_m: np.ndarray
+    cycle: np.ndarray  # (n,) int64
+    terms: list[dict[str, float]]
+
+    def info(self, j: int) -> dict[str, Any]:
+        """Row ``j`` as the single env's info dict (Python scalars, as the dynamic mode's)."""
+        return {
+            "bumper_front": bool(self.front[j]),
+            "bumper_rear": bool(self.rear[j]),
+            "crash": bool(self.crash[j]),
+            "crashes": int(self.crashes[j]),
+            "speed_mm_s": float(self.speed_mm_s[j]),
+            "wheel_speeds_mm_s": tuple(self.wheels_mm_s[j].tolist()),
+            "pose": tuple(self.pose[j].tolist()),
+            "distance_m": float(self.distance_m[j]),
+            "cycle": int(self.cycle[j]),
+            "reward_terms": self.terms[j],
+        }
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+
+
+class KinematicFleet:
+    """Robots ``0..N-1`` with configs ``configs`` (all ``physics="kinematic"``, one physics
+    rate and one ``rays_per_sonar``; worlds, seeds, rewards, sonars, faults and drive limits
+    may differ). ``client``: build the (single) world into this pybullet client instead of a
+    new ``DIRECT`` one (the single env's, which may be a GUI)."""
+
+    def __init__(self, configs: Sequence[WanderConfig], client: int | None = None) -> None:
+        configs = list(configs)
+        if not configs or not all(isinstance(c, WanderConfig) for c in configs):
+            raise ValueError(f"configs={configs!r}; expected one or more WanderConfig")
+        for name in ("physics_hz", "rays_per_sonar"):
+            values = sorted({getattr(c, name) for c in configs})
+            if len(values) > 1:
+                raise ValueError(f"WanderConfig.{name} differs in one fleet: {values}")
+        if any(c.physics != "kinematic" for c in configs):
+            raise ValueError("KinematicFleet: every WanderConfig needs physics='kinematic'")
+        self.configs = configs
+        n = len(configs)
+        specs = list(dict.fromkeys(c.world for c in configs))
+        if client is not None and len(specs) > 1:
+            raise ValueError("KinematicFleet: a given client holds one world only")
+        self.worlds = [resolve_world(s) for s in specs]
+        self.world_of = np.array([specs.index(c.world) for c in configs])
+        self.clients: list[int] = []
+        self._owns_clients = client is None
+        for world in self.worlds:
+            c = connect() if client is None else client
+            p.resetSimulation(physicsClientId=c)
+            build_static_world(c, world)
+            self.clients.append(c)
+        self.contact = ContactModel(self.worlds, self.world_of)
+        self.limits = DriveArrays.of([c.drive for c in configs])
+        self.substeps = configs[0].physics_hz // 10
+        self.dt_sub = 1.0 / configs[0].physics_hz
+        self.cycle_s = WanderConfig.cycle_s
+        self.rays_per_sonar = configs[0].rays_per_sonar
+        local = []
+        for c in configs:
+            starts, ends = sonar_rays(c.rays_per_sonar, tuple(rb.ALL_SONARS[i] for i in c.sonars))
+            local.append(np.concatenate([starts, ends])[:, :2])
+        self._ray_x = np.stack([r[:, 0] for r in local])  # (N, 2R): starts then ends
+        self._ray_y = np.stack([r[:, 1] for r in local])
+        self.reward_fns: list[RewardFunction] = [
+            make_reward(c.reward, c.reward_config) for c in configs
+        ]
+        self._faults = [tuple(sorted(c.faults, key=lambda f: f.from_cycle)) for c in configs]
+        self._noise = np.array([c.sonar_noise_std_m for c in configs])
+        self._max_cycles = np.array([c.max_cycles for c in configs])
+        self.rngs: list[np.random.Generator | None] = [None] * n
+        self.x, self.y, self.yaw = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.ramps = [rb.VelocityRamp(c.drive) for c in configs]
+        self.cycle = np.zeros(n, np.int64)
+        self.crashes = np.zeros(n, np.int64)
+        self.distance_m = np.zeros(n)
+        self.pressed_prev = np.zeros(n, bool)
+        self.stuck: list[dict[int, float]] = [{} for _ in range(n)]
+        self.last_obs = np.full((n, len(rb.SONAR_INDICES)), rb.SONAR_MAX_M, np.float32)
+
+    def __len__(self) -> int:
+        return len(self.configs)
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, i: int, rng: np.random.Generator) -> np.ndarray:
+        """Start robot ``i``'s episode at its start pose, sonar noise from ``rng``; its
+        first observation. A start pose whose footprint overlaps an obstacle is refused."""
+        cfg = self.configs[i]
+        pose = (
+            cfg.start_pose
+            if cfg.start_pose is not None
+            else self.worlds[self.world_of[i]].start_pose
+        )
+        x, y, yaw = (np.array([float(v)]) for v in pose)
+        pr, pb = self.contact.near_pairs(np.array([i]), x, y, np.zeros(1))
+        if len(pr) and (self.contact.separations(pr, pb, x, y, yaw) < 0).any():
+            raise ValueError(
+                f"start pose {tuple(pose)!r} of world {cfg.world!r}: the footprint overlaps a "
+                "wall or box; expected a free pose"
+            )
+        self.x[i], self.y[i], self.yaw[i] = x[0], y[0], yaw[0]
+        self.ramps[i].reset()
+        self.cycle[i] = self.crashes[i] = 0
+        self.distance_m[i] = 0.0
+        self.pressed_prev[i] = False
+        self.stuck[i] = {}
+        self.rngs[i] = rng
+        self.reward_fns[i].reset()
+        obs = self.sonar(np.array([i]))[0]
+        self.last_obs[i] = obs
+        return obs
+
+    def reset_info(self, i: int) -> dict[str, Any]:
+        """The info dict of robot ``i`` right after :meth:`reset` (as the dynamic mode's)."""
+        return {
+            "bumper_front": False,
+            "bumper_rear": False,
+            "crash": False,
+            "crashes": 0,
+            "speed_mm_s": 0.0,
+            "wheel_speeds_mm_s": (0.0, 0.0),
+            "pose": self.pose(i),
+            "distance_m": 0.0,
+            "cycle": 0,
+            "reward_terms": {},
+        }
+
+    def pose(self, i: int) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad in [-pi, pi)) of robot ``i``."""
+        return (float(self.x[i]), float(self.y[i]), float(_wrap(self.yaw[i : i + 1])[0]))
+
+    # ------------------------------------------------------------------ sensing
+    def sonar(self, idx: np.ndarray) -> np.ndarray:
+        """(n, 6) float32 sonar readings of robots ``idx`` (cones, noise, faults as the
+        dynamic mode's; docs/sim.md "Sonar")."""
+        c, s = cos_sin(self.yaw[idx])
+        lx, ly = self._ray_x[idx], self._ray_y[idx]
+        wx = self.x[idx, None] + c[:, None] * lx - s[:, None] * ly
+        wy = self.y[idx, None] + s[:, None] * lx + c[:, None] * ly
+        half = lx.shape[1] // 2
+        frac = np.ones((len(idx), half))
+        for k, client in enumerate(self.clients):
+            rows = np.flatnonzero(self.world_of[idx] == k)
+            if not len(rows):
+                continue
+            z = np.full((len(rows), half), rb.SONAR_HEIGHT_M)
+            starts = np.stack([wx[rows, :half], wy[rows, :half], z], axis=-1).reshape(-1, 3)
+            ends = np.stack([wx[rows, half:], wy[rows, half:], z], axis=-1).reshape(-1, 3)
+            a, b = starts.tolist(), ends.tolist()
+            got: list[float] = []
+            for j in range(0, len(a), MAX_RAYS_PER_BATCH):
+                hits = p.rayTestBatch(
+                    a[j : j + MAX_RAYS_PER_BATCH],
+                    b[j : j + MAX_RAYS_PER_BATCH],
+                    physicsClientId=client,
+                )
+                got += [h[2] if h[0] >= 0 else 1.0 for h in hits]
+            frac[rows] = np.array(got).reshape(len(rows), half)
+        n_sonars = half // self.rays_per_sonar
+        out = frac.reshape(len(idx), n_sonars, self.rays_per_sonar).min(axis=2) * rb.SONAR_MAX_M
+        for j, i in enumerate(idx.tolist()):
+            if self._noise[i] > 0:
+                noise = self.rngs[i].normal(0.0, self._noise[i], n_sonars)
+                out[j] = np.where(out[j] < rb.SONAR_MAX_M, out[j] + noise, out[j])
+        out = np.minimum(np.maximum(out, rb.SONAR_MIN_M), rb.SONAR_MAX_M)
+        for j, i in enumerate(idx.tolist()):
+            for f in self._faults[i]:
+                if self.cycle[i] < f.from_cycle:
+                    break
+                if f.kind == "dead":
+                    out[j, f.sonar] = rb.SONAR_MAX_M
+                else:
+                    if f.sonar not in self.stuck[i]:
+                        self.stuck[i][f.sonar] = (
+                            float(out[j, f.sonar]) if f.value_m is None else f.value_m
+                        )
+                    out[j, f.sonar] = self.stuck[i][f.sonar]
+        return out.astype(np.float32)
+
+    # ------------------------------------------------------------------ one cycle
+    def step(self, idx: np.ndarray, actions: np.ndarray) -> CycleBatch:
+        """One control cycle of robots ``idx`` (sorted, distinct) with wheel commands
+        ``actions`` (n, 2), clipped to [-1, 1]; the others do not move."""
+        a = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)
+        lim = self.limits.take(idx)
+        targets = lim.targets(a[:, 0], a[:, 1])
+        x0, y0, yaw0 = self.x[idx], self.y[idx], self.yaw[idx]
+        ramps = [self.ramps[i] for i in idx.tolist()]
+        (x, y, yaw), front, rear = drive_cycle(
+            self.contact, idx, (x0, y0, yaw0), ramps, targets, lim, self.substeps, self.dt_sub
+        )
+        self.x[idx], self.y[idx], self.yaw[idx] = x, y, yaw
+        v = np.array([r.v for r in ramps])
+        w = np.array([r.w for r in ramps])
+        self.cycle[idx] += 1
+        dx, dy, dyaw = x - x0, y - y0, yaw - yaw0  # yaw is not wrapped: dyaw is the turn
+        cm, sm = cos_sin(yaw0 + dyaw / 2)
+        dt = self.cycle_s
+        v_meas = (dx * cm + dy * sm) / dt
+        w_meas = dyaw / dt
+        step_m = np.sqrt(dx * dx + dy * dy)
+        self.distance_m[idx] += step_m
+        pressed = front | rear
+        crash = pressed & ~self.pressed_prev[idx]
+        self.pressed_prev[idx] = pressed
+        self.crashes[idx] += crash
+        half = w * lim.track / 2
+        wheels = np.stack([v - half, v + half], axis=1) * 1000.0
+        obs = self.sonar(idx)
+        self.last_obs[idx] = obs
+        v_norm = np.minimum(np.maximum(v_meas / lim.max_lin, -1.0), 1.0).tolist()
+        w_norm = np.minimum(np.maximum(w_meas / lim.max_rot, -1.0), 1.0).tolist()
+        reward = np.empty(len(idx))
+        terms = []
+        cyc, dist = self.cycle[idx].tolist(), self.distance_m[idx].tolist()
+        steps, xs, ys = step_m.tolist(), x.tolist(), y.tolist()
+        fl, rl, cl = front.tolist(), rear.tolist(), crash.tolist()
+        for j, i in enumerate(idx.tolist()):
+            out = self.reward_fns[i](
+                RewardInput(
+                    crash=cl[j],
+                    bumper_front=fl[j],
+                    bumper_rear=rl[j],
+                    v_norm=v_norm[j],
+                    w_norm=w_norm[j],
+                    distance_step_m=steps[j],
+                    distance_total_m=dist[j],
+                    cycle=cyc[j],
+                    dt=dt,
+                    x_m=xs[j],
+                    y_m=ys[j],
+                )
+            )
+            reward[j] = out.value
+            terms.append(out.terms)
+        return CycleBatch(
+            idx=idx,
+            obs=obs,
+            reward=reward,
+            truncated=self.cycle[idx] >= self._max_cycles[idx],
+            front=front,
+            rear=rear,
+            crash=crash,
+            crashes=self.crashes[idx].copy(),
+            speed_mm_s=v_meas * 1000.0,
+            wheels_mm_s=wheels,
+            pose=np.stack([x, y, _wrap(yaw)], axis=1),
+            distance_m=self.distance_m[idx].copy(),
+            cycle=self.cycle[idx].copy(),
+            terms=terms,
+        )
+
+    # ------------------------------------------------------------------ exact resume
+    def get_state(self, i: int) -> dict[str, Any]:
+        """Everything robot ``i`` needs to continue exactly (picklable)."""
+        return {
+            "physics": "kinematic",
+            "pose": (float(self.x[i]), float(self.y[i]), float(self.yaw[i])),
+            "ramp": (self.ramps[i].v, self.ramps[i].w),
+            "cycle": int(self.cycle[i]),
+            "crashes": int(self.crashes[i]),
+            "distance_m": float(self.distance_m[i]),
+            "pressed_prev": bool(self.pressed_prev[i]),
+            "stuck": dict(self.stuck[i]),
+            "last_obs": self.last_obs[i].copy(),
+            "rng": self.rngs[i].bit_generator.state,
+            "reward": self.reward_fns[i].get_state(),
+        }
+
+    def set_state(self, i: int, state: dict[str, Any], rng: np.random.Generator) -> None:
+        """Restore what :meth:`get_state` returned into robot ``i`` (same config); ``rng``
+        receives the saved generator state."""
+        if state.get("physics") != "kinematic":
+            raise ValueError(f"state of physics={state.get('physics')!r}; expected 'kinematic'")
+        self.x[i], self.y[i], self.yaw[i] = state["pose"]
+        self.ramps[i].v, self.ramps[i].w = state["ramp"]
+        self.cycle[i] = int(state["cycle"])
+        self.crashes[i] = int(state["crashes"])
+        self.distance_m[i] = float(state["distance_m"])
+        self.pressed_prev[i] = bool(state["pressed_prev"])
+        self.stuck[i] = dict(state["stuck"])
+        self.last_obs[i] = np.array(state["last_obs"], np.float32)
+        rng.bit_generator.state = state["rng"]
+        self.rngs[i] = rng
+        self.reward_fns[i].set_state(state["reward"])
+
+    def close(self) -> None:
+        """Disconnect the pybullet clients the fleet opened (not a given one)."""
+        for c in self.clients if self._owns_clients else []:
+            try:
+                p.disconnect(physicsClientId=c)
+            except p.error:
+                pass
+        self.clients = []
