@@ -12,7 +12,8 @@ from gymnasium.utils.env_checker import check_env
 
 import sim
 from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
-from sim.bullet_world import build_static_world, connect
+from sim.bullet_world import connect
+from sim.geometry import world_boxes
 from sim.kinematics import ContactModel
 
 p = sim.env.p
@@ -38,13 +39,22 @@ def drive(env: PeoplebotWanderEnv, left: float, right: float, cycles: int) -> li
 
 
 class Probe:
-    """The PeopleBot URDF in a separate pybullet world of the same map: Bullet's own
-    ``getClosestPoints`` between the bumper shells and the walls at a given pose."""
+    """The PeopleBot URDF among the world's walls and boxes as separate pybullet boxes (Bullet's
+    box-box distance is exact; its triangle mesh carries a 1 mm margin): Bullet's own
+    ``getClosestPoints`` between the bumper shells and every obstacle at a given pose."""
 
     def __init__(self, env: PeoplebotWanderEnv) -> None:
-        self.client = connect()
-        self.mesh = build_static_world(self.client, env.world)[1]
-        self.body = p.loadURDF(env._urdf, physicsClientId=self.client)
+        self.client = c = connect()
+        self.boxes = []
+        for cx, cy, hx, hy, yaw, h in world_boxes(env.world):
+            shape = p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=[hx, hy, h / 2], physicsClientId=c
+            )
+            orn = p.getQuaternionFromEuler([0, 0, yaw])
+            self.boxes.append(
+                p.createMultiBody(0, shape, -1, [cx, cy, h / 2], orn, physicsClientId=c)
+            )
+        self.body = p.loadURDF(env._urdf, physicsClientId=c)
 
     def distance(self, pose: tuple[float, float, float]) -> float:
         x, y, yaw = pose
@@ -52,8 +62,10 @@ class Probe:
         p.resetBasePositionAndOrientation(
             self.body, [x, y, sim.robot.BASE_HEIGHT_M], p.getQuaternionFromEuler([0, 0, yaw]), c
         )
-        cps = p.getClosestPoints(self.body, self.mesh, 0.05, physicsClientId=c)
-        return min((cp[8] for cp in cps), default=0.05)
+        near = []
+        for box in self.boxes:
+            near += [cp[8] for cp in p.getClosestPoints(self.body, box, 0.05, physicsClientId=c)]
+        return min(near, default=0.05)
 
     def close(self) -> None:
         p.disconnect(physicsClientId=self.client)
@@ -89,8 +101,7 @@ def test_never_interpenetrates_walls_over_a_random_run() -> None:
         pressed += info["bumper_front"] or info["bumper_rear"]
     probe.close()
     assert info["crashes"] >= 3 and pressed > 20  # the run did hit walls
-    # Bullet's distance of the URDF shells (their boxes' own rounding) agrees within 0.1 mm
-    assert worst >= -1e-4, worst
+    assert worst >= -1e-6, worst  # Bullet agrees: the shells never enter a wall
     env.close()
 
 
@@ -126,7 +137,7 @@ def test_rear_bumper_and_turning_in_contact() -> None:
     # stays free of the wall whatever it does
     probe = Probe(env)
     for info in drive(env, -1.0, 1.0, 20) + drive(env, 1.0, 1.0, 10):
-        assert probe.distance(info["pose"]) >= -1e-4
+        assert probe.distance(info["pose"]) >= -1e-6
     assert not env.step(np.array([1.0, 1.0], np.float32))[4]["bumper_rear"]  # drove away
     probe.close()
     env.close()
@@ -173,11 +184,12 @@ def test_same_seed_same_run_and_speed_limits() -> None:
     assert pickle.dumps(runs[0]) == pickle.dumps(runs[1])
     infos = [r[4] for r in runs[0][1:]]
     assert max(abs(i["speed_mm_s"]) for i in infos) <= 750 + 1e-9
-    # the ramp as in the dynamic mode: 0.3 m/s² from rest → the 11th cycle averages 315 mm/s
+    # the ramp as in the dynamic mode, 0.3 m/s² from rest, 6 mm/s per 20 ms substep: the 11th
+    # cycle's substeps run at 306..330 mm/s, 318 mm/s on average
     env = PeoplebotWanderEnv(kin(start_pose=(10.0, 10.0, math.pi / 2)))
     env.reset(seed=0)
     straight = drive(env, 1.0, 1.0, 30)
-    assert straight[10]["speed_mm_s"] == pytest.approx(315, abs=1)
+    assert straight[10]["speed_mm_s"] == pytest.approx(318, abs=1e-6)
     assert straight[29]["speed_mm_s"] == pytest.approx(750, abs=1e-6)
     turn = drive(env, -1.0, 1.0, 30)  # 1.74 rad/s after the ramp
     assert turn[-1]["speed_mm_s"] == pytest.approx(0.0, abs=1e-6)
