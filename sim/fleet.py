@@ -200,12 +200,11 @@ class KinematicFleet:
             z = np.full((len(rows), half), rb.SONAR_HEIGHT_M)
             starts = np.stack([wx[rows, :half], wy[rows, :half], z], axis=-1).reshape(-1, 3)
             ends = np.stack([wx[rows, half:], wy[rows, half:], z], axis=-1).reshape(-1, 3)
-            a, b = starts.tolist(), ends.tolist()
             got: list[float] = []
-            for j in range(0, len(a), MAX_RAYS_PER_BATCH):
-                hits = p.rayTestBatch(
-                    a[j : j + MAX_RAYS_PER_BATCH],
-                    b[j : j + MAX_RAYS_PER_BATCH],
+            for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
+                hits = p.rayTestBatch(  # takes the float64 arrays as they are
+                    starts[j : j + MAX_RAYS_PER_BATCH],
+                    ends[j : j + MAX_RAYS_PER_BATCH],
                     physicsClientId=client,
                 )
                 got += [h[2] if h[0] >= 0 else 1.0 for h in hits]

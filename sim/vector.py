@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import WanderConfig
 from .env import PeoplebotWanderEnv, wander_spaces
-from .fleet import KinematicFleet
+from .fleet import CycleBatch, KinematicFleet
 
 __all__ = ["PeoplebotWanderVectorEnv"]
 
@@ -137,18 +137,64 @@ class PeoplebotWanderVectorEnv(VectorEnv):
         for i in np.flatnonzero(self._autoreset).tolist():
             self._obs[i], infos[i] = self._reset_robot(i, None)
         idx = np.flatnonzero(~self._autoreset)
-        if self._fleet is not None and len(idx):
-            out = self._fleet.step(idx, a[idx])
-            self._obs[idx] = out.obs
-            rewards[idx] = out.reward
-            truncated[idx] = out.truncated
-            for j, i in enumerate(idx.tolist()):
-                infos[i] = out.info(j)
-        for i in idx.tolist() if self._fleet is None else []:
-            self._obs[i], rewards[i], _, truncated[i], infos[i] = self._envs[i].step(a[i])
-        self._autoreset = truncated.copy()
         terminated = np.zeros(self.num_envs, bool)
-        return self._obs.copy(), rewards, terminated, truncated, self._stack(infos)
+        if self._fleet is not None:
+            out = self._fleet.step(idx, a[idx]) if len(idx) else None
+            if out is not None:
+                self._obs[idx] = out.obs
+                rewards[idx] = out.reward
+                truncated[idx] = out.truncated
+            stacked = self._fleet_infos(out, infos)
+        else:
+            for i in idx.tolist():
+                self._obs[i], rewards[i], _, truncated[i], infos[i] = self._envs[i].step(a[i])
+            stacked = self._stack(infos)
+        self._autoreset = truncated.copy()
+        return self._obs.copy(), rewards, terminated, truncated, stacked
+
+    def _fleet_infos(
+        self, out: CycleBatch | None, reset: list[dict[str, Any] | None]
+    ) -> dict[str, Any]:
+        """The infos of a fleet cycle as arrays, built over robots at once: what
+        :meth:`_stack` makes of the per-robot dicts (robots in ``reset`` were reset)."""
+        n = self.num_envs
+        infos: dict[str, Any] = {
+            "bumper_front": np.zeros(n, bool),
+            "bumper_rear": np.zeros(n, bool),
+            "crash": np.zeros(n, bool),
+            "crashes": np.zeros(n, np.int64),
+            "speed_mm_s": np.zeros(n),
+            "wheel_speeds_mm_s": np.zeros((n, 2)),
+            "pose": np.zeros((n, 3)),
+            "distance_m": np.zeros(n),
+            "cycle": np.zeros(n, np.int64),
+        }
+        for i, info in enumerate(reset):
+            if info is not None:
+                infos["pose"][i] = info["pose"]
+        terms: dict[str, Any] = {}
+        if out is not None:
+            idx = out.idx
+            infos["bumper_front"][idx] = out.front
+            infos["bumper_rear"][idx] = out.rear
+            infos["crash"][idx] = out.crash
+            infos["crashes"][idx] = out.crashes
+            infos["speed_mm_s"][idx] = out.speed_mm_s
+            infos["wheel_speeds_mm_s"][idx] = out.wheels_mm_s
+            infos["pose"][idx] = out.pose
+            infos["distance_m"][idx] = out.distance_m
+            infos["cycle"][idx] = out.cycle
+            for key in dict.fromkeys(k for t in out.terms for k in t):
+                have = np.zeros(n, bool)
+                have[idx] = [key in t for t in out.terms]
+                values = np.zeros(n)
+                values[idx] = [t.get(key, 0.0) for t in out.terms]
+                terms[key], terms[f"_{key}"] = values, have
+        infos["reward_terms"] = terms
+        everyone = np.ones(n, bool)
+        for key in list(infos):
+            infos[f"_{key}"] = everyone.copy()
+        return infos
 
     def _stack(self, infos: list[dict[str, Any] | None]) -> dict[str, Any]:
         """Per-robot info dicts → Gymnasium's dict of arrays with ``_key`` masks."""

@@ -216,3 +216,24 @@ def test_registered_time_limit_agrees_with_max_cycles() -> None:
     )
     assert long.spec.max_episode_steps == 30
     long.close()
+
+
+def test_kinematic_bench_runs_at_tiny_size() -> None:
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "kinematic.py"), "--cycles", "10", "--sizes", "2"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = [ln for ln in res.stdout.splitlines() if "robot-cycles/s" in ln]
+    assert len(lines) == 3 and "x 1.00" in lines[0] and "N=2" in lines[2]
+    bad = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "kinematic.py"), "--sizes", "a"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "--sizes='a'" in bad.stderr
