@@ -6,7 +6,8 @@ of the network; see docs/sim.md.
 
 from gymnasium.envs.registration import register, registry
 
-from .env import PeoplebotWanderEnv, SensorFault, WanderConfig
+from .config import SensorFault, WanderConfig
+from .env import PeoplebotWanderEnv
 from .mapfile import Cairn, MapFile, MapFormatError, load_map, parse_map
 from .resolve import resolve_world
 from .rewards import (

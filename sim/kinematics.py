@@ -187,32 +187,26 @@ class ContactModel:
         features are an edge and a vertex or two parallel edges).
         """
         c, s = cos_sin(yaw)
-        c, s = c[pr], s[pr]
-        row = self.rows[pb]
-        dx, dy = row[:, 0] - x[pr], row[:, 1] - y[pr]
-        rx, ry = c * dx + s * dy, c * dy - s * dx  # obstacle centre in the robot frame
-        bc, bs = self._cos[pb], self._sin[pb]
-        ax, ay = c * bc + s * bs, c * bs - s * bc  # obstacle's x axis in the robot frame
-        hx, hy = row[:, 2, None, None], row[:, 3, None, None]
-        ax3, ay3, rx3, ry3 = (
-            ax[:, None, None],
-            ay[:, None, None],
-            rx[:, None, None],
-            ry[:, None, None],
-        )
-        # the robot's edge normals
-        centre = rx3 * _NX + ry3 * _NY
-        half = hx * np.abs(ax3 * _NX + ay3 * _NY) + hy * np.abs(ax3 * _NY - ay3 * _NX)
+        c, s = c[pr, None], s[pr, None]
+        dx, dy = self.rows[pb, 0, None] - x[pr, None], self.rows[pb, 1, None] - y[pr, None]
+        # obstacle centre, and its x and y axes, in the robot frame: (P, 1) each
+        rx, ry = c * dx + s * dy, c * dy - s * dx
+        bc, bs = self._cos[pb, None], self._sin[pb, None]
+        ax, ay = c * bc + s * bs, c * bs - s * bc
+        # the obstacle's axes as (P, 2) rows (x axis, y axis) and its half extents along them
+        ux = np.concatenate([ax, -ay], axis=1)
+        uy = np.concatenate([ay, ax], axis=1)
+        h = self.rows[pb, 2:4]
+        # on the robot's edge normals (P, 2 halves, 6): obstacle centre ± its radius there
+        centre = rx[:, :, None] * _NX + ry[:, :, None] * _NY
+        half = h[:, 0, None, None] * np.abs(ax[:, :, None] * _NX + ay[:, :, None] * _NY)
+        half += h[:, 1, None, None] * np.abs(ax[:, :, None] * _NY - ay[:, :, None] * _NX)
         sep = np.maximum(centre - half - _HI, _LO - centre - half).max(-1)
-        # the obstacle's two axes
-        for ux, uy, h in ((ax3, ay3, hx), (-ay3, ax3, hy)):
-            proj = ux * _VX + uy * _VY
-            mid = rx3 * ux + ry3 * uy
-            gap = np.maximum(
-                proj.min(-1, keepdims=True) - (mid + h), (mid - h) - proj.max(-1, keepdims=True)
-            )
-            sep = np.maximum(sep, gap[..., 0])
-        return sep
+        # on the obstacle's axes (P, 2 axes, 2 halves): the halves' vertex extents
+        proj = ux[:, :, None, None] * _VX + uy[:, :, None, None] * _VY
+        mid = (rx * ux + ry * uy)[:, :, None]
+        gap = np.maximum(proj.min(-1) - (mid + h[:, :, None]), (mid - h[:, :, None]) - proj.max(-1))
+        return np.maximum(sep, gap.max(axis=1))
 
     def blocked(
         self, pr: np.ndarray, pb: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray

@@ -220,7 +220,16 @@ def test_registered_time_limit_agrees_with_max_cycles() -> None:
 
 def test_kinematic_bench_runs_at_tiny_size() -> None:
     res = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "kinematic.py"), "--cycles", "10", "--sizes", "2"],
+        [
+            sys.executable,
+            str(ROOT / "bench" / "kinematic.py"),
+            "--cycles",
+            "10",
+            "--sizes",
+            "2",
+            "--repeats",
+            "1",
+        ],
         capture_output=True,
         text=True,
         cwd=ROOT,
