@@ -462,6 +462,10 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
             self._last_obs = self._fleet.last_obs[0].copy()
             self._pose = self._fleet.pose(0)
             return
+        if "bullet" not in state:
+            raise ValueError(
+                f"state of physics={state.get('physics')!r}; expected a dynamic env's state"
+            )
         fd, path = tempfile.mkstemp(suffix=".bullet")
         try:
             with os.fdopen(fd, "wb") as fh:

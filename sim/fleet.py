@@ -22,7 +22,7 @@ from . import robot as rb
 from ._pybullet import import_pybullet_quietly
 from .bullet_world import build_static_world, connect
 from .config import WanderConfig
-from .geometry import sonar_rays
+from .geometry import sonar_rays, wrap_angle
 from .kinematics import ContactModel, DriveArrays, cos_sin, drive_cycle
 from .resolve import resolve_world
 from .rewards import RewardFunction, RewardInput, make_reward
@@ -71,7 +71,8 @@ class CycleBatch:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    # one element at a time, as the dynamic mode wraps its yaw differences
+    return np.array([wrap_angle(v) for v in a.tolist()], np.float64)
 
 
 class KinematicFleet:

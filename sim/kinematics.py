@@ -154,8 +154,7 @@ class ContactModel:
         self.rows = np.concatenate(rows)
         self.owner = np.concatenate(owner)
         self.world_of = np.asarray(world_of)
-        self._cos = np.cos(self.rows[:, 4])
-        self._sin = np.sin(self.rows[:, 4])
+        self._cos, self._sin = cos_sin(self.rows[:, 4])
         #: farthest footprint point from the base frame (m)
         self.radius = float(np.sqrt((FOOTPRINT_HALVES**2).sum(axis=-1)).max())
 

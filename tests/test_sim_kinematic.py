@@ -172,6 +172,10 @@ def test_get_set_state_resumes_exactly_in_kinematic_mode() -> None:
     assert ref[-1][4]["crashes"] > 0
     with pytest.raises(ValueError, match="expected 'kinematic'"):
         fresh.set_state({**state, "physics": "dynamic"})
+    dynamic = PeoplebotWanderEnv(WanderConfig())
+    with pytest.raises(ValueError, match="expected a dynamic env's state"):
+        dynamic.set_state(state)
+    dynamic.close()
 
 
 def test_same_seed_same_run_and_speed_limits() -> None:
