@@ -117,6 +117,7 @@ class KinematicFleet:
             local.append(np.concatenate([starts, ends])[:, :2])
         self._ray_x = np.stack([r[:, 0] for r in local])  # (N, 2R): starts then ends
         self._ray_y = np.stack([r[:, 1] for r in local])
+        self._ray_points = np.full((n, *self._ray_x.shape[1:], 3), rb.SONAR_HEIGHT_M)
         self.reward_fns: list[RewardFunction] = [
             make_reward(c.reward, c.reward_config) for c in configs
         ]
@@ -190,17 +191,18 @@ class KinematicFleet:
         dynamic mode's; docs/sim.md "Sonar")."""
         c, s = cos_sin(self.yaw[idx])
         lx, ly = self._ray_x[idx], self._ray_y[idx]
-        wx = self.x[idx, None] + c[:, None] * lx - s[:, None] * ly
-        wy = self.y[idx, None] + s[:, None] * lx + c[:, None] * ly
+        points = self._ray_points[idx]  # (n, 2R, 3): starts then ends, z preset
+        points[:, :, 0] = self.x[idx, None] + c[:, None] * lx - s[:, None] * ly
+        points[:, :, 1] = self.y[idx, None] + s[:, None] * lx + c[:, None] * ly
         half = lx.shape[1] // 2
         frac = np.ones((len(idx), half))
         for k, client in enumerate(self.clients):
-            rows = np.flatnonzero(self.world_of[idx] == k)
+            one_world = len(self.clients) == 1
+            rows = np.arange(len(idx)) if one_world else np.flatnonzero(self.world_of[idx] == k)
             if not len(rows):
                 continue
-            z = np.full((len(rows), half), rb.SONAR_HEIGHT_M)
-            starts = np.stack([wx[rows, :half], wy[rows, :half], z], axis=-1).reshape(-1, 3)
-            ends = np.stack([wx[rows, half:], wy[rows, half:], z], axis=-1).reshape(-1, 3)
+            starts = points[rows, :half].reshape(-1, 3)
+            ends = points[rows, half:].reshape(-1, 3)
             got: list[float] = []
             for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
                 hits = p.rayTestBatch(  # takes the float64 arrays as they are
@@ -236,7 +238,7 @@ class KinematicFleet:
         """One control cycle of robots ``idx`` (sorted, distinct) with wheel commands
         ``actions`` (n, 2), clipped to [-1, 1]; the others do not move."""
         a = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)
-        lim = self.limits.take(idx)
+        lim = self.limits if len(idx) == len(self) else self.limits.take(idx)
         targets = lim.targets(a[:, 0], a[:, 1])
         x0, y0, yaw0 = self.x[idx], self.y[idx], self.yaw[idx]
         ramps = [self.ramps[i] for i in idx.tolist()]
