@@ -68,7 +68,8 @@ class WanderConfig:
     physics: Literal["dynamic", "kinematic"] = "dynamic"
     """``"dynamic"``: pybullet rigid bodies, wheels driving through floor contact.
     ``"kinematic"``: MobileSim-like, the ramped (v, ω) integrated exactly and the robot stopped
-    at the first contact (docs/sim.md, "Kinematic physics")."""
+    at the first contact (docs/sim.md, "Kinematic physics"). ``physics_hz`` sets the substeps
+    in both modes; ``solver_iterations`` matters to the dynamic mode only."""
 
     #: Robot time per control cycle (s); fixed by MobileSim/ARIA's 100 ms cycle.
     cycle_s = 0.1

@@ -4,7 +4,9 @@ One ``step`` is one 100 ms control cycle of the robot: the wheel commands go thr
 PeopleBot's speed limits and acceleration ramps (:class:`sim.robot.VelocityRamp`, updated every
 physics substep), the wheels drive the robot through real wheel–floor contact, bumper contacts
 are polled after every substep (so no crash inside a cycle is missed), then one
-``rayTestBatch`` reads the six sonars and the configured reward is computed.
+``rayTestBatch`` reads the six sonars and the configured reward is computed. That is the
+default ``WanderConfig(physics="dynamic")``; with ``physics="kinematic"`` the env runs a
+:class:`sim.fleet.KinematicFleet` of one robot instead (MobileSim-like kinematics, docs/sim.md).
 """
 
 from __future__ import annotations
