@@ -247,7 +247,7 @@ def _first_contact(
     bad[cell[(sep < 0).any(axis=1)]] = True
     bad = bad.reshape(n, k)
     first = np.where(bad.any(axis=1), bad.argmax(axis=1), k)  # first bad point (>= 1)
-    stop = first - 1
+    stop = np.maximum(first - 1, 0)  # fraction 0 is free: first >= 1
     frac = grid[stop]
     return frac, sep.reshape(len(pr), k, 2)[np.arange(len(pr)), stop[pr]]
 
@@ -272,8 +272,8 @@ def drive_cycle(
     Returns (pose, bumper_front, bumper_rear); a bumper is pressed if after any substep its
     separation from an obstacle is at most the switch travel.
 
-    Only robots that can come within the switch travel of an obstacle during the cycle are
-    checked per substep: no footprint point moves faster than max(|v|, |v_target|) +
+    Only obstacles a robot can come within the switch travel of during the cycle are checked
+    per substep: no footprint point moves faster than max(|v|, |v_target|) +
     radius · max(|ω|, |ω_target|) while the ramp runs toward its targets.
     """
     x, y, yaw = pose
@@ -282,9 +282,13 @@ def drive_cycle(
     w = np.array([r.w for r in ramps])
     n = len(x)
     span = dt * substeps
-    reach = (
+    travel = (
         np.maximum(np.abs(v), np.abs(v_t)) + contact.radius * np.maximum(np.abs(w), np.abs(w_t))
-    ) * span + rb.BUMPER_TRAVEL_M
+    ) * span
+    # The separation underestimates the distance by at most a factor cos(45°) (a half's edge
+    # normals are at most 90° apart, the side and the cut): an obstacle farther than this can
+    # neither be touched nor come within the switch travel, by distance or by separation.
+    reach = (travel + rb.BUMPER_TRAVEL_M) * math.sqrt(2.0)
     front = np.zeros(n, bool)
     rear = np.zeros(n, bool)
     pr, pb = contact.near_pairs(idx, x, y, reach + 1e-6)
