@@ -34,10 +34,11 @@ __all__ = [
     "drive_cycle",
 ]
 
-#: A blocked substep's time is searched on a grid of ``CONTACT_SPLITS`` equal parts: the
-#: robot stops within 1/64 of a substep's travel of the obstacle (no footprint point moves
-#: more than 0.4 mm in 1/64 of a 20 ms substep), far inside the bumper's 3 mm switch travel.
-CONTACT_SPLITS = 64
+#: A blocked substep's time is searched on a grid of ``CONTACT_SPLITS``² = 64 equal parts, in
+#: two rounds of ``CONTACT_SPLITS`` points: the robot stops within 1/64 of a substep's travel
+#: of the obstacle (no footprint point moves more than 0.4 mm in 1/64 of a 20 ms substep), far
+#: inside the bumper's 3 mm switch travel.
+CONTACT_SPLITS = 8
 
 
 def _halves() -> np.ndarray:
@@ -229,9 +230,11 @@ def _first_contact(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The substep fraction to stop at, and the pairs' separations there.
 
-    Fractions 0, 1/CONTACT_SPLITS, ... are evaluated at once (0: the robot's pose now, free);
-    the robot stops at the last one before the first overlapping one, so it never passes
-    through an obstacle (the caller found fraction 1 overlapping).
+    Searched on the grid of 1/``CONTACT_SPLITS``² of the substep, in ``CONTACT_SPLITS`` × 2
+    evaluations: the points lo, lo + (hi - lo)/k, ... of [lo, hi] (k = ``CONTACT_SPLITS``; lo
+    free, hi overlapping: at first the robot's pose now and the substep's end, which the caller
+    found overlapping), twice, each time keeping the cell before the first overlapping point.
+    The robot stops at the last free point, so it never passes through an obstacle.
     """
     n = len(v)
     k = CONTACT_SPLITS
@@ -239,17 +242,23 @@ def _first_contact(
     rep = np.repeat(np.arange(n), k)
     # pair (robot j, obstacle b) once for each grid point g of robot j: cell j·k + g
     cell = (pr[:, None] * k + np.arange(k)).reshape(-1)
+    cell_b = np.repeat(pb, k)
     x, y, yaw = (a[rep] for a in pose)
-    t = np.tile(grid, n)
-    px, py, pyaw = arc_pose(x, y, yaw, v[rep], w[rep], dt * t)
-    sep = contact.separations(cell, np.repeat(pb, k), px, py, pyaw)  # (P·k, 2)
-    bad = np.zeros(n * k, bool)
-    bad[cell[(sep < 0).any(axis=1)]] = True
-    bad = bad.reshape(n, k)
-    first = np.where(bad.any(axis=1), bad.argmax(axis=1), k)  # first bad point (>= 1)
-    stop = np.maximum(first - 1, 0)  # fraction 0 is free: first >= 1
-    frac = grid[stop]
-    return frac, sep.reshape(len(pr), k, 2)[np.arange(len(pr)), stop[pr]]
+    vv, ww = v[rep], w[rep]
+    rows, pairs = np.arange(n), np.arange(len(pr))
+    lo, hi = np.zeros(n), np.ones(n)
+    for _ in range(2):
+        t = lo[:, None] + (hi - lo)[:, None] * grid  # (n, k); t[:, 0] = lo is free
+        px, py, pyaw = arc_pose(x, y, yaw, vv, ww, dt * t.reshape(-1))
+        sep = contact.separations(cell, cell_b, px, py, pyaw)  # (P·k, 2)
+        bad = np.zeros(n * k, bool)
+        bad[cell[(sep < 0).any(axis=1)]] = True
+        bad = bad.reshape(n, k)
+        first = np.where(bad.any(axis=1), bad.argmax(axis=1), k)  # k: the interval's end
+        stop = np.maximum(first - 1, 0)  # t[:, 0] is free: first >= 1
+        hi = np.where(first < k, t[rows, np.minimum(first, k - 1)], hi)
+        lo = t[rows, stop]
+    return lo, sep.reshape(len(pr), k, 2)[pairs, stop[pr]]
 
 
 def drive_cycle(
