@@ -6,8 +6,10 @@ of the network; see docs/sim.md.
 
 from gymnasium.envs.registration import register, registry
 
-from .env import PeoplebotWanderEnv, SensorFault, WanderConfig
+from .config import SensorFault, WanderConfig
+from .env import PeoplebotWanderEnv
 from .mapfile import Cairn, MapFile, MapFormatError, load_map, parse_map
+from .resolve import resolve_world
 from .rewards import (
     REWARDS,
     RewardConfig,
@@ -20,12 +22,17 @@ from .rewards import (
     make_reward,
 )
 from .robot import DriveLimits
-from .worlds import Box, Segment, World, office_world, resolve_world
+from .vector import PeoplebotWanderVectorEnv
+from .worlds import Box, Segment, World, office_world
 
 ENV_ID = "growsnn/PeoplebotWander-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="sim.env:PeoplebotWanderEnv")
+    register(
+        id=ENV_ID,
+        entry_point="sim.env:PeoplebotWanderEnv",
+        max_episode_steps=WanderConfig().max_cycles,
+    )
 
 __all__ = [
     "ENV_ID",
@@ -36,6 +43,7 @@ __all__ = [
     "MapFile",
     "MapFormatError",
     "PeoplebotWanderEnv",
+    "PeoplebotWanderVectorEnv",
     "RewardConfig",
     "RewardFunction",
     "RewardInput",
