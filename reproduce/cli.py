@@ -7,8 +7,6 @@ is written or run (argparse's usage block is left out: ``--help`` shows it).
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -16,8 +14,8 @@ from typing import Any, NoReturn, TypeVar
 
 from .config import ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
-from .parallel import Job, bad_checkpoints
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
+from .store import Job, bad_checkpoints, write_json
 
 
 class Parser(argparse.ArgumentParser):
@@ -164,13 +162,6 @@ def check_resume(prog: str, args: CommonArgs, jobs: Sequence[Job]) -> None:
     if bad:
         more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
         parser.fail(f"--resume: {bad[0]}{more}; delete the file to run that run again")
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically enough for a result file (temp file, then rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 class NullTracker:

@@ -2,14 +2,14 @@
 
 An :class:`Executor` gets the (config, seed) jobs that :func:`reproduce.parallel.run_many` has
 not found stored, and must store each finished run under ``runs_dir`` exactly as
-:func:`reproduce.parallel.save_result` does (the run's JSON written last), calling
+:func:`reproduce.store.save_result` does (the run's JSON written last), calling
 ``on_done()`` once per stored run. Everything after that (results read back in job order,
 resume, MLflow logging from the stored files) is the same whatever the executor::
 
     from reproduce.executors import RayExecutor
     sweep = run_many(jobs, "out", executor=RayExecutor(address="ray://head:10001"))
 
-* :class:`LocalExecutor` — the spawn process pool of :func:`reproduce.parallel.run_pool`.
+* :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`.
 * :class:`RayExecutor` — each run is a Ray task of one CPU. The task stores the run in a
   temporary folder *on the worker*, and returns the stored files' bytes; the driver writes
   them into ``runs_dir`` (JSON last). So the workers need not share the driver's file
@@ -25,21 +25,135 @@ Ray is an optional extra (``pip install -e .[ray]``); nothing here imports it un
 from __future__ import annotations
 
 import abc
+import ctypes
+import multiprocessing as mp
 import os
+import signal
+import sys
 import tempfile
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from growsnn_torch.checkpoint import atomic_write
 
+from . import resume as resume_
 from .config import ExperimentConfig
-from .parallel import Job, default_workers, run_pool, save_result
+from .runner import run_one
+from .store import Job, save_result
 
 EXECUTORS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install -e .[ray]"
 #: What a Ray task returns: file name -> bytes of one stored run (as save_result wrote them).
 RunFiles = dict[str, bytes]
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+# ---------------------------------------------------------------------- the pool
+def _init_worker(parent: int | None = None) -> None:
+    torch.set_num_threads(1)
+    if parent is not None and sys.platform.startswith("linux"):
+        # SIGTERM (checkpoint, then exit) when the parent dies, even by SIGKILL
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before prctl
+            os._exit(128 + signal.SIGTERM)
+
+
+def _work(
+    config: ExperimentConfig,
+    seed: int,
+    runs_dir: str,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+    in_pool: bool = False,
+) -> str:
+    ckpt = resume_.checkpoint_path(runs_dir, config, seed)
+    try:
+        result = run_one(
+            config, seed, checkpoint=ckpt, checkpoint_every=checkpoint_every, resume=resume
+        )
+    except resume_.RunInterrupted as stop:
+        if in_pool:  # leave the worker at once: never pick up another job after a signal
+            os._exit(128 + stop.signum)
+        raise
+    path = save_result(result, runs_dir)
+    ckpt.unlink(missing_ok=True)  # finished: the result supersedes the checkpoint
+    return str(path)
+
+
+def _raise_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def run_pool(
+    todo: Sequence[Job],
+    runs_dir: str | os.PathLike[str],
+    workers: int | None = None,
+    on_done: Callable[[], None] = lambda: None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+) -> None:
+    """Run and store every job on a spawn process pool of ``workers`` processes (default: all
+    cores); with 1 in this process (with one torch thread meanwhile, like the workers).
+    ``on_done()`` is called after each stored run; the first failure is raised, runs not
+    started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
+    LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
+
+    SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
+    any failure the running workers get SIGTERM, write their checkpoints and exit."""
+    workers = max(1, min(workers or default_workers(), len(todo) or 1))
+    extra = (checkpoint_every, resume)
+    if workers == 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
+        try:
+            for config, seed in todo:
+                _work(config, seed, str(runs_dir), *extra)
+                on_done()
+        except resume_.RunInterrupted as stop:
+            print(f"{stop}; continue with --resume", file=sys.stderr)
+            if stop.signum == signal.SIGINT:
+                raise KeyboardInterrupt from None
+            raise SystemExit(128 + stop.signum) from None
+        finally:
+            torch.set_num_threads(threads)
+        return
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_on_sigterm) if main else None
+    ctx = mp.get_context("spawn")
+    init = (os.getpid(),)
+    try:
+        with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=init) as pool:
+            futures = {pool.submit(_work, c, s, str(runs_dir), *extra, True) for c, s in todo}
+            try:
+                while futures:
+                    done, futures = wait(futures, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        f.result()  # re-raises a worker's exception
+                        on_done()
+            except BaseException:
+                for f in futures:  # runs not started yet; finished ones stay stored
+                    f.cancel()
+                # running ones: SIGTERM makes them write their checkpoint and exit
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    if proc.is_alive():
+                        os.kill(proc.pid, signal.SIGTERM)
+                raise
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 class Executor(abc.ABC):
@@ -89,10 +203,6 @@ def ray_available() -> bool:
 def run_task(config: dict[str, Any], seed: int) -> RunFiles:
     """The body of one Ray task: run (config, seed) with one torch thread, store it in a
     temporary folder of the worker, return the stored files' bytes (JSON included)."""
-    import torch
-
-    from .runner import run_one
-
     torch.set_num_threads(1)
     result = run_one(ExperimentConfig.from_dict(config), seed)
     with tempfile.TemporaryDirectory(prefix="growsnn-run-") as tmp:
@@ -203,8 +313,10 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "RunFiles",
+    "default_workers",
     "make_executor",
     "ray_available",
+    "run_pool",
     "run_task",
     "store_files",
 ]

@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -30,6 +29,7 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .curves import SMOOTH_WINDOW, Curve, curve
+from .gitinfo import CODE_PATHS, short_commit
 from .parallel import run_many
 from .tracking import Tracker, tracking_uri
 
@@ -307,30 +307,6 @@ def mark_cycle(fig: Any, cycle: float, label: str, path: str | os.PathLike[str] 
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")
     return fig
-
-
-#: What a run's numbers depend on (git pathspecs); other uncommitted changes (docs, tests, the
-#: stored reference results) do not mark it dirty.
-CODE_PATHS = ("growsnn_torch", "sim", "reproduce", ":(exclude)reproduce/reference")
-
-
-def short_commit() -> str:
-    """``git rev-parse --short HEAD`` of this checkout, ``-dirty`` appended when tracked files of
-    the code (:data:`CODE_PATHS`) have uncommitted changes; "unknown" outside git."""
-    root = Path(__file__).resolve().parents[1]
-
-    def git(*args: str) -> str:
-        out = subprocess.run(
-            ["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True
-        )
-        return out.stdout.strip()
-
-    try:
-        head = git("rev-parse", "--short", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return f"{head}-dirty" if dirty else head
 
 
 __all__ = [

@@ -22,8 +22,8 @@ from reproduce.resume import LoopState
 from reproduce.runner import (
     DEFAULT_BLOCK,
     RunRecords,
-    _loop,
     make_controller,
+    run_cycles,
     run_one,
     seed_everything,
 )
@@ -87,7 +87,7 @@ def loop_cost(cycles: int = 100_000) -> dict[str, float]:
     records = RunRecords.empty(cycles)
     t0 = time.perf_counter()
     state = LoopState(env, ctrl, 0, env.obs, 0.0, {}, 0.0)  # type: ignore[arg-type]
-    _loop(env, ctrl, state, records, 1, DEFAULT_BLOCK, ())  # type: ignore[arg-type]
+    run_cycles(env, ctrl, state, records, 1, DEFAULT_BLOCK, ())  # type: ignore[arg-type]
     loop = time.perf_counter() - t0
     return {
         "bare_us": 1e6 * bare / cycles,

@@ -230,8 +230,8 @@ def run_one(
         if checkpoint is not None:
             saver = _Saver(Path(checkpoint), config, seed, checkpoint_every, records, t0)
         with _stop_on_signals(saver is not None) as stop:
-            _loop(env, controller, state, records, config.record_every, block, reporters,
-                  saver, stop)  # fmt: skip
+            run_cycles(env, controller, state, records, config.record_every, block,
+                       reporters, saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
     finally:
         env.close()
@@ -307,7 +307,7 @@ def _stop_on_signals(active: bool) -> Iterator[list[int]]:
             signal.signal(s, h)
 
 
-def _loop(
+def run_cycles(
     env: PeoplebotWanderEnv,
     controller: Controller,
     state: resume_.LoopState,
@@ -318,6 +318,11 @@ def _loop(
     saver: _Saver | None = None,
     stop: list[int] | None = None,
 ) -> None:
+    """The closed loop itself: cycles ``state.cycle .. len(records)`` of ``controller`` in
+    ``env``, each written into ``records`` (sizes every ``every`` cycles), the reporters called
+    after every ``block`` cycles; with ``saver``, checkpoints on its stride and when ``stop``
+    (signal numbers appended by a handler) is not empty. :func:`run_one` builds all of this;
+    bench and overhead code call it with stubs to time the loop alone."""
     c, s = records.cycle, records.size
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
     bf, br, px, py, pyaw = c["bumper_front"], c["bumper_rear"], c["x"], c["y"], c["yaw"]
@@ -480,6 +485,7 @@ __all__ = [
     "RunResult",
     "make_controller",
     "replay",
+    "run_cycles",
     "run_one",
     "seed_everything",
     "seed_independent",

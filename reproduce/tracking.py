@@ -32,7 +32,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 import time
 from collections.abc import Iterable, Mapping
@@ -45,7 +44,7 @@ import growsnn_torch
 
 from .config import ExperimentConfig, flatten
 from .curves import SMOOTH_WINDOW
-from .parallel import git_commit
+from .gitinfo import git_commit, git_dirty
 from .plots import import_matplotlib
 from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
 
@@ -126,23 +125,6 @@ def _alive(pid: str) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def git_dirty(folder: str | os.PathLike[str] | None = None) -> str:
-    """ "true" if the checkout has uncommitted changes to tracked files, "false", or "unknown"."""
-    folder = folder or Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=folder,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-        return "true" if out.stdout.strip() else "false"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def param_items(values: Mapping[str, Any]) -> list[tuple[str, str]]:
