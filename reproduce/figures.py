@@ -24,10 +24,10 @@ from .curves import (
     late_reward,
     positive_share,
 )
-from .parallel import run_many
+from .experiment import Plan, Report, reuse_line, run_script
+from .parallel import Sweep
 from .plots import plot_curves
-from .runner import RunResult, seed_everything, table1_row
-from .tracking import reproduction_key
+from .runner import RunResult, table1_row
 
 
 def run_figure(
@@ -40,30 +40,12 @@ def run_figure(
 ) -> dict[str, Any]:
     """Run every variant on seeds ``args.seed .. args.seed + args.seeds - 1``; write
     ``OUT/<name>.png`` and ``OUT/<name>.json``; track in MLflow (experiment ``name``)."""
-    # fixed seeding block (each run is also seeded by its own seed inside run_one)
-    seed_everything(args.seed)
     seeds = cli.seeds(args.seed, args.seeds)
-    jobs = [(config, s) for config in variants.values() for s in seeds]
-    base = next(iter(variants.values()))
-    cli.check_resume(f"{name}.py", args, jobs)
-    tracker = cli.open_tracker(args, experiment=name, paper=paper_ref)
+    run_name = f"{name}-{args.seeds}seeds-{args.cycles}"
+    plan = Plan.of_variants(name, paper_ref, run_name, variants, seeds, cli.args_dict(args))
+    png, js = args.out / f"{name}.png", args.out / f"{name}.json"
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    with tracker:
-        run_name = f"{name}-{args.seeds}seeds-{args.cycles}"
-        key = reproduction_key(name, jobs, args.out)
-        tracker.start(base, cli.args_dict(args), run_name=run_name, key=key)
-        label_of = {config.config_hash(): label for label, config in variants.items()}
-        # each run goes to MLflow as soon as it is stored, while the others still run
-        sweep = run_many(
-            jobs,
-            args.out,
-            progress=not args.no_progress,
-            executor=cli.executor(args),
-            on_result=lambda r: tracker.log_result(
-                r, tags={"variant": label_of[r.config.config_hash()]}
-            ),
-        )
+    def build(sweep: Sweep) -> Report:
         by_variant = {
             label: [r for r in sweep.results if r.config == config]
             for label, config in variants.items()
@@ -73,21 +55,21 @@ def run_figure(
             for label, runs in by_variant.items()
         }
         doc = figure_doc(by_variant, curves, variants, test_pair, seeds)
-        doc["sweep"] = {"ran": sweep.ran, "skipped": sweep.skipped}
-        png, js = args.out / f"{name}.png", args.out / f"{name}.json"
         plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
-        cli.write_json(js, doc)
         summary = {f"late_reward.{k}.mean": v["mean"] for k, v in doc["late_reward"].items()}
         summary |= {
             f"late_positive_share.{k}.mean": v["mean"]
             for k, v in doc["late_positive_share"].items()
         }
         summary |= {f"test.{k}": doc["test"][k] for k in ("welch_p", "mannwhitney_p", "difference")}
-        tracker.log_summary(summary)
-        tracker.log_artifacts([png, js])
+        return Report(summary, doc, js, artifacts=[png, js])
+
+    done = run_script(plan, args, build)
+    sweep, doc = done.sweep, done.report.doc
+    assert doc is not None
 
     print(f"{paper_ref}: {len(variants)} variants x {args.seeds} seeds x {args.cycles} cycles")
-    print(f"(ran {sweep.ran} runs, reused {sweep.skipped} finished ones from {args.out / 'runs'})")
+    print(reuse_line(sweep, args.out))
     for label, v in doc["late_reward"].items():
         per_seed = ", ".join(f"{x:.3f}" for x in v["per_seed"])
         print(f"  {label:>28}: late reward mean {v['mean']:.3f}  (per seed: {per_seed})")

@@ -29,8 +29,9 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .curves import SMOOTH_WINDOW, Curve, curve
+from .experiment import Plan, Report, run_experiment
 from .gitinfo import CODE_PATHS, short_commit
-from .parallel import run_many
+from .parallel import Sweep
 from .tracking import Tracker, tracking_uri
 
 if TYPE_CHECKING:
@@ -67,25 +68,37 @@ def run_variants(
     """
     if not variants:
         raise ValueError("run_variants: no variants")
-    jobs = [(config, int(s)) for config in variants.values() for s in seeds]
-    base = next(iter(variants.values()))
+    seeds = [int(s) for s in seeds]
     cycles = {c.cycles for c in variants.values()}
-    name = f"{notebook}-{len(seeds)}seeds-{'/'.join(str(c) for c in sorted(cycles))}"
+    label_of = {c.config_hash(): label for label, c in variants.items()}
     params = {"notebook": notebook, "variants": list(variants), "seeds": list(seeds)}
-    params |= dict(args or {})
-    with Tracker(experiment, paper=paper, uri=uri) as tracker:
-        parent = tracker.start(base, params, run_name=name, tags={"notebook": notebook})
-        sweep = run_many(
-            jobs, out_dir, workers, progress=progress, desc=notebook, executor=executor
-        )
+    plan = Plan.of_variants(
+        experiment,
+        paper,
+        f"{notebook}-{len(seeds)}seeds-{'/'.join(str(c) for c in sorted(cycles))}",
+        variants,
+        seeds,
+        params | dict(args or {}),
+        run_tags={"notebook": notebook},
+        parent_tags={"notebook": notebook},
+        keyed=False,
+        desc=notebook,
+        log_live=False,
+    )
+
+    def build(sweep: Sweep) -> Report:
         late: dict[str, list[float]] = {label: [] for label in variants}
-        labels = [label for label in variants for _ in seeds]
-        for label, result in zip(labels, sweep.results, strict=True):
-            tracker.log_result(result, tags={"variant": label, "notebook": notebook})
-            late[label].append(result.table1["extra"]["reward_last_quarter"])
-        tracker.log_summary(
-            {f"late_reward.{_key(k)}.mean": float(np.mean(v)) for k, v in late.items()}
-        )
+        for result in sweep.results:
+            late[label_of[result.config.config_hash()]].append(
+                result.table1["extra"]["reward_last_quarter"]
+            )
+        return Report({f"late_reward.{_key(k)}.mean": float(np.mean(v)) for k, v in late.items()})
+
+    done = run_experiment(
+        plan, lambda: Tracker(experiment, paper=paper, uri=uri), out_dir, build,
+        seed=seeds[0] if seeds else 0, executor=executor, workers=workers, progress=progress,
+    )  # fmt: skip
+    sweep, parent = done.sweep, done.parent_run_id
     print(
         f"{notebook}: {len(variants)} variants x {len(seeds)} seeds "
         f"(ran {sweep.ran}, reused {sweep.skipped} from {Path(out_dir) / 'runs'}); "

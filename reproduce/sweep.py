@@ -30,8 +30,9 @@ from typing import Any
 from reproduce import cli, paper
 from reproduce.config import SECTIONS, ConfigError, ExperimentConfig, flatten
 from reproduce.curves import Curve, curve
-from reproduce.parallel import run_many
-from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, table1_row
+from reproduce.experiment import Plan, Report, reuse_line, run_script
+from reproduce.parallel import Sweep
+from reproduce.runner import TABLE1_ROWS, RunResult, table1_row
 
 #: What the summary reports per grid point: Table 1's rows, then the late reward.
 SUMMARY_ROWS = (*TABLE1_ROWS, "late_reward")
@@ -269,53 +270,47 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     except ConfigError as exc:
         parser.fail(str(exc))
     seeds = cli.seeds(args.seed, args.seeds)
-    jobs = [(config, s) for _, config in points for s in seeds]
-    cli.check_resume("sweep.py", args, jobs)
-    tracker = cli.open_tracker(args, experiment="sweep", paper="ablation sweep")
+    tags_of = {}  # config hash -> the tags of its runs: the grid point's values
+    for values, config in points:
+        tags = {f"grid.{k}": value_text(v) for k, v in values.items()}
+        tags_of[config.config_hash()] = tags | {"variant": point_label(values)}
+    plan = Plan(
+        "sweep",
+        "ablation sweep",
+        f"sweep-{len(points)}x{args.seeds}x{args.cycles}",
+        base=base,
+        jobs=[(config, s) for _, config in points for s in seeds],
+        params=cli.args_dict(args),
+        tags_of=lambda r: tags_of[r.config.config_hash()],
+        parent_tags={"grid": json.dumps(grid)},
+        keyed=False,
+        desc="sweep",
+    )
+    paths = [args.out / "sweep.json", args.out / "sweep.md", args.out / "sweep.png"]
 
-    # fixed seeding block (each run is also seeded by its own seed inside run_one)
-    seed_everything(args.seed)
-
-    args.out.mkdir(parents=True, exist_ok=True)
-    with tracker:
-        name = f"sweep-{len(points)}x{args.seeds}x{args.cycles}"
-        tracker.start(base, cli.args_dict(args), run_name=name, tags={"grid": json.dumps(grid)})
-        tags_of = {}  # config hash -> the tags of its runs: the grid point's values
-        for values, config in points:
-            tags = {f"grid.{k}": value_text(v) for k, v in values.items()}
-            tags_of[config.config_hash()] = tags | {"variant": point_label(values)}
-        # each run goes to MLflow as soon as it is stored, while the others still run
-        sweep = run_many(
-            jobs,
-            args.out,
-            progress=not args.no_progress,
-            desc="sweep",
-            executor=cli.executor(args),
-            on_result=lambda r: tracker.log_result(r, tags=tags_of[r.config.config_hash()]),
-        )
-        results = [sweep.results[i : i + len(seeds)] for i in range(0, len(jobs), len(seeds))]
+    def build(sweep: Sweep) -> Report:
+        n = len(seeds)
+        results = [sweep.results[i : i + n] for i in range(0, len(plan.jobs), n)]
         doc = build_doc(args, base, grid, points, results)
-        doc["sweep"] = {"ran": sweep.ran, "skipped": sweep.skipped}
         curves = {
             p["label"]: curve([r.records.cycle["reward"] for r in runs])
             for p, runs in zip(doc["points"], results, strict=True)
         }
-        paths = [args.out / "sweep.json", args.out / "sweep.md", args.out / "sweep.png"]
-        cli.write_json(paths[0], doc)
-        paths[1].write_text(render_markdown(doc), encoding="utf-8")
         plot_sweep(curves, doc, paths[2])
-        tracker.log_summary(
-            {
-                f"{p['label']}.{row}.{stat}": p["summary"][row][stat]
-                for p in doc["points"]
-                for row in SUMMARY_ROWS
-                for stat in ("mean", "ci95")
-            }
-        )
-        tracker.log_artifacts(paths)
+        summary = {
+            f"{p['label']}.{row}.{stat}": p["summary"][row][stat]
+            for p in doc["points"]
+            for row in SUMMARY_ROWS
+            for stat in ("mean", "ci95")
+        }
+        return Report(summary, doc, paths[0], {paths[1]: render_markdown(doc)}, paths)
+
+    done = run_script(plan, args, build)
+    sweep, doc = done.sweep, done.report.doc
+    assert doc is not None
 
     print(f"sweep: {len(points)} grid points x {args.seeds} seeds x {args.cycles} cycles")
-    print(f"(ran {sweep.ran} runs, reused {sweep.skipped} finished ones from {args.out / 'runs'})")
+    print(reuse_line(sweep, args.out))
     print(render_markdown(doc), end="")
     print(f"wrote {', '.join(str(p) for p in paths)}")
     return doc

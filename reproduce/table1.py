@@ -20,9 +20,9 @@ from typing import Any
 
 from reproduce import cli, paper
 from reproduce.config import REWARDS, ExperimentConfig
-from reproduce.parallel import run_many
-from reproduce.runner import TABLE1_ROWS, RunResult, seed_everything, seed_independent, table1_row
-from reproduce.tracking import reproduction_key
+from reproduce.experiment import Plan, Report, reuse_line, run_script
+from reproduce.parallel import Sweep
+from reproduce.runner import TABLE1_ROWS, RunResult, seed_independent, table1_row
 
 BASELINES = ("random", "braitenberg", "handwired")
 EXTRA_ROWS = ("inhibitory_axons_local", "inhibitory_axons_learned", "hidden_neurons", "layers")
@@ -190,32 +190,23 @@ def build_doc(
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser, args = cli.parse_args(Args, argv, "table1.py", __doc__)
     config = cli.experiment_config(parser, args, controller="growsnn")
-
-    # fixed seeding block (each run is also seeded by its own seed inside run_one)
-    seed_everything(args.seed)
-    run_seeds = cli.seeds(args.seed, args.runs)
     base_seeds = cli.seeds(args.seed, args.baseline_runs)
     baseline_configs = {b: config.replace(controller=b) for b in BASELINES}
-    jobs = [(config, s) for s in run_seeds]
+    jobs = [(config, s) for s in cli.seeds(args.seed, args.runs)]
     # a baseline that gives the same run for every seed (runner.seed_independent) runs once
     for bc in baseline_configs.values():
         jobs += [(bc, s) for s in (base_seeds[:1] if seed_independent(bc) else base_seeds)]
-    cli.check_resume("table1.py", args, jobs)
-    tracker = cli.open_tracker(args, experiment="table1", paper="Table 1")
+    plan = Plan(
+        "table1",
+        "Table 1",
+        f"table1-{args.runs}x{args.cycles}",
+        base=config,
+        jobs=jobs,
+        params=cli.args_dict(args),
+        tags_of=lambda r: {"variant": r.config.controller},
+    )
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    with tracker:
-        key = reproduction_key("table1", jobs, args.out)
-        name = f"table1-{args.runs}x{args.cycles}"
-        tracker.start(config, cli.args_dict(args), run_name=name, key=key)
-        # each run goes to MLflow as soon as it is stored, while the others still run
-        sweep = run_many(
-            jobs,
-            args.out,
-            progress=not args.no_progress,
-            executor=cli.executor(args),
-            on_result=lambda r: tracker.log_result(r, tags={"variant": r.config.controller}),
-        )
+    def build(sweep: Sweep) -> Report:
         results = [r for r in sweep.results if r.config == config]
         baselines = {
             b: (bc, [r for r in sweep.results if r.config == bc])
@@ -223,18 +214,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if args.baseline_runs
         }
         doc = build_doc(config, results, baselines)
-        doc["sweep"] = {"ran": sweep.ran, "skipped": sweep.skipped}
-        paths = [args.out / "table1.json", args.out / "table1.md", args.out / "table1.csv"]
-        cli.write_json(paths[0], doc)
-        paths[1].write_text(render_markdown(doc), encoding="utf-8")
-        paths[2].write_text(render_csv(doc), encoding="utf-8")
         summary = {f"{k}.{s}": v for k, row in doc["rows"].items() for s, v in row.items()}
         summary |= {f"learning.{k}": v for k, v in doc["learning"].items()}
-        tracker.log_summary(summary)
-        tracker.log_artifacts(paths)
+        md, csv_ = args.out / "table1.md", args.out / "table1.csv"
+        texts = {md: render_markdown(doc), csv_: render_csv(doc)}
+        json_ = args.out / "table1.json"
+        return Report(summary, doc, json_, texts, artifacts=[json_, md, csv_])
+
+    done = run_script(plan, args, build)
+    sweep, doc = done.sweep, done.report.doc
+    assert doc is not None
+    paths = done.report.artifacts
 
     print(f"Table 1: {args.runs} runs x {args.cycles} cycles")
-    print(f"(ran {sweep.ran} runs, reused {sweep.skipped} finished ones from {args.out / 'runs'})")
+    print(reuse_line(sweep, args.out))
     print(render_text(doc))
     learn = doc["learning"]
     print(
