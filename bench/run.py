@@ -223,7 +223,7 @@ def worker(cycles: int, seed: int = 0) -> dict:
     s = result.network.summary()
     return {
         "cycles": cycles,
-        "physics_hz": config.physics_hz,
+        "physics_hz": config.env.physics_hz,
         "wall_s": result.wall_s,
         "per_cycle_ms": result.wall_s / cycles * 1e3,
         "cpu_per_cycle_ms": cpu_s / cycles * 1e3,

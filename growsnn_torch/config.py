@@ -6,7 +6,10 @@ Every constant the paper leaves open is a field here with a documented default; 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import types
+import typing
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -202,21 +205,76 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
         ):
             raise ConfigError(f"{name}={value!r}: expected null or a list of numbers in [0, 1]")
         return tuple(float(v) for v in value)
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name}={value!r}: expected true or false")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{name}={value!r}: expected an integer")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}={value!r}: expected a number")
-        return float(value)
+    if isinstance(default, bool | int | float):
+        # a checkpoint of a network that never grows holds infinite thresholds
+        return coerce(name, value, type(default), finite=False)
     return value
+
+
+def coerce(key: str, value: Any, hint: Any, *, finite: bool = True) -> Any:
+    """``value`` (plain JSON data, or already typed) as type ``hint``: bool, int (an integral
+    float is taken), float (an int is taken; finite unless ``finite=False``), str,
+    ``X | None``, ``tuple[X, ...]``, ``tuple[X, Y]``, or a dataclass, built from an object of
+    its fields (or from an instance, re-typed) with each field coerced by its own type hint
+    and unknown keys refused. Any mismatch raises :class:`ConfigError` with one line naming
+    ``key`` (``key.field`` inside a dataclass; the bare field names when ``key`` is empty).
+    The one coercer of plain data into typed configs, here because the library must not
+    import the layers that use it too."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return coerce(key, value, inner, finite=finite)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}={value!r}: expected a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(coerce(key, v, args[0], finite=finite) for v in value)
+        if len(value) != len(args):
+            raise ConfigError(f"{key}={value!r}: expected a list of {len(args)} values")
+        return tuple(coerce(key, v, a, finite=finite) for v, a in zip(value, args, strict=True))
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        return _coerce_dataclass(key, value, hint, finite)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}={value!r}: expected true or false")
+        return value
+    if hint is int:
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}={value!r}: expected an integer")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key}={value!r}: expected a number")
+        if finite and not math.isfinite(value):
+            raise ConfigError(f"{key}={value!r}: expected a finite number")
+        return float(value)
+    if hint is str and not isinstance(value, str):
+        raise ConfigError(f"{key}={value!r}: expected a string")
+    return value
+
+
+def _coerce_dataclass(key: str, value: Any, cls: type, finite: bool) -> Any:
+    """A ``cls`` built by :func:`coerce` (see there)."""
+    names = [f.name for f in fields(cls)]
+    if isinstance(value, cls):
+        value = {n: getattr(value, n) for n in names}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{key}={value!r}: expected an object of {cls.__name__} fields")
+    prefix = f"{key}." if key else ""
+    unknown = [k for k in value if k not in names]
+    if unknown:
+        raise ConfigError(f"unknown config key '{prefix}{unknown[0]}'; expected one of {names}")
+    hints = typing.get_type_hints(cls)
+    typed = {k: coerce(f"{prefix}{k}", v, hints[k], finite=finite) for k, v in value.items()}
+    try:
+        return cls(**typed)
+    except (TypeError, ValueError) as exc:
+        text = " ".join(str(exc).split()).removeprefix(f"{cls.__name__}.")
+        raise ConfigError(text if text.startswith(prefix) else f"{prefix}{text}") from None
 
 
 #: Keys whose value is null or one relative position per neuron of a layer.

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
-from .config import ConfigError, ExperimentConfig, check_world
+from .config import OFFICE, ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
 from .store import Job, bad_checkpoints, write_json
@@ -121,7 +121,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
         parser.fail(f"--executor ray: Ray is not installed; {RAY_INSTALL_HINT}")
     if args.ray_address is not None and args.executor != "ray":
         parser.fail("--ray-address is for --executor ray")
-    world = "office"
+    world = OFFICE
     if args.map is not None:
         world = str(Path(args.map).expanduser().resolve())
         try:
@@ -132,7 +132,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     if getattr(args, "reward", None) is not None:
         values["reward"] = args.reward
     try:
-        config = ExperimentConfig(**values, **fixed).with_overrides(args.set)
+        config = ExperimentConfig.from_dict(values | fixed).with_overrides(args.set)
     except ConfigError as exc:
         parser.fail(str(exc))
     return config

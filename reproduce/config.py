@@ -1,16 +1,24 @@
-"""One experiment's full configuration: controller, world, reward, network, coding and sim.
+"""One experiment's full configuration: the controller, the network, its coding and the
+simulated world, each section a configuration of the package it belongs to.
 
-``ExperimentConfig`` is the single object a run depends on (with the seed). Its JSON form
-(:meth:`ExperimentConfig.to_dict`) resolves every default of every section, so a stored run says
-exactly what it ran; :meth:`ExperimentConfig.config_hash` (SHA-256 of the canonical JSON) names a
-run's files, so that a restarted sweep recognises the runs it has already finished.
+``ExperimentConfig`` is the single object a run depends on (with the seed): ``network`` is a
+:class:`growsnn_torch.NetworkConfig`, ``coding`` a :class:`growsnn_torch.ControllerConfig`,
+``env`` the :class:`sim.WanderConfig` the run's environment is built from (its
+``max_cycles`` is always the run's ``cycles``).
 
-Nested keys are set from strings, as on the command line::
+Its JSON form (:meth:`ExperimentConfig.to_dict`) resolves every default of every section, so a
+stored run says exactly what it ran. That form is the stored one: the env's fields stand at
+the top level beside ``cycles``, ``controller`` and ``record_every`` (``world``, ``reward``,
+``reward_config``, ``faults``, ...), as in every run stored so far, and
+:meth:`ExperimentConfig.config_hash` (SHA-256 of its canonical JSON) names a run's files, so
+that a restarted sweep recognises the runs it has already finished. Keys are set from strings
+in that form, as on the command line::
 
-    config = ExperimentConfig().with_overrides(["network.eta_a=0.02", "coding.motor_gain=1.0"])
+    config = ExperimentConfig().with_overrides(["network.eta_a=0.02", "world=x.map"])
 
-Every key and value is validated; a mistake raises :class:`ConfigError` with one line naming
-the key.
+Every key and value is validated (by :func:`growsnn_torch.config.coerce` from the sections'
+type hints, then by each section's own checks); a mistake raises :class:`ConfigError` with
+one line naming the key.
 """
 
 from __future__ import annotations
@@ -19,31 +27,30 @@ import dataclasses
 import hashlib
 import json
 import math
-import types
 import typing
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import sim
 from growsnn_torch import ControllerConfig, DifferenceRateDecoder, NetworkConfig, PairedRateEncoder
 from growsnn_torch import config as netconfig
-from growsnn_torch.config import ConfigError
-from sim import DriveLimits, RewardConfig, SensorFault, WanderConfig, resolve_world
+from growsnn_torch.config import ConfigError, coerce
+from sim import WanderConfig, resolve_world
 from sim.robot import SONAR_INDICES
 
 CONTROLLERS = ("growsnn", "random", "braitenberg", "handwired", "handwired_learning")
-REWARDS = ("run1", "run2", "run3")
-NUM_SONARS = 6
-
-#: Nested sections: key prefix → dataclass. ``network`` goes through growsnn_torch's own
-#: validated ``from_dict``; the others are coerced field by field from their type hints.
-SECTIONS: dict[str, type] = {
-    "network": NetworkConfig,
-    "coding": ControllerConfig,
-    "reward_config": RewardConfig,
-    "drive": DriveLimits,
-}
+#: Reward variants of Fig. 5, as the simulator names them.
+REWARDS = tuple(sim.REWARDS)
+#: The built-in world; any other world is a path to a MobileRobots ``.map`` file.
+OFFICE = "office"
+NUM_SONARS = len(SONAR_INDICES)
+#: Fields of the env section that the stored form keeps at its top level (all but the run
+#: length, which is ``cycles``).
+ENV_KEYS = tuple(f.name for f in fields(WanderConfig) if f.name != "max_cycles")
+#: Keys of the stored form whose value is an object of fields (``section.field=VALUE``).
+SECTIONS = ("network", "coding", "reward_config", "drive")
 
 
 #: Output positions of the robot's network (left forward, left backward, right forward, right
@@ -56,16 +63,13 @@ CROSSED_OUTPUT_POSITIONS = (0.6667, 0.3333, 0.0, 1.0)
 def robot_network() -> NetworkConfig:
     """The network of the robot experiment: the library's defaults (the paper's rule) plus
     delayed punishment (docs/model.md, deviation 27), which lets a collision's −1 reach the
-    approach to it (117 → 38.7 crashes per Table 1 run), class axons where punished
-    (deviation 28), which stops the occasional class axons from rewiring what earns reward
-    (38.7 → 25.5; docs/results.md), and two of the paper's open constants chosen for the
-    robot (twelfth session, docs/results.md "Learning rate and layout"): the crossed output
-    layout (:data:`CROSSED_OUTPUT_POSITIONS`) and η_a = 0.04, which together took the crashes
-    from 16.6 to 12.6 per run on Table 1's seeds and from 21.3 to 11.8 on seeds 50–99. The
-    library keeps its own defaults: delayed punishment is meant for rare strong punishment,
-    and where punishment lasts for many cycles (the small tasks of tests/test_learning.py) it
-    multiplies it; the class-axon rule is ours, not the paper's; the layout and the rate are
-    this robot's."""
+    approach to it; class axons where punished (deviation 28), which keeps the occasional
+    class axons from rewiring what earns reward; and two of the paper's open constants chosen
+    for this robot (deviation 30): the crossed output layout
+    (:data:`CROSSED_OUTPUT_POSITIONS`) and η_a = 0.04. The library keeps its own defaults:
+    delayed punishment is meant for rare strong punishment, and where punishment lasts for
+    many cycles (the small tasks of tests/test_learning.py) it multiplies it; the class-axon
+    rule is ours, not the paper's; the layout and the rate are this robot's."""
     return NetworkConfig(
         punishment_trace_decay=0.95,
         punishment_trace_gain=2.0,
@@ -85,53 +89,45 @@ class ExperimentConfig:
     """``growsnn`` (the paper's network), or a baseline: ``random``, ``braitenberg``,
     ``handwired`` (the paper's network wired by hand as an avoider, no learning) or
     ``handwired_learning`` (the same wiring as the start of the paper's learning and growth)."""
-    world: str = "office"
-    """``office`` (the built-in office) or a path to a MobileRobots ``.map`` file."""
-    reward: str = "run3"
-    """Reward variant of Fig. 5: ``run1``, ``run2`` or ``run3`` (the paper's final one)."""
+    env: WanderConfig = field(default_factory=WanderConfig)
+    """The simulated world, robot and reward: the :class:`sim.WanderConfig` the run's
+    environment is built from (docs/sim.md); its ``max_cycles`` is always ``cycles``. Its
+    fields are top-level keys of the stored form (``world=…``, ``reward_config.<field>=…``)."""
     network: NetworkConfig = field(default_factory=robot_network)
     """Parameters of the constructive network (Sects. 3–5), keys ``network.<field>``:
-    :func:`robot_network`, the library's defaults with delayed punishment and class axons
-    where punished on."""
+    :func:`robot_network`."""
     coding: ControllerConfig = field(default_factory=ControllerConfig)
     """Input/output coding of Sect. 6, keys ``coding.<field>``."""
-    reward_config: RewardConfig = field(default_factory=RewardConfig)
-    """Constants of the reward formulas (docs/sim.md), keys ``reward_config.<field>``."""
-    sonar_noise_std_m: float = 0.0
-    """Gaussian sonar noise (m) on readings with an echo."""
-    faults: tuple[SensorFault, ...] = ()
-    """Broken sonars: JSON list of ``{"sonar", "kind", "from_cycle", "value_m"}``."""
-    physics_hz: int = 50
-    """Physics rate of the simulator (a multiple of 10)."""
-    solver_iterations: int = 10
-    """Bullet solver iterations per physics step."""
-    rays_per_sonar: int = 5
-    """Rays per 30° sonar cone."""
-    sonars: tuple[int, ...] = SONAR_INDICES
-    """The six sonars used, as indices into ``sim.robot.ALL_SONARS`` in observation order
-    (front-left, front, front, front-right, rear-right, rear-left; docs/sim.md)."""
-    start_pose: tuple[float, float, float] | None = None
-    """Start (x m, y m, yaw rad); None: the world's own start pose."""
-    drive: DriveLimits = field(default_factory=DriveLimits)
-    """Speed limits and ramps of the PeopleBot, keys ``drive.<field>``."""
     record_every: int = 1
     """Stride (cycles) of the network-size samples in the run records."""
 
     def __post_init__(self) -> None:
-        self._normalise()
+        # every value as its declared type (1 -> 1.0 for a float, lists -> tuples), so that
+        # equal configs have one JSON form and one hash however they were built
+        hints = typing.get_type_hints(type(self))
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "network":  # through the library's own from_dict, as checkpoints
+                if isinstance(value, NetworkConfig):
+                    value = netconfig.to_dict(value)
+                object.__setattr__(self, f.name, _network(value))
+            elif f.name != "env":
+                object.__setattr__(self, f.name, coerce(f.name, value, hints[f.name]))
         _check_int("cycles", self.cycles, 1)
         _check_int("record_every", self.record_every, 1)
+        env = self.env
+        if isinstance(env, WanderConfig):
+            env = {**_plain_fields(env), "max_cycles": self.cycles}
+        elif isinstance(env, dict):
+            env = {**env, "max_cycles": self.cycles}
+        object.__setattr__(self, "env", coerce("", env, WanderConfig))
         if self.controller not in CONTROLLERS:
             raise ConfigError(f"controller={self.controller!r}: expected one of {CONTROLLERS}")
-        if self.reward not in REWARDS:
-            raise ConfigError(f"reward={self.reward!r}: expected one of {REWARDS}")
-        if not isinstance(self.world, str) or not (
-            self.world == "office" or self.world.lower().endswith(".map")
-        ):
-            raise ConfigError(f"world={self.world!r}: expected 'office' or a path to a .map file")
-        for name, cls in SECTIONS.items():
-            if not isinstance(getattr(self, name), cls):
-                raise ConfigError(f"{name}={getattr(self, name)!r}: expected a {cls.__name__}")
+        check_world_name(self.env.world)
+        self._check_robot()
+
+    def _check_robot(self) -> None:
+        """The sections fit the robot: six sonars, two inputs per sonar, two outputs per wheel."""
         if self.coding.num_sensors != NUM_SONARS:
             raise ConfigError(
                 f"coding.num_sensors={self.coding.num_sensors}: the robot has {NUM_SONARS} sonars"
@@ -158,79 +154,37 @@ class ExperimentConfig:
             )
         except ValueError as exc:
             raise ConfigError(f"coding.{_one_line(exc)}") from None
-        if any(f.sonar >= NUM_SONARS for f in self.faults):
-            raise ConfigError(f"faults={self.faults!r}: sonar index expected in 0..5")
-        try:
-            self.wander_config()
-        except ValueError as exc:
-            raise ConfigError(_one_line(exc)) from None
-
-    def _normalise(self) -> None:
-        """Give every value its declared type (1 → 1.0 for a float, lists → tuples), so that
-        equal configs have one JSON form and one hash however they were built."""
-        hints = typing.get_type_hints(type(self))
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in SECTIONS:
-                cls = SECTIONS[f.name]
-                if isinstance(value, cls):
-                    value = _section(f.name, _section_dict(value))
-            elif f.name == "faults":
-                value = _faults(value)
-            else:
-                value = _coerce(f.name, value, hints[f.name])
-            object.__setattr__(self, f.name, value)
-
-    # ------------------------------------------------------------------ derived objects
-    def wander_config(self) -> WanderConfig:
-        """The simulator's configuration for this experiment."""
-        return WanderConfig(
-            world=self.world,
-            max_cycles=self.cycles,
-            reward=self.reward,
-            reward_config=self.reward_config,
-            sonar_noise_std_m=self.sonar_noise_std_m,
-            faults=self.faults,
-            physics_hz=self.physics_hz,
-            solver_iterations=self.solver_iterations,
-            rays_per_sonar=self.rays_per_sonar,
-            sonars=self.sonars,
-            start_pose=self.start_pose,
-            drive=self.drive,
-        )
+        if any(f.sonar >= NUM_SONARS for f in self.env.faults):
+            raise ConfigError(
+                f"faults={self.env.faults!r}: sonar index expected in 0..{NUM_SONARS - 1}"
+            )
 
     # ------------------------------------------------------------------ plain data
     def to_dict(self) -> dict[str, Any]:
-        """The full resolved configuration as JSON-serialisable data (every section's fields)."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in SECTIONS:
-                value = _section_dict(value)
-            elif f.name == "faults":
-                value = [dataclasses.asdict(x) for x in value]
-            else:
-                value = _plain(value)
-            out[f.name] = value
-        return out
+        """The full resolved configuration in its stored form (see the module doc)."""
+        return {
+            "cycles": self.cycles,
+            "controller": self.controller,
+            **{k: v for k, v in _plain_fields(self.env).items() if k in ENV_KEYS},
+            "network": netconfig.to_dict(self.network),
+            "coding": _plain_fields(self.coding),
+            "record_every": self.record_every,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ExperimentConfig:
-        """Build from plain data (missing keys take their defaults); unknown keys are refused."""
+        """Build from the stored form (missing keys take their defaults); unknown keys are
+        refused."""
         if not isinstance(data, dict):
             raise ConfigError(f"config={data!r}: expected a JSON object")
-        hints = typing.get_type_hints(cls)
-        known = [f.name for f in fields(cls)]
-        values: dict[str, Any] = {}
-        for key, value in data.items():
+        own = [f.name for f in fields(cls) if f.name != "env"]
+        known = own[:2] + list(ENV_KEYS) + own[2:]
+        for key in data:
             if key not in known:
                 raise ConfigError(f"unknown config key {key!r}; expected one of {known}")
-            if key in SECTIONS:
-                values[key] = _section(key, value)
-            elif key == "faults":
-                values[key] = _faults(value)
-            else:
-                values[key] = _coerce(key, value, hints[key])
+        values: dict[str, Any] = {k: v for k, v in data.items() if k in own}
+        defaults = _plain_fields(WanderConfig())
+        values["env"] = {k: data.get(k, defaults[k]) for k in ENV_KEYS}
         return cls(**values)
 
     def config_hash(self) -> str:
@@ -238,8 +192,20 @@ class ExperimentConfig:
         return hashlib.sha256(canonical_json(self.to_dict()).encode()).hexdigest()
 
     def replace(self, **changes: Any) -> ExperimentConfig:
-        """A copy with some top-level fields changed (validated)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some keys of the stored form changed (validated): ``cycles``,
+        ``controller``, ``record_every``, a section (``env``, ``network``, ``coding``) or a
+        field of the env (``reward="run1"``, ``sonar_noise_std_m=0.05``)."""
+        data = self.to_dict()
+        env = changes.pop("env", None)
+        if env is not None:
+            if not isinstance(env, WanderConfig):
+                raise ConfigError(f"env={env!r}: expected a WanderConfig")
+            data |= {k: v for k, v in _plain_fields(env).items() if k in ENV_KEYS}
+        for key, value in changes.items():
+            if key not in data:
+                raise ConfigError(f"unknown config key {key!r}; expected one of {list(data)}")
+            data[key] = _plain(value)
+        return ExperimentConfig.from_dict(data)
 
     def with_overrides(self, assignments: Iterable[str]) -> ExperimentConfig:
         """A copy with ``KEY=VALUE`` strings applied, e.g. ``network.eta_a=0.02``.
@@ -301,9 +267,16 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def check_world_name(world: Any) -> None:
+    """``world`` names a world: :data:`OFFICE` or a path ending in ``.map`` (not loaded)."""
+    if not isinstance(world, str) or not (world == OFFICE or world.lower().endswith(".map")):
+        raise ConfigError(f"world={world!r}: expected {OFFICE!r} or a path to a .map file")
+
+
 def check_world(world: str) -> None:
     """Load the world now (a .map is parsed in full), so that a bad path fails before any run."""
-    if world != "office" and not Path(world).is_file():
+    check_world_name(world)
+    if world != OFFICE and not Path(world).is_file():
         raise ConfigError(f"world={world!r}: no such .map file")
     try:
         resolve_world(world)
@@ -311,7 +284,7 @@ def check_world(world: str) -> None:
         raise ConfigError(f"world={world!r}: {_one_line(exc)}") from None
 
 
-# ---------------------------------------------------------------------- coercion helpers
+# ---------------------------------------------------------------------- helpers
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
@@ -322,108 +295,47 @@ def _check_int(name: str, value: Any, low: int) -> None:
 
 
 def _plain(value: Any) -> Any:
-    if isinstance(value, tuple):
+    """Typed config data as JSON data: dataclasses as objects, tuples as lists."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain_fields(value)
+    if isinstance(value, tuple | list):
         return [_plain(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"value {value!r} is not finite; JSON cannot hold it")
     return value
 
 
-def _section_dict(value: Any) -> dict[str, Any]:
-    if isinstance(value, NetworkConfig):
-        return netconfig.to_dict(value)
-    return {g.name: _plain(getattr(value, g.name)) for g in fields(value)}
+def _plain_fields(value: Any) -> dict[str, Any]:
+    return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
 
 
-def _section(name: str, value: Any) -> Any:
-    cls = SECTIONS[name]
+def _network(value: Any) -> NetworkConfig:
+    """The network section through the library's own validated ``from_dict``."""
     if not isinstance(value, dict):
-        raise ConfigError(f"{name}={value!r}: expected an object of {cls.__name__} fields")
-    known = [f.name for f in fields(cls)]
+        raise ConfigError(f"network={value!r}: expected an object of NetworkConfig fields")
+    known = sorted(f.name for f in fields(NetworkConfig))
     for key in value:
         if key not in known:
-            raise ConfigError(f"unknown config key '{name}.{key}'; {name} has {sorted(known)}")
+            raise ConfigError(f"unknown config key 'network.{key}'; network has {known}")
     try:
-        if cls is NetworkConfig:
-            return netconfig.from_dict(value)
-        hints = typing.get_type_hints(cls)
-        return cls(**{k: _coerce(f"{name}.{k}", v, hints[k]) for k, v in value.items()})
+        return netconfig.from_dict(value)
     except ConfigError as exc:
         text = _one_line(exc)
-        raise ConfigError(text if text.startswith(f"{name}.") else f"{name}.{text}") from None
-    except (TypeError, ValueError) as exc:
-        text = _one_line(exc).removeprefix(f"{cls.__name__}.")
-        raise ConfigError(f"{name}.{text}") from None
-
-
-def _faults(value: Any) -> tuple[SensorFault, ...]:
-    if not isinstance(value, list | tuple):
-        raise ConfigError(f"faults={value!r}: expected a list of sensor-fault objects")
-    out = []
-    for item in value:
-        if isinstance(item, SensorFault):
-            out.append(item)
-            continue
-        if not isinstance(item, dict):
-            raise ConfigError(f"faults entry {item!r}: expected an object")
-        unknown = sorted(set(item) - {f.name for f in fields(SensorFault)})
-        if unknown:
-            raise ConfigError(f"unknown config key 'faults.{unknown[0]}' in {item!r}")
-        try:
-            out.append(SensorFault(**item))
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"faults: {_one_line(exc)}") from None
-    return tuple(out)
-
-
-def _coerce(key: str, value: Any, hint: Any) -> Any:
-    """``value`` as type ``hint`` (bool, int, float, str, X | None, tuple[...])."""
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        (inner,) = [a for a in args if a is not type(None)]
-        return _coerce(key, value, inner)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}={value!r}: expected a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(key, v, args[0]) for v in value)
-        if len(value) != len(args):
-            raise ConfigError(f"{key}={value!r}: expected a list of {len(args)} values")
-        return tuple(_coerce(key, v, a) for v, a in zip(value, args, strict=True))
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}={value!r}: expected true or false")
-        return value
-    if hint is int:
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}={value!r}: expected an integer")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}={value!r}: expected a number")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}={value!r}: expected a finite number")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}={value!r}: expected a string")
-        return value
-    return value
+        raise ConfigError(text if text.startswith("network.") else f"network.{text}") from None
 
 
 __all__ = [
     "CONTROLLERS",
+    "ENV_KEYS",
+    "NUM_SONARS",
+    "OFFICE",
     "REWARDS",
     "SECTIONS",
     "ConfigError",
     "ExperimentConfig",
     "canonical_json",
     "check_world",
+    "check_world_name",
     "flatten",
     "parse_assignment",
     "robot_network",

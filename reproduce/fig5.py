@@ -18,9 +18,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from reproduce import cli
+from reproduce.config import REWARDS
 from reproduce.figures import run_figure
 
-VARIANTS = {"Run 1 (run1)": "run1", "Run 2 (run2)": "run2", "Run 3 (run3)": "run3"}
+#: Curve label -> reward variant: "Run 1 (run1)", "Run 2 (run2)", "Run 3 (run3)".
+VARIANTS = {f"Run {r[-1]} ({r})": r for r in REWARDS}
 
 
 @dataclass(frozen=True)

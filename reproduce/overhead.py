@@ -33,7 +33,7 @@ from sim import PeoplebotWanderEnv
 def bare_loop(config: ExperimentConfig, seed: int) -> float:
     """Seconds for the loop with nothing but the two step calls."""
     seed_everything(seed)
-    env = PeoplebotWanderEnv(config.wander_config())
+    env = PeoplebotWanderEnv(config.env)
     controller = make_controller(config, seed)
     try:
         t0 = time.perf_counter()

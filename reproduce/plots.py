@@ -45,9 +45,9 @@ def plot_trajectory(result: RunResult, path: str | os.PathLike[str] | None = Non
     from sim.plot import plot_trajectory as draw
 
     records = result.records
-    ax = draw(resolve_world(result.config.world), records.poses(), records.crash_xy())
+    ax = draw(resolve_world(result.config.env.world), records.poses(), records.crash_xy())
     ax.set_title(
-        f"{ax.get_title()}: {result.config.controller}, {result.config.reward}, "
+        f"{ax.get_title()}: {result.config.controller}, {result.config.env.reward}, "
         f"seed {result.seed}, {len(records)} cycles"
     )
     if path is not None:

@@ -1,4 +1,4 @@
-"""Checkpoints inside one run, so that a stopped run continues bit-identically (issue 6).
+"""Checkpoints inside one run, so that a stopped run continues bit-identically.
 
 A run checkpoint is ONE safetensors file, ``OUT/runs/<config_hash>_<seed>.ckpt.safetensors``,
 written atomically (:func:`growsnn_torch.checkpoint.atomic_write`): tensors for everything

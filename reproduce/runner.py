@@ -174,7 +174,7 @@ DETERMINISTIC_CONTROLLERS = ("braitenberg", "handwired")
 def seed_independent(config: ExperimentConfig) -> bool:
     """Whether every seed gives the same run of ``config`` (a deterministic controller in a
     noise-free world), so that one seed stands for all of them."""
-    return config.controller in DETERMINISTIC_CONTROLLERS and config.sonar_noise_std_m == 0.0
+    return config.controller in DETERMINISTIC_CONTROLLERS and config.env.sonar_noise_std_m == 0.0
 
 
 def make_controller(config: ExperimentConfig, seed: int) -> Controller:
@@ -209,7 +209,7 @@ def run_one(
     removes it once the result is stored. Results never depend on these options.
     """
     seed_everything(seed)
-    env = PeoplebotWanderEnv(config.wander_config())
+    env = PeoplebotWanderEnv(config.env)
     try:
         controller = make_controller(config, seed)
         for r in reporters:

@@ -230,14 +230,14 @@ class MlflowReporter(Reporter, _Logger):
             "seed": str(seed),
             "config_hash": config.config_hash(),
             "controller": config.controller,
-            "reward": config.reward,
+            "reward": config.env.reward,
             "git_commit": commit,
             "mlflow.source.git.commit": commit,
             **self.tags,
         }
         if self.parent_run_id:
             tags["mlflow.parentRunId"] = self.parent_run_id
-        name = f"{config.controller}-{config.reward}-seed{seed}"
+        name = f"{config.controller}-{config.env.reward}-seed{seed}"
         run = self.client.create_run(self.experiment_id, tags=tags, run_name=name)
         self.run_id = run.info.run_id
         self.log_params(self.run_id, {**flatten(config.to_dict()), "seed": seed})

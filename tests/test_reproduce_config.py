@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from growsnn_torch import ControllerConfig, NetworkConfig
@@ -15,7 +18,8 @@ from reproduce.config import (
     parse_assignment,
     robot_network,
 )
-from sim import SensorFault
+from reproduce.parallel import run_many
+from sim import RewardConfig, SensorFault, WanderConfig
 
 
 def test_to_dict_resolves_every_field_of_every_section():
@@ -32,7 +36,9 @@ def test_to_dict_resolves_every_field_of_every_section():
 
 
 def test_round_trip_and_hash():
-    c = ExperimentConfig(cycles=300, faults=(SensorFault(1, "dead", 100),), start_pose=(1, 2, 0))
+    c = ExperimentConfig(
+        cycles=300, env=WanderConfig(faults=(SensorFault(1, "dead", 100),), start_pose=(1, 2, 0))
+    )
     back = ExperimentConfig.from_dict(json.loads(json.dumps(c.to_dict())))
     assert back == c
     assert back.config_hash() == c.config_hash()
@@ -75,9 +81,9 @@ def test_overrides_set_nested_keys_with_json_values():
     )
     assert c.network.eta_a == 0.02 and c.coding.motor_gain == 1.0
     assert c.network.local_inhibition is False and c.cycles == 500
-    assert c.faults == (SensorFault(2, "stuck", 50),) and c.controller == "braitenberg"
-    assert c.reward_config.slow_penalty == 0.1
-    assert c.sonars == (1, 3, 4, 6, 10, 13) and c.wander_config().sonars == c.sonars
+    assert c.env.faults == (SensorFault(2, "stuck", 50),) and c.controller == "braitenberg"
+    assert c.env.reward_config.slow_penalty == 0.1
+    assert c.env.sonars == (1, 3, 4, 6, 10, 13) and c.env.max_cycles == c.cycles == 500
     assert c.network.output_positions == (0.6667, 0.3333, 0.0, 1.0)
     assert c.network.input_positions is None
     assert parse_assignment("world = x.map") == ("world", "x.map")
@@ -126,3 +132,59 @@ def test_flatten_gives_dotted_keys():
     assert flat["network.output_positions"] == list(CROSSED_OUTPUT_POSITIONS)
     assert "coding.motor_gain" in flat and "drive.track_m" in flat
     assert flat["faults"] == []
+
+
+# ---------------------------------------------------------------------- stored runs and results
+FIXTURE = Path(__file__).resolve().parent / "fixtures" / "stored_runs"
+REFERENCE = Path(__file__).resolve().parents[1] / "reproduce" / "reference"
+
+
+def _stored_run() -> tuple[Path, dict]:
+    (path,) = sorted((FIXTURE / "runs").glob("*.json"))
+    return path, json.loads(path.read_text(encoding="utf-8"))
+
+
+def test_a_config_stored_before_the_sections_loads_and_hashes_as_stored():
+    path, doc = _stored_run()
+    config = ExperimentConfig.from_dict(doc["config"])
+    assert config.to_dict() == doc["config"]
+    assert config.config_hash() == doc["config_hash"] == path.stem.rpartition("_")[0]
+    built = ExperimentConfig(
+        cycles=30,
+        controller="braitenberg",
+        env=WanderConfig(
+            reward="run2",
+            faults=(SensorFault(1, "dead", 10),),
+            sonar_noise_std_m=0.01,
+            start_pose=(1.0, 0.5, 0.25),
+            reward_config=RewardConfig(slow_penalty=0.2),
+        ),
+    )
+    assert built == config and built.config_hash() == doc["config_hash"]
+    assert config.env.max_cycles == 30 and config.env.faults == (SensorFault(1, "dead", 10),)
+
+
+def test_a_run_stored_before_the_sections_is_reused_and_still_reproduced(tmp_path):
+    path, doc = _stored_run()
+    shutil.copytree(FIXTURE / "runs", tmp_path / "old" / "runs")
+    config = ExperimentConfig.from_dict(doc["config"])
+    reused = run_many([(config, doc["seed"])], tmp_path / "old", workers=1, progress=False)
+    assert (reused.ran, reused.skipped) == (0, 1)
+    assert reused.results[0].table1 == doc["table1"]
+    fresh = run_many([(config, doc["seed"])], tmp_path / "new", workers=1, progress=False)
+    assert (fresh.ran, fresh.skipped) == (1, 0)
+    assert fresh.results[0].table1 == doc["table1"]
+    old, new = reused.results[0].records, fresh.results[0].records
+    for k, column in old.cycle.items():
+        assert np.array_equal(column, new.cycle[k], equal_nan=True), k
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in REFERENCE.glob("*.json")))
+def test_every_reference_config_loads_unchanged_with_its_stored_hash(name):
+    doc = json.loads((REFERENCE / name).read_text(encoding="utf-8"))
+    pairs = [(doc["config"], doc["config_hash"])] if "config" in doc else []
+    pairs += [(c, doc["config_hashes"][k]) for k, c in doc.get("configs", {}).items()]
+    assert pairs, name
+    for data, stored_hash in pairs:
+        config = ExperimentConfig.from_dict(data)
+        assert config.to_dict() == data and config.config_hash() == stored_hash

@@ -11,6 +11,7 @@ import growsnn_torch
 from reproduce.config import ExperimentConfig
 from reproduce.parallel import is_finished, load_result, result_path, run_many, save_result
 from reproduce.runner import run_one
+from sim import WanderConfig
 
 CFG = ExperimentConfig(cycles=120)
 
@@ -77,7 +78,7 @@ def test_pool_results_equal_in_process_results(tmp_path):
 
 
 def test_failures_propagate_and_duplicates_are_refused(tmp_path):
-    missing = ExperimentConfig(cycles=10, world=str(tmp_path / "absent.map"))
+    missing = ExperimentConfig(cycles=10, env=WanderConfig(world=str(tmp_path / "absent.map")))
     with pytest.raises(ValueError, match="absent.map"):
         run_many([(missing, 0)], tmp_path, workers=1, progress=False)
     with pytest.raises(ValueError, match="twice"):

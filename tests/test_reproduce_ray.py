@@ -18,6 +18,7 @@ from reproduce.config import ExperimentConfig
 from reproduce.executors import RayExecutor, run_task
 from reproduce.parallel import load_result, run_many
 from reproduce.tracking import Tracker
+from sim import WanderConfig
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["--cycles", "200", "--no-progress"]
@@ -183,7 +184,7 @@ def test_a_killed_worker_is_retried_and_its_run_logged_once(ray_address, server,
 
 
 def test_an_error_in_a_run_is_raised_not_retried(ray_address, tmp_path):
-    missing = ExperimentConfig(cycles=10, world=str(tmp_path / "absent.map"))
+    missing = ExperimentConfig(cycles=10, env=WanderConfig(world=str(tmp_path / "absent.map")))
     with pytest.raises(ValueError, match="absent.map"):
         run_many([(missing, 0)], tmp_path, executor=RayExecutor(), progress=False)
     assert not list((tmp_path / "runs").iterdir())

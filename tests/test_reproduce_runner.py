@@ -75,7 +75,7 @@ def test_same_seed_same_run_and_the_loop_is_the_plain_gym_loop(grown):
     assert to_bytes(again.network) == to_bytes(grown.network)  # tables, generator, events
     # a hand-written Gymnasium loop with the same seed gives the same rewards and sizes
     config = ExperimentConfig(cycles=CYCLES)
-    env = PeoplebotWanderEnv(config.wander_config())
+    env = PeoplebotWanderEnv(config.env)
     ctrl = SpikingController(config.network, config.coding, seed=3)
     obs, _ = env.reset(seed=3)
     reward, rewards, neurons, seen = 0.0, [], [], []

@@ -56,7 +56,7 @@ def test_grid_points_are_every_combination_last_axis_fastest():
     values = [v for v, _ in points]
     assert values[0] == {"network.theta_R_positive": 10.0, "reward": "run1", "faults": []}
     assert values[1]["faults"][0]["sonar"] == 1 and values[2]["reward"] == "run3"
-    assert points[-1][1].network.theta_R_positive == 20.0 and points[-1][1].reward == "run3"
+    assert points[-1][1].network.theta_R_positive == 20.0 and points[-1][1].env.reward == "run3"
     assert sweep.point_label(values[2]) == "theta_R_positive=10.0, reward=run3, faults=[]"
 
 

@@ -24,7 +24,7 @@ from reproduce.baselines import BraitenbergController
 from reproduce.config import ExperimentConfig
 from reproduce.parallel import run_many
 from reproduce.runner import run_one
-from sim import PeoplebotWanderEnv, SensorFault
+from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
 
 REPO = Path(__file__).resolve().parents[1]
 #: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
@@ -96,9 +96,9 @@ def test_pybullet_restore_is_exact_without_contact_and_close_during_contact(refe
     pressed = c["bumper_front"] | c["bumper_rear"]
     free = [int(t) for t in np.flatnonzero(~pressed[:-100])][::97][:5]
     touching = [int(t) for t in np.flatnonzero(pressed[:-100])][::7][:5]
-    env = PeoplebotWanderEnv(CFG.wander_config())
+    env = PeoplebotWanderEnv(CFG.env)
     env.reset(seed=SEED)
-    fresh = PeoplebotWanderEnv(CFG.wander_config())
+    fresh = PeoplebotWanderEnv(CFG.env)
     drift = {}
     for t in range(max(free + touching) + 1):
         env.step(actions[t])
@@ -115,7 +115,9 @@ def test_pybullet_restore_is_exact_without_contact_and_close_during_contact(refe
 
 def test_a_random_baseline_with_noise_and_a_stuck_sonar_resumes_exactly(tmp_path):
     fault = SensorFault(2, "stuck", 60)  # the env keeps the stuck value: an int-keyed dict
-    cfg = ExperimentConfig(cycles=300, controller="random", sonar_noise_std_m=0.02, faults=(fault,))
+    cfg = ExperimentConfig(
+        cycles=300, controller="random", env=WanderConfig(sonar_noise_std_m=0.02, faults=(fault,))
+    )
     ref = run_one(cfg, 4)
     path = tmp_path / "b.ckpt.safetensors"
     run_one(cfg, 4, checkpoint=path, checkpoint_every=130)
