@@ -162,12 +162,16 @@ class ExperimentConfig:
     # ------------------------------------------------------------------ plain data
     def to_dict(self) -> dict[str, Any]:
         """The full resolved configuration in its stored form (see the module doc)."""
+        env = {k: v for k, v in _plain_fields(self.env).items() if k in ENV_KEYS}
+        world_and_reward = {k: env.pop(k) for k in ("world", "reward")}
+        # the key order of every result document written so far (the hash sorts the keys)
         return {
             "cycles": self.cycles,
             "controller": self.controller,
-            **{k: v for k, v in _plain_fields(self.env).items() if k in ENV_KEYS},
+            **world_and_reward,
             "network": netconfig.to_dict(self.network),
             "coding": _plain_fields(self.coding),
+            **env,
             "record_every": self.record_every,
         }
 
