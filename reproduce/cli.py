@@ -7,17 +7,15 @@ is written or run (argparse's usage block is left out: ``--help`` shows it).
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
-from .config import ConfigError, ExperimentConfig, check_world
+from .config import OFFICE, ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
-from .parallel import Job, bad_checkpoints
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
+from .store import Job, bad_checkpoints, write_json
 
 
 class Parser(argparse.ArgumentParser):
@@ -123,7 +121,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
         parser.fail(f"--executor ray: Ray is not installed; {RAY_INSTALL_HINT}")
     if args.ray_address is not None and args.executor != "ray":
         parser.fail("--ray-address is for --executor ray")
-    world = "office"
+    world = OFFICE
     if args.map is not None:
         world = str(Path(args.map).expanduser().resolve())
         try:
@@ -134,7 +132,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     if getattr(args, "reward", None) is not None:
         values["reward"] = args.reward
     try:
-        config = ExperimentConfig(**values, **fixed).with_overrides(args.set)
+        config = ExperimentConfig.from_dict(values | fixed).with_overrides(args.set)
     except ConfigError as exc:
         parser.fail(str(exc))
     return config
@@ -164,13 +162,6 @@ def check_resume(prog: str, args: CommonArgs, jobs: Sequence[Job]) -> None:
     if bad:
         more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
         parser.fail(f"--resume: {bad[0]}{more}; delete the file to run that run again")
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically enough for a result file (temp file, then rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 class NullTracker:

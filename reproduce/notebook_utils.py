@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -30,7 +29,9 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .curves import SMOOTH_WINDOW, Curve, curve
-from .parallel import run_many
+from .experiment import Plan, Report, run_experiment
+from .gitinfo import CODE_PATHS, short_commit
+from .parallel import Sweep
 from .tracking import Tracker, tracking_uri
 
 if TYPE_CHECKING:
@@ -67,25 +68,37 @@ def run_variants(
     """
     if not variants:
         raise ValueError("run_variants: no variants")
-    jobs = [(config, int(s)) for config in variants.values() for s in seeds]
-    base = next(iter(variants.values()))
+    seeds = [int(s) for s in seeds]
     cycles = {c.cycles for c in variants.values()}
-    name = f"{notebook}-{len(seeds)}seeds-{'/'.join(str(c) for c in sorted(cycles))}"
+    label_of = {c.config_hash(): label for label, c in variants.items()}
     params = {"notebook": notebook, "variants": list(variants), "seeds": list(seeds)}
-    params |= dict(args or {})
-    with Tracker(experiment, paper=paper, uri=uri) as tracker:
-        parent = tracker.start(base, params, run_name=name, tags={"notebook": notebook})
-        sweep = run_many(
-            jobs, out_dir, workers, progress=progress, desc=notebook, executor=executor
-        )
+    plan = Plan.of_variants(
+        experiment,
+        paper,
+        f"{notebook}-{len(seeds)}seeds-{'/'.join(str(c) for c in sorted(cycles))}",
+        variants,
+        seeds,
+        params | dict(args or {}),
+        run_tags={"notebook": notebook},
+        parent_tags={"notebook": notebook},
+        keyed=False,
+        desc=notebook,
+        log_live=False,
+    )
+
+    def build(sweep: Sweep) -> Report:
         late: dict[str, list[float]] = {label: [] for label in variants}
-        labels = [label for label in variants for _ in seeds]
-        for label, result in zip(labels, sweep.results, strict=True):
-            tracker.log_result(result, tags={"variant": label, "notebook": notebook})
-            late[label].append(result.table1["extra"]["reward_last_quarter"])
-        tracker.log_summary(
-            {f"late_reward.{_key(k)}.mean": float(np.mean(v)) for k, v in late.items()}
-        )
+        for result in sweep.results:
+            late[label_of[result.config.config_hash()]].append(
+                result.table1["extra"]["reward_last_quarter"]
+            )
+        return Report({f"late_reward.{_key(k)}.mean": float(np.mean(v)) for k, v in late.items()})
+
+    done = run_experiment(
+        plan, lambda: Tracker(experiment, paper=paper, uri=uri), out_dir, build,
+        seed=seeds[0] if seeds else 0, executor=executor, workers=workers, progress=progress,
+    )  # fmt: skip
+    sweep, parent = done.sweep, done.parent_run_id
     print(
         f"{notebook}: {len(variants)} variants x {len(seeds)} seeds "
         f"(ran {sweep.ran}, reused {sweep.skipped} from {Path(out_dir) / 'runs'}); "
@@ -307,30 +320,6 @@ def mark_cycle(fig: Any, cycle: float, label: str, path: str | os.PathLike[str] 
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")
     return fig
-
-
-#: What a run's numbers depend on (git pathspecs); other uncommitted changes (docs, tests, the
-#: stored reference results) do not mark it dirty.
-CODE_PATHS = ("growsnn_torch", "sim", "reproduce", ":(exclude)reproduce/reference")
-
-
-def short_commit() -> str:
-    """``git rev-parse --short HEAD`` of this checkout, ``-dirty`` appended when tracked files of
-    the code (:data:`CODE_PATHS`) have uncommitted changes; "unknown" outside git."""
-    root = Path(__file__).resolve().parents[1]
-
-    def git(*args: str) -> str:
-        out = subprocess.run(
-            ["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True
-        )
-        return out.stdout.strip()
-
-    try:
-        head = git("rev-parse", "--short", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return f"{head}-dirty" if dirty else head
 
 
 __all__ = [

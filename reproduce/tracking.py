@@ -32,7 +32,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 import time
 from collections.abc import Iterable, Mapping
@@ -45,7 +44,7 @@ import growsnn_torch
 
 from .config import ExperimentConfig, flatten
 from .curves import SMOOTH_WINDOW
-from .parallel import git_commit
+from .gitinfo import git_commit, git_dirty
 from .plots import import_matplotlib
 from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
 
@@ -126,23 +125,6 @@ def _alive(pid: str) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def git_dirty(folder: str | os.PathLike[str] | None = None) -> str:
-    """ "true" if the checkout has uncommitted changes to tracked files, "false", or "unknown"."""
-    folder = folder or Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=folder,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-        return "true" if out.stdout.strip() else "false"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def param_items(values: Mapping[str, Any]) -> list[tuple[str, str]]:
@@ -248,14 +230,14 @@ class MlflowReporter(Reporter, _Logger):
             "seed": str(seed),
             "config_hash": config.config_hash(),
             "controller": config.controller,
-            "reward": config.reward,
+            "reward": config.env.reward,
             "git_commit": commit,
             "mlflow.source.git.commit": commit,
             **self.tags,
         }
         if self.parent_run_id:
             tags["mlflow.parentRunId"] = self.parent_run_id
-        name = f"{config.controller}-{config.reward}-seed{seed}"
+        name = f"{config.controller}-{config.env.reward}-seed{seed}"
         run = self.client.create_run(self.experiment_id, tags=tags, run_name=name)
         self.run_id = run.info.run_id
         self.log_params(self.run_id, {**flatten(config.to_dict()), "seed": seed})

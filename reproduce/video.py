@@ -62,10 +62,10 @@ from growsnn_torch import (
 from growsnn_torch.checkpoint import CheckpointError, from_bytes
 from reproduce import cli
 from reproduce.config import ConfigError, ExperimentConfig, check_world
-from reproduce.parallel import load_result
 from reproduce.resume import SUFFIX as RUN_CHECKPOINT_SUFFIX
 from reproduce.resume import RunCheckpointError, read
 from reproduce.runner import make_controller, seed_everything
+from reproduce.store import load_result, write_json
 from sim import PeoplebotWanderEnv, WanderConfig, resolve_world
 from sim.plot import plot_trajectory
 from sim.robot import ALL_SONARS, LENGTH_M, SONAR_BEAM_DEG, WIDTH_M
@@ -207,8 +207,8 @@ def resolve_start(parser: cli.Parser, args: Args) -> Start:
             changes["world"] = str(Path(args.map).expanduser().resolve())
         if network is not None:
             changes["network"] = network.config
-        config = dataclasses.replace(base, **changes).with_overrides(args.set)
-        check_world(config.world)  # (a stored run's .map too: it may be gone)
+        config = base.replace(**changes).with_overrides(args.set)
+        check_world(config.env.world)  # (a stored run's .map too: it may be gone)
     except ConfigError as exc:
         parser.fail(str(exc))
     if config.controller not in ("growsnn", "handwired", "handwired_learning"):
@@ -230,7 +230,7 @@ def resolve_start(parser: cli.Parser, args: Args) -> Start:
 def sonar_names(config: ExperimentConfig) -> list[str]:
     """One name per input neuron: sonar ``k``'s heading, "far" (``2k``) and "near" (``2k+1``)."""
     names = []
-    for k, index in enumerate(config.sonars):
+    for k, index in enumerate(config.env.sonars):
         heading = ALL_SONARS[index][2]
         names += [f"sonar {k} ({heading:+.0f}°) far", f"sonar {k} ({heading:+.0f}°) near"]
     return names
@@ -261,11 +261,11 @@ class FramePainter:
         from matplotlib.figure import Figure
 
         self.config = config
-        self.world = resolve_world(config.world)
+        self.world = resolve_world(config.env.world)
         self.view_m = view_m
         self.raster_cycles = raster_cycles
         self.labels = io_labels(network, sonar_names(config), motor_names(config))
-        self.mounts = [ALL_SONARS[i] for i in config.sonars]
+        self.mounts = [ALL_SONARS[i] for i in config.env.sonars]
         self.near_m = config.coding.sensor_near_range
         self.fig = Figure(figsize=FRAME_INCHES, dpi=dpi)
         self.canvas = FigureCanvasAgg(self.fig)
@@ -358,7 +358,7 @@ def record_video(start: Start, args: Args, out: Path) -> dict[str, Any]:
     dpi = args.dpi or DEFAULT_DPI[args.format]
     window = max(1, round(args.raster_seconds / WanderConfig.cycle_s))
     seed_everything(seed)
-    env = PeoplebotWanderEnv(config.wander_config())
+    env = PeoplebotWanderEnv(config.env)
     video = out / f"run.{args.format}"
     partial = out / f"run.partial.{args.format}"  # renamed once complete
     frames = crashes = 0
@@ -451,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             growsnn_torch.save(start.network, out / "start_network.safetensors")
             files.append("start_network.safetensors")
         summary = record_video(start, args, out)
-        cli.write_json(out / "video.json", summary)
+        write_json(out / "video.json", summary)
         tracker.log_artifacts([out / summary["video"], *(out / f for f in files)])
         tracker.log_summary(
             {"frames": summary["frames"], "crashes": summary["crashes"],
