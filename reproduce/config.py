@@ -51,6 +51,12 @@ NUM_SONARS = len(SONAR_INDICES)
 ENV_KEYS = tuple(f.name for f in fields(WanderConfig) if f.name != "max_cycles")
 #: Keys of the stored form whose value is an object of fields (``section.field=VALUE``).
 SECTIONS = ("network", "coding", "reward_config", "drive")
+#: Keys added to the stored form after runs had been stored without them (``section.field``
+#: inside a section), each with the value its absence means. A key at that value is left out
+#: of the stored form, so that every run stored before the key existed keeps its configuration
+#: hash and is still found; any other value is written. Reading a stored form, a missing key
+#: takes this value, not today's default.
+ADDED_KEYS: dict[str, Any] = {"physics": "dynamic"}
 
 
 #: Output positions of the robot's network (left forward, left backward, right forward, right
@@ -161,7 +167,19 @@ class ExperimentConfig:
 
     # ------------------------------------------------------------------ plain data
     def to_dict(self) -> dict[str, Any]:
-        """The full resolved configuration in its stored form (see the module doc)."""
+        """The full resolved configuration in its stored form (see the module doc): every
+        key, except an added key at the value its absence means (:data:`ADDED_KEYS`)."""
+        data = self._all_keys()
+        for key, absent in ADDED_KEYS.items():
+            head, _, tail = key.partition(".")
+            holder = data[head] if tail else data
+            name = tail or head
+            if holder.get(name) == absent:
+                del holder[name]
+        return data
+
+    def _all_keys(self) -> dict[str, Any]:
+        """The stored form with every key, as overrides address them."""
         env = {k: v for k, v in _plain_fields(self.env).items() if k in ENV_KEYS}
         world_and_reward = {k: env.pop(k) for k in ("world", "reward")}
         # the key order of every result document written so far (the hash sorts the keys)
@@ -188,7 +206,12 @@ class ExperimentConfig:
                 raise ConfigError(f"unknown config key {key!r}; expected one of {known}")
         values: dict[str, Any] = {k: v for k, v in data.items() if k in own}
         defaults = _plain_fields(WanderConfig())
-        values["env"] = {k: data.get(k, defaults[k]) for k in ENV_KEYS}
+        absent = {k: v for k, v in ADDED_KEYS.items() if "." not in k}
+        values["env"] = {k: data.get(k, absent.get(k, defaults.get(k))) for k in ENV_KEYS}
+        for key, value in ADDED_KEYS.items():
+            head, _, tail = key.partition(".")
+            if tail and isinstance(values.get(head), dict) and tail not in values[head]:
+                values[head] = {**values[head], tail: value}
         return cls(**values)
 
     def config_hash(self) -> str:
@@ -199,7 +222,7 @@ class ExperimentConfig:
         """A copy with some keys of the stored form changed (validated): ``cycles``,
         ``controller``, ``record_every``, a section (``env``, ``network``, ``coding``) or a
         field of the env (``reward="run1"``, ``sonar_noise_std_m=0.05``)."""
-        data = self.to_dict()
+        data = self._all_keys()
         env = changes.pop("env", None)
         if env is not None:
             if not isinstance(env, WanderConfig):
@@ -217,7 +240,7 @@ class ExperimentConfig:
         VALUE is read as JSON (``0.02``, ``true``, ``null``, ``[1, 2]``, ``"text"``); Python's
         ``True``/``False``/``None`` are accepted too; anything else is taken as a string.
         """
-        data = self.to_dict()
+        data = self._all_keys()
         for text in assignments:
             key, value = parse_assignment(text)
             head, _, tail = key.partition(".")
@@ -330,6 +353,7 @@ def _network(value: Any) -> NetworkConfig:
 
 __all__ = [
     "CONTROLLERS",
+    "ADDED_KEYS",
     "ENV_KEYS",
     "NUM_SONARS",
     "OFFICE",

@@ -11,6 +11,7 @@ import pytest
 
 from growsnn_torch import ControllerConfig, NetworkConfig
 from reproduce.config import (
+    ADDED_KEYS,
     CROSSED_OUTPUT_POSITIONS,
     ConfigError,
     ExperimentConfig,
@@ -188,3 +189,20 @@ def test_every_reference_config_loads_unchanged_with_its_stored_hash(name):
     for data, stored_hash in pairs:
         config = ExperimentConfig.from_dict(data)
         assert config.to_dict() == data and config.config_hash() == stored_hash
+
+
+def test_a_key_added_later_is_left_out_at_the_value_its_absence_means():
+    """``physics`` came after runs were stored without it: at "dynamic" (what those runs ran)
+    the stored form and the hash stay as they were; any other value is written, and a stored
+    form without the key reads as "dynamic" whatever today's default is."""
+    assert ADDED_KEYS["physics"] == "dynamic"
+    dynamic = ExperimentConfig(env=WanderConfig(physics="dynamic"))
+    assert "physics" not in dynamic.to_dict()
+    kinematic = dynamic.with_overrides(["physics=kinematic"])
+    assert kinematic.env.physics == "kinematic"
+    assert kinematic.to_dict()["physics"] == "kinematic"
+    assert kinematic.config_hash() != dynamic.config_hash()
+    assert ExperimentConfig.from_dict(kinematic.to_dict()) == kinematic
+    stored = dynamic.to_dict()
+    assert ExperimentConfig.from_dict(stored).env.physics == "dynamic"
+    assert kinematic.replace(physics="dynamic") == dynamic
