@@ -40,18 +40,9 @@ def test_reduced_configuration_reproduces_the_stored_statistics_exactly(tmp_path
     assert doc["baselines"] == stored["baselines"]
 
 
-FULL_IN_BAND = {
-    "total_reward",
-    "average_reward",
-    "max_speed",
-    "average_speed",
-    "crashes",
-    "neurons",
-    "excitatory_axons",
-    "excitatory_dendrites",
-    "inhibitory_axons",
-}
+#: Every row is in band today; a row that leaves it moves from here to FULL_OUT_OF_BAND.
 FULL_OUT_OF_BAND: set[str] = set()
+FULL_IN_BAND = set(TABLE1_ROWS) - FULL_OUT_OF_BAND
 
 
 def test_full_reference_is_the_paper_protocol() -> None:
@@ -63,7 +54,7 @@ def test_full_reference_is_the_paper_protocol() -> None:
 
 @pytest.mark.parametrize("row", TABLE1_ROWS)
 def test_full_reference_rows_against_the_paper_bands(row: str) -> None:
-    assert FULL_IN_BAND | FULL_OUT_OF_BAND == set(TABLE1_ROWS)
+    assert FULL_OUT_OF_BAND <= set(TABLE1_ROWS), FULL_OUT_OF_BAND - set(TABLE1_ROWS)
     doc = _load("table1.json")
     avg = doc["rows"][row]["avg"]
     lo, hi, _ = paper.TABLE1[row]
