@@ -1,4 +1,4 @@
-"""Speed figures of issue 5, each measured side by side with its baseline in the same run.
+"""Speed figures of one run, each measured side by side with its baseline in the same run.
 
     python bench/run.py [--quick] [--out DIR]
 
@@ -73,7 +73,9 @@ from scaling import measure_scaling  # noqa: E402
 
 from growsnn_torch import warm_up  # noqa: E402
 
-#: issue 5's targets, by figure name: (comparison, bound) on value or ratio
+#: the per-run targets, by figure name: (comparison, bound) on value or ratio. The
+#: per-run network-cycle and closed-loop bounds are kept for comparison only: the way to
+#: speed a reproduction up is to step its runs together, not to shave one run.
 TARGETS = {
     "network_cycle_us": "value <= 100 us and ratio <= 3x",
     "closed_loop_cycle_ms": "ratio <= 1.3x",

@@ -1,4 +1,4 @@
-"""Long-run health of the network (issue 6): 10^6 cycles of random inputs and rewards.
+"""Long-run health of the network: 10^6 cycles of random inputs and rewards.
 
     python bench/soak.py                        # 3 modes x 10^6 cycles (~0.5 ms/cycle each)
     python bench/soak.py --cycles 20000 --modes random --out bench/out

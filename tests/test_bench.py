@@ -1,6 +1,6 @@
 """bench/: the numpy reference computes what the library computes, and bench/run.py runs.
 
-No speed is asserted here (issue 5: figures are ratios printed by bench/run.py).
+No speed is asserted here: speed figures are ratios printed by bench/run.py.
 """
 
 from __future__ import annotations

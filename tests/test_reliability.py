@@ -1,7 +1,7 @@
-"""Issue 6's remaining promises, each small: metrics are never lost whatever the worker count,
-bad input is one line + exit 2 + nothing written, nothing on a load path unpickles, test
-servers listen on 127.0.0.1, long runs stay healthy (bench/soak.py at small size), and
-docs/reliability.md cites only tests that exist."""
+"""The reliability promises of docs/reliability.md, each small: metrics are never lost
+whatever the worker count, bad input is one line + exit 2 + nothing written, nothing on a
+load path unpickles, test servers listen on 127.0.0.1, long runs stay healthy (bench/soak.py
+at small size), and docs/reliability.md cites only tests that exist."""
 
 from __future__ import annotations
 

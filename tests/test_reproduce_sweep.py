@@ -24,7 +24,7 @@ def test_keys_as_set_takes_them_or_a_field_name_of_one_section():
 
 
 def test_theta_R_axis_sets_both_growth_thresholds():
-    """The issue's own example, --grid theta_R=...: the paper's θ_R is both thresholds."""
+    """The README's example, --grid theta_R=...: the paper's θ_R is both thresholds."""
     assert sweep.resolve_key("theta_R", BASE) == "network.theta_R"
     grid, points = sweep.parse_grid(["theta_R=0.5,1,2", "eta_a=0.01,0.05"], BASE)
     assert list(grid) == ["network.theta_R", "network.eta_a"] and len(points) == 6

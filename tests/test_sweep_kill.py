@@ -1,4 +1,4 @@
-"""An interrupted sweep (issue 6): ``python reproduce/table1.py`` SIGKILLed at a random moment
+"""An interrupted sweep: ``python reproduce/table1.py`` SIGKILLed at a random moment
 and started again with the same arguments ends with exactly the requested runs, the same
 numbers as a sweep that never stopped, and one MLflow parent showing each run once."""
 
