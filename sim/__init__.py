@@ -9,6 +9,16 @@ from gymnasium.envs.registration import register, registry
 from .config import SensorFault, WanderConfig
 from .env import PeoplebotWanderEnv
 from .mapfile import Cairn, MapFile, MapFormatError, load_map, parse_map
+from .officegen import (
+    TRAINING_WORLDS,
+    VALIDATION_WORLDS,
+    OfficeSpec,
+    generate_office,
+    require_training_world,
+    training_worlds,
+    validation_worlds,
+    world_split,
+)
 from .resolve import resolve_world
 from .rewards import (
     REWARDS,
@@ -37,11 +47,14 @@ if ENV_ID not in registry:
 __all__ = [
     "ENV_ID",
     "REWARDS",
+    "TRAINING_WORLDS",
+    "VALIDATION_WORLDS",
     "Box",
     "Cairn",
     "DriveLimits",
     "MapFile",
     "MapFormatError",
+    "OfficeSpec",
     "PeoplebotWanderEnv",
     "PeoplebotWanderVectorEnv",
     "RewardConfig",
@@ -55,9 +68,14 @@ __all__ = [
     "Segment",
     "WanderConfig",
     "World",
+    "generate_office",
     "load_map",
     "make_reward",
     "office_world",
     "parse_map",
+    "require_training_world",
     "resolve_world",
+    "training_worlds",
+    "validation_worlds",
+    "world_split",
 ]

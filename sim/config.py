@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from . import robot as rb
+from .officegen import OfficeSpec
 from .rewards import RewardConfig
 
 __all__ = ["PHYSICS_MODES", "SensorFault", "WanderConfig"]
@@ -51,6 +52,8 @@ class WanderConfig:
     """Configuration of :class:`PeoplebotWanderEnv` (see docs/sim.md for each choice)."""
 
     world: str = "office"
+    """``"office"``, a generated office ``"gen:SEED[:clutter=C]"`` (docs/sim.md) or a ``.map``
+    path."""
     max_cycles: int = 20000
     reward: str = "run3"
     reward_config: RewardConfig = field(default_factory=RewardConfig)
@@ -80,7 +83,11 @@ class WanderConfig:
                 f"WanderConfig.physics={self.physics!r}; expected 'dynamic' or 'kinematic'"
             )
         if not isinstance(self.world, str) or not self.world:
-            raise ValueError(f"WanderConfig.world={self.world!r}; expected 'office' or a .map path")
+            raise ValueError(
+                f"WanderConfig.world={self.world!r}; expected 'office', gen:SEED or a .map path"
+            )
+        if OfficeSpec.is_spec(self.world):
+            OfficeSpec.parse(self.world)  # the spec's grammar now; the world is built later
         if not (isinstance(self.max_cycles, int) and self.max_cycles >= 1):
             raise ValueError(f"WanderConfig.max_cycles={self.max_cycles!r}; expected an int >= 1")
         if self.reward not in ("run1", "run2", "run3"):

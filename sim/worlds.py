@@ -16,6 +16,7 @@ __all__ = [
     "Segment",
     "World",
     "office_world",
+    "split_wall",
 ]
 
 
@@ -89,7 +90,7 @@ class World:
         return min(xs), min(ys), max(xs), max(ys)
 
 
-def _wall(
+def split_wall(
     x1: float, y1: float, x2: float, y2: float, doors: tuple[tuple[float, float], ...] = ()
 ) -> list[Segment]:
     """An axis-aligned wall split by doorways given as (centre along the wall, width)."""
@@ -121,14 +122,14 @@ def office_world() -> World:
     """
     d = 1.6
     walls: list[Segment] = []
-    walls += _wall(0, 0, 20, 0)
-    walls += _wall(20, 0, 20, 7)
-    walls += _wall(0, 0, 0, 7)
-    walls += _wall(0, 7, 20, 7, doors=((6.0, d), (14.0, d)))
-    walls += _wall(10, 0, 10, 7)
-    walls += _wall(3, 7, 3, 25)
-    walls += _wall(17, 7, 17, 25)
-    walls += _wall(3, 25, 17, 25)
+    walls += split_wall(0, 0, 20, 0)
+    walls += split_wall(20, 0, 20, 7)
+    walls += split_wall(0, 0, 0, 7)
+    walls += split_wall(0, 7, 20, 7, doors=((6.0, d), (14.0, d)))
+    walls += split_wall(10, 0, 10, 7)
+    walls += split_wall(3, 7, 3, 25)
+    walls += split_wall(17, 7, 17, 25)
+    walls += split_wall(3, 25, 17, 25)
     boxes = (
         # west room: two desks and a cabinet
         Box(2.5, 2.0, 1.6, 0.8),

@@ -45,7 +45,8 @@ def graph() -> dict[str, set[str]]:
 
 def test_sim_import_graph_has_no_cycle() -> None:
     edges = graph()
-    assert edges["render"] and edges["resolve"] == {"mapfile", "worlds"}  # the parser sees imports
+    # the parser sees imports
+    assert edges["render"] and edges["resolve"] == {"mapfile", "officegen", "worlds"}
     state: dict[str, int] = {}
 
     def visit(m: str, path: list[str]) -> None:

@@ -141,7 +141,7 @@ def test_binary_content_refused(tmp_path: Path) -> None:
 
 
 def test_world_spec_validation(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="expected 'office' or a path to a .map"):
+    with pytest.raises(ValueError, match="expected 'office', gen:SEED or a path to a .map"):
         resolve_world("kitchen")
     with pytest.raises(ValueError, match="no such .map file"):
         resolve_world(str(tmp_path / "nope.map"))
