@@ -512,8 +512,8 @@ def _start(rng: np.random.Generator, world: World, clearance: np.ndarray, free: 
     js, is_ = np.nonzero(ok if ok.any() else free)
     k = int(rng.integers(len(js)))
     x0, y0, _, _ = world.bounds
-    x = round(x0 + (is_[k] + 0.5) * GRID_M, 3)
-    y = round(y0 + (js[k] + 0.5) * GRID_M, 3)
+    x = round(x0 + (int(is_[k]) + 0.5) * GRID_M, 3)
+    y = round(y0 + (int(js[k]) + 0.5) * GRID_M, 3)
     return (x, y, round(float(rng.uniform(-math.pi, math.pi)), 4))
 
 
