@@ -126,7 +126,7 @@ class ExperimentConfig:
         if self.reward not in REWARDS:
             raise ConfigError(f"reward={self.reward!r}: expected one of {REWARDS}")
         if not isinstance(self.world, str) or not (
-            self.world == "office" or self.world.lower().endswith(".map")
+            self.world == "office" or self.world[-4:].lower() == ".map" or self.world[:4] == "gen:"
         ):
             raise ConfigError(f"world={self.world!r}: expected 'office' or a path to a .map file")
         for name, cls in SECTIONS.items():
@@ -303,7 +303,7 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def check_world(world: str) -> None:
     """Load the world now (a .map is parsed in full), so that a bad path fails before any run."""
-    if world != "office" and not Path(world).is_file():
+    if world != "office" and world[:4] != "gen:" and not Path(world).is_file():
         raise ConfigError(f"world={world!r}: no such .map file")
     try:
         resolve_world(world)
