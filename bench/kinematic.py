@@ -1,6 +1,6 @@
 """Robot-cycles per second of the simulator alone: dynamic vs kinematic, single vs batched.
 
-    python bench/kinematic.py [--cycles 400] [--sizes 1,10,25,50] [--world office|PATH.map]
+    python bench/kinematic.py [--cycles 400] [--sizes 1,10,25,50] [--world office|gen:SEED|PATH.map]
 
 Measures, in one run and on the same random wheel commands (one stream per robot, held 10
 cycles each, so robots drive, turn, crash and push): the dynamic single env, the kinematic
@@ -59,7 +59,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=400)
     ap.add_argument("--sizes", default="1,10,25,50")
-    ap.add_argument("--world", default="office")
+    ap.add_argument("--world", default="office", help="office, gen:SEED[:clutter=C] or a .map")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     if args.cycles < 10:

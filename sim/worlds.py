@@ -1,9 +1,9 @@
 """World geometry: wall segments and boxes in metres, plus the built-in office.
 
 A :class:`World` is plain data (no pybullet); :mod:`sim.env` turns it into merged static bodies,
-:mod:`sim.resolve` picks a World by name or ``.map`` path.
-The built-in office (``"office"``) is the project's own design, about 20 m x 12 m: a corridor
-across the middle, three rooms below it, three above, 1.4 m doorways, furniture-like boxes.
+:mod:`sim.resolve` picks a World by name, ``gen:SEED`` spec or ``.map`` path.
+The built-in office (``"office"``) is the project's own design, 20 m x 25 m: an office block of
+two rooms below a large hall, 1.6 m doorways, furniture-like boxes (:func:`office_world`).
 """
 
 from __future__ import annotations

@@ -303,7 +303,7 @@ def test_kinematic_start_inside_an_obstacle_of_the_new_world_is_refused() -> Non
     env = PeoplebotWanderEnv(
         WanderConfig(world="gen:1:clutter=1", physics="kinematic", start_pose=(b.cx, b.cy, 0.0))
     )
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="world 'gen:1:clutter=1': the footprint overlaps"):
         env.reset(seed=0)
     env.close()
 
