@@ -43,8 +43,10 @@ from sim.robot import SONAR_INDICES
 CONTROLLERS = ("growsnn", "random", "braitenberg", "handwired", "handwired_learning")
 #: Reward variants of Fig. 5, as the simulator names them.
 REWARDS = tuple(sim.REWARDS)
-#: The built-in world; any other world is a path to a MobileRobots ``.map`` file.
+#: The built-in world; any other world is a generated office or a MobileRobots ``.map`` file.
 OFFICE = "office"
+#: The prefix of a generated office's spec (``sim.officegen``).
+GENERATED = "gen:"
 NUM_SONARS = len(SONAR_INDICES)
 #: Fields of the env section that the stored form keeps at its top level (all but the run
 #: length, which is ``cycles``).
@@ -295,15 +297,21 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def check_world_name(world: Any) -> None:
-    """``world`` names a world: :data:`OFFICE` or a path ending in ``.map`` (not loaded)."""
-    if not isinstance(world, str) or not (world == OFFICE or world.lower().endswith(".map")):
-        raise ConfigError(f"world={world!r}: expected {OFFICE!r} or a path to a .map file")
+    """``world`` names a world: :data:`OFFICE`, a generated office ``gen:SEED[:clutter=C]``
+    (docs/sim.md) or a path ending in ``.map`` (not loaded)."""
+    if not isinstance(world, str) or not (
+        world == OFFICE or world.startswith(GENERATED) or world.lower().endswith(".map")
+    ):
+        raise ConfigError(
+            f"world={world!r}: expected {OFFICE!r}, {GENERATED}SEED[:clutter=C] "
+            "or a path to a .map file"
+        )
 
 
 def check_world(world: str) -> None:
     """Load the world now (a .map is parsed in full), so that a bad path fails before any run."""
     check_world_name(world)
-    if world != OFFICE and not Path(world).is_file():
+    if world != OFFICE and not world.startswith(GENERATED) and not Path(world).is_file():
         raise ConfigError(f"world={world!r}: no such .map file")
     try:
         resolve_world(world)

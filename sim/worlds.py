@@ -1,9 +1,9 @@
 """World geometry: wall segments and boxes in metres, plus the built-in office.
 
 A :class:`World` is plain data (no pybullet); :mod:`sim.env` turns it into merged static bodies,
-:mod:`sim.resolve` picks a World by name or ``.map`` path.
-The built-in office (``"office"``) is the project's own design, about 20 m x 12 m: a corridor
-across the middle, three rooms below it, three above, 1.4 m doorways, furniture-like boxes.
+:mod:`sim.resolve` picks a World by name, ``gen:SEED`` spec or ``.map`` path.
+The built-in office (``"office"``) is the project's own design, 20 m x 25 m: an office block of
+two rooms below a large hall, 1.6 m doorways, furniture-like boxes (:func:`office_world`).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ __all__ = [
     "Segment",
     "World",
     "office_world",
+    "split_wall",
 ]
 
 
@@ -89,7 +90,7 @@ class World:
         return min(xs), min(ys), max(xs), max(ys)
 
 
-def _wall(
+def split_wall(
     x1: float, y1: float, x2: float, y2: float, doors: tuple[tuple[float, float], ...] = ()
 ) -> list[Segment]:
     """An axis-aligned wall split by doorways given as (centre along the wall, width)."""
@@ -121,14 +122,14 @@ def office_world() -> World:
     """
     d = 1.6
     walls: list[Segment] = []
-    walls += _wall(0, 0, 20, 0)
-    walls += _wall(20, 0, 20, 7)
-    walls += _wall(0, 0, 0, 7)
-    walls += _wall(0, 7, 20, 7, doors=((6.0, d), (14.0, d)))
-    walls += _wall(10, 0, 10, 7)
-    walls += _wall(3, 7, 3, 25)
-    walls += _wall(17, 7, 17, 25)
-    walls += _wall(3, 25, 17, 25)
+    walls += split_wall(0, 0, 20, 0)
+    walls += split_wall(20, 0, 20, 7)
+    walls += split_wall(0, 0, 0, 7)
+    walls += split_wall(0, 7, 20, 7, doors=((6.0, d), (14.0, d)))
+    walls += split_wall(10, 0, 10, 7)
+    walls += split_wall(3, 7, 3, 25)
+    walls += split_wall(17, 7, 17, 25)
+    walls += split_wall(3, 25, 17, 25)
     boxes = (
         # west room: two desks and a cabinet
         Box(2.5, 2.0, 1.6, 0.8),

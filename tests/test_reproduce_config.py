@@ -15,6 +15,7 @@ from reproduce.config import (
     CROSSED_OUTPUT_POSITIONS,
     ConfigError,
     ExperimentConfig,
+    check_world,
     flatten,
     parse_assignment,
     robot_network,
@@ -206,3 +207,14 @@ def test_a_key_added_later_is_left_out_at_the_value_its_absence_means():
     stored = dynamic.to_dict()
     assert ExperimentConfig.from_dict(stored).env.physics == "dynamic"
     assert kinematic.replace(physics="dynamic") == dynamic
+
+
+def test_a_generated_office_is_a_world_the_experiments_accept():
+    config = ExperimentConfig().with_overrides(["world=gen:3"])
+    assert config.env.world == "gen:3" and config.to_dict()["world"] == "gen:3"
+    check_world("gen:3:clutter=0.5")  # loaded now, so that a bad spec fails before any run
+    with pytest.raises(ConfigError) as bad:
+        check_world("gen:x")
+    assert "gen:x" in str(bad.value) and "\n" not in str(bad.value)
+    with pytest.raises(ConfigError, match="world='nowhere'"):
+        ExperimentConfig().with_overrides(["world=nowhere"])
