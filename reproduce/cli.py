@@ -15,7 +15,7 @@ from typing import Any, NoReturn, TypeVar
 from .config import OFFICE, ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
-from .store import Job, bad_checkpoints, write_json
+from .store import Job, bad_checkpoints, folder_problem, write_json
 
 
 class Parser(argparse.ArgumentParser):
@@ -78,6 +78,11 @@ class CommonArgs:
         type=non_negative_int,
     )
     resume: bool = flag(False, "continue unfinished runs from their checkpoints in OUT/runs")
+    dry_run: bool = flag(
+        False,
+        "print the resolved configuration (JSON) and the plan, then exit without running or "
+        "writing anything",
+    )
 
 
 A = TypeVar("A", bound=CommonArgs)
@@ -115,8 +120,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
 
     ``fixed``: top-level fields the script sets itself (e.g. ``controller``).
     """
-    if args.out.exists() and not args.out.is_dir():
-        parser.fail(f"--out {str(args.out)!r} exists and is not a folder")
+    check_out(parser, args.out)
     if args.executor == "ray" and not ray_available():
         parser.fail(f"--executor ray: Ray is not installed; {RAY_INSTALL_HINT}")
     if args.ray_address is not None and args.executor != "ray":
@@ -136,6 +140,14 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     except ConfigError as exc:
         parser.fail(str(exc))
     return config
+
+
+def check_out(parser: Parser, out: Path) -> None:
+    """Exit 2 with one line unless ``out`` can be made (if missing) and written into; nothing
+    is created here."""
+    problem = folder_problem(out)
+    if problem is not None:
+        parser.fail(f"--out {str(out)!r} {problem}")
 
 
 def executor(args: CommonArgs) -> Executor:
@@ -188,14 +200,32 @@ class NullTracker:
         return None
 
 
-def open_tracker(args: CommonArgs, experiment: str, paper: str) -> Any:
-    """A :class:`reproduce.tracking.Tracker` (its store and experiment opened now, so that an
-    unreachable server fails before any run), or a :class:`NullTracker` with ``--no-mlflow``."""
+def tracking_target(args: Any, prog: str) -> str | None:
+    """The tracking URI, probed now (:func:`reproduce.tracking.probe`: a server must answer
+    within seconds, a local store's folder must be writable), or None with ``--no-mlflow``.
+    Exits 2 with one line naming the URI when the store cannot be used."""
     if args.no_mlflow:
+        return None
+    from .tracking import TrackingUnavailable, probe
+
+    try:
+        return probe()
+    except TrackingUnavailable as exc:
+        Parser(prog=prog).fail(
+            f"{exc}; set MLFLOW_TRACKING_URI to a store that works, or use --no-mlflow"
+        )
+
+
+def open_tracker(args: Any, experiment: str, paper: str, prog: str | None = None) -> Any:
+    """A :class:`reproduce.tracking.Tracker` (probed first, :func:`tracking_target`; its store
+    and experiment opened now, so that an unusable store fails before any run), or a
+    :class:`NullTracker` with ``--no-mlflow``."""
+    uri = tracking_target(args, prog or f"{experiment}.py")
+    if uri is None:
         return NullTracker()
     from .tracking import Tracker
 
-    return Tracker(experiment, paper=paper)
+    return Tracker(experiment, paper=paper, uri=uri)
 
 
 def args_dict(args: CommonArgs) -> dict[str, Any]:
@@ -216,6 +246,7 @@ __all__ = [
     "Parser",
     "CommonArgs",
     "args_dict",
+    "check_out",
     "check_resume",
     "executor",
     "experiment_config",
@@ -225,5 +256,6 @@ __all__ = [
     "parse_args",
     "positive_int",
     "seeds",
+    "tracking_target",
     "write_json",
 ]

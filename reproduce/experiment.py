@@ -15,15 +15,19 @@ documents written atomically (:mod:`reproduce.store`), the summary metrics and t
 
 from __future__ import annotations
 
+import json
 import os
+import signal
+import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import cli
-from .config import ExperimentConfig
-from .executors import Executor
+from . import cli, resume, store
+from .config import ExperimentConfig, flatten
+from .executors import Executor, default_workers
 from .parallel import Sweep, run_many
 from .runner import RunResult, seed_everything
 from .store import Job, write_json, write_text
@@ -56,6 +60,9 @@ class Plan:
     """Progress bar label."""
     log_live: bool = True
     """Log each run as soon as it is stored (else all of them after the sweep, in job order)."""
+    label_of: Callable[[ExperimentConfig], str] | None = None
+    """How the printed plan names the runs of a config (default: how it differs from
+    ``base``)."""
 
     @classmethod
     def of_variants(
@@ -89,6 +96,7 @@ class Plan:
             keyed=keyed,
             desc=desc,
             log_live=log_live,
+            label_of=lambda c: label_of[c.config_hash()],
         )
 
 
@@ -179,17 +187,164 @@ def run_experiment(
 
 def run_script(plan: Plan, args: cli.CommonArgs, build: Callable[[Sweep], Report]) -> Outcome:
     """:func:`run_experiment` as the scripts call it: seed, output folder, executor, tracking
-    and the ``--resume`` check from the common flags."""
-    return run_experiment(
-        plan,
-        lambda: cli.open_tracker(args, experiment=plan.experiment, paper=plan.paper),
-        args.out,
-        build,
-        seed=args.seed,
-        executor=cli.executor(args),
-        progress=not args.no_progress,
-        check=lambda: cli.check_resume(f"{plan.experiment}.py", args, plan.jobs),
+    and the ``--resume`` check from the common flags.
+
+    Before any run: the ``--resume`` check, the tracking store probed
+    (:func:`reproduce.cli.tracking_target`) and the output folder locked
+    (:func:`reproduce.store.folder_lock`: a second invocation into the same ``--out`` while
+    one runs stops), each failing with one line and exit 2; then the plan is printed on stderr
+    (:func:`plan_lines`). ``--dry-run`` prints :func:`plan_doc` (JSON, stdout) and the plan and
+    exits 0 before the lock, writing nothing. Ctrl-C (SIGINT) or SIGTERM ends the script with
+    one line (finished runs stay stored, running ones leave their checkpoints) and exit code
+    130 or 143."""
+    prog = f"{plan.experiment}.py"
+    cli.check_resume(prog, args, plan.jobs)
+    uri = cli.tracking_target(args, prog)
+    if args.dry_run:
+        print(json.dumps(plan_doc(plan, args, uri), indent=1, allow_nan=False))
+        print("\n".join(plan_lines(plan, args, uri)), file=sys.stderr)
+        raise SystemExit(0)
+    try:
+        with store.folder_lock(args.out, f"{prog} since {time.strftime('%Y-%m-%d %H:%M:%S')}"):
+            print("\n".join(plan_lines(plan, args, uri)), file=sys.stderr, flush=True)
+            return run_experiment(
+                plan,
+                lambda: cli.open_tracker(args, plan.experiment, plan.paper, prog),
+                args.out,
+                build,
+                seed=args.seed,
+                executor=cli.executor(args),
+                progress=not args.no_progress,
+            )
+    except store.FolderInUse as exc:
+        cli.Parser(prog=prog).fail(
+            f"--out {str(args.out)!r} is in use: {exc}; wait for that run to end or choose "
+            "another --out"
+        )
+    except OSError as exc:
+        if exc.filename is None or not Path(exc.filename).is_relative_to(Path(args.out)):
+            raise
+        cli.Parser(prog=prog).fail(f"--out {str(args.out)!r}: {exc.strerror}: {exc.filename}")
+    except KeyboardInterrupt:
+        print(_interrupted(plan, args, prog), file=sys.stderr)
+        raise SystemExit(128 + signal.SIGINT) from None
+    except SystemExit as stop:
+        if stop.code == 128 + signal.SIGTERM:  # reproduce.executors.run_pool on SIGTERM
+            print(_interrupted(plan, args, prog), file=sys.stderr)
+        raise
+
+
+def _interrupted(plan: Plan, args: cli.CommonArgs, prog: str) -> str:
+    """The line a script ends with when a signal stopped it."""
+    runs = Path(args.out) / "runs"
+    stored = _reused(plan, Path(args.out))
+    saved = sum(
+        resume.checkpoint_path(runs, c, s).is_file() and not store.is_finished(runs, c, s)
+        for c, s in plan.jobs
     )
+    return (
+        f"{prog}: interrupted: {stored} of {len(plan.jobs)} runs stored in {runs}, "
+        f"{saved} unfinished with a checkpoint; the same command with --resume continues"
+    )
+
+
+# ---------------------------------------------------------------------- the plan
+def _groups(plan: Plan) -> list[tuple[ExperimentConfig, list[int]]]:
+    """The jobs grouped by config, in job order: (config, its seeds)."""
+    groups: dict[str, tuple[ExperimentConfig, list[int]]] = {}
+    for config, seed in plan.jobs:
+        groups.setdefault(config.config_hash(), (config, []))[1].append(seed)
+    return list(groups.values())
+
+
+def _differences(config: ExperimentConfig, base: ExperimentConfig) -> dict[str, Any]:
+    """The flattened keys where ``config`` differs from ``base``, with ``config``'s values."""
+    ours, theirs = flatten(config.to_dict()), flatten(base.to_dict())
+    return {k: v for k, v in ours.items() if theirs.get(k, object()) != v}
+
+
+def _label(plan: Plan, config: ExperimentConfig) -> str:
+    if plan.label_of is not None:
+        return plan.label_of(config)
+    diff = _differences(config, plan.base)
+    return ", ".join(f"{k}={json.dumps(v)}" for k, v in diff.items()) or "base"
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if list(seeds) == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"seeds {seeds[0]}..{seeds[-1]}"
+    return "seeds " + ",".join(str(s) for s in seeds)
+
+
+def _workers(args: cli.CommonArgs, todo: int) -> dict[str, Any]:
+    """Where the runs will execute, as the executors resolve the flags."""
+    if args.executor == "ray":
+        address = args.ray_address or os.environ.get("RAY_ADDRESS") or None
+        return {"name": "ray", "address": address, "workers": args.workers or default_workers()}
+    workers = max(1, min(args.workers or default_workers(), todo or 1))
+    return {"name": "local", "workers": workers}
+
+
+def _reused(plan: Plan, out: Path) -> int:
+    runs = out / "runs"
+    return sum(store.is_finished(runs, c, s) for c, s in plan.jobs)
+
+
+def plan_doc(plan: Plan, args: cli.CommonArgs, uri: str | None) -> dict[str, Any]:
+    """What ``--dry-run`` prints: the resolved base configuration in its full stored form,
+    every config of the plan (its label, hash, seeds and how it differs from the base), the
+    run counts, the executor, where results and tracking go, and the flags."""
+    reused = _reused(plan, Path(args.out))
+    return {
+        "script": f"{plan.experiment}.py",
+        "config": plan.base.to_dict(),
+        "config_hash": plan.base.config_hash(),
+        "variants": [
+            {
+                "label": _label(plan, config),
+                "config_hash": config.config_hash(),
+                "seeds": seeds,
+                "differs_from_config": _differences(config, plan.base),
+            }
+            for config, seeds in _groups(plan)
+        ],
+        "runs": len(plan.jobs),
+        "reused": reused,
+        "cycles": sorted({c.cycles for c, _ in plan.jobs}),
+        "executor": _workers(args, len(plan.jobs) - reused),
+        "out": str(args.out),
+        "tracking": None if uri is None else {"uri": uri, "experiment": plan.experiment},
+        "args": cli.args_dict(args),
+    }
+
+
+def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
+    """The plan in a few lines: how many runs of how many cycles, by config and seeds, how
+    many are reused from ``OUT/runs``, the executor, where results and tracking go."""
+    doc = plan_doc(plan, args, uri)
+    n, reused = doc["runs"], doc["reused"]
+    cycles = " / ".join(str(c) for c in doc["cycles"])
+    head = f"{doc['script']}: {n} run{'s' * (n != 1)} of {cycles} cycles"
+    head += f" ({n - reused} to run, {reused} reused from {Path(args.out) / 'runs'})"
+    rows = [(v["label"], _seed_text(v["seeds"]), len(v["seeds"])) for v in doc["variants"]]
+    width = [max(len(r[i]) for r in rows) for i in (0, 1)]
+    lines = [head]
+    lines += [f"  {a:<{width[0]}}  {b:<{width[1]}}  {k} run{'s' * (k != 1)}" for a, b, k in rows]
+    ex = doc["executor"]
+    if ex["name"] == "ray":
+        where = ex["address"] or f"a local Ray instance of {ex['workers']} CPUs"
+        lines.append(f"  executor: Ray ({where}), one task per run")
+    else:
+        w = ex["workers"]
+        lines.append(f"  executor: local, {w} worker process{'es' * (w != 1)}")
+    lines.append(f"  results: {args.out} (runs in {Path(args.out) / 'runs'})")
+    if uri is None:
+        lines.append("  tracking: off (--no-mlflow)")
+    else:
+        lines.append(f"  tracking: MLflow {uri}, experiment {plan.experiment!r}")
+    return lines
 
 
 def reuse_line(sweep: Sweep, out_dir: str | os.PathLike[str]) -> str:
@@ -198,4 +353,13 @@ def reuse_line(sweep: Sweep, out_dir: str | os.PathLike[str]) -> str:
     return f"(ran {sweep.ran} runs, reused {sweep.skipped} finished ones from {runs})"
 
 
-__all__ = ["Outcome", "Plan", "Report", "reuse_line", "run_experiment", "run_script"]
+__all__ = [
+    "Outcome",
+    "Plan",
+    "Report",
+    "plan_doc",
+    "plan_lines",
+    "reuse_line",
+    "run_experiment",
+    "run_script",
+]

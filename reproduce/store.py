@@ -13,9 +13,10 @@ Nothing here runs anything: :mod:`reproduce.executors` runs jobs and stores them
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -149,6 +150,67 @@ def bad_checkpoints(jobs: Sequence[Job], out_dir: str | os.PathLike[str]) -> lis
     return errors
 
 
+# ---------------------------------------------------------------------- the output folder
+LOCK_NAME = ".lock"
+
+
+def folder_problem(folder: str | os.PathLike[str]) -> str | None:
+    """Why ``folder`` cannot be used as an output folder (made if missing, then written into),
+    or None. Nothing is created: the nearest existing ancestor must be a writable folder."""
+    path = Path(folder).absolute()
+    if path.exists():
+        if not path.is_dir():
+            return "exists and is not a folder"
+        return None if os.access(path, os.W_OK | os.X_OK) else "is not writable"
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"cannot be made: {parent} is not a folder"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot be made: {parent} is not writable"
+    return None
+
+
+class FolderInUse(Exception):
+    """Another live process holds the lock of an output folder."""
+
+    def __init__(self, path: Path, holder: str) -> None:
+        super().__init__(f"{path} is held by {holder or 'another process'}")
+        self.path = path
+        self.holder = holder
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike[str], owner: str) -> Iterator[Path]:
+    """Hold ``folder/.lock`` (made, with ``folder``, if missing) for the ``with`` block, or
+    raise :class:`FolderInUse` at once if another process holds it. The lock is an
+    ``fcntl.flock`` on the open file, so the system releases it when its process ends, by
+    SIGKILL too: a killed run leaves no stale lock. The file keeps ``PID owner`` of the last
+    holder and is not removed (removing it would race with the next process opening it).
+    Where ``fcntl`` is missing (Windows) nothing is locked."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX
+        yield Path(folder) / LOCK_NAME
+        return
+    path = Path(folder) / LOCK_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid, _, owner = os.pread(fd, 512, 0).decode("utf-8", "replace").strip().partition(" ")
+            holder = f"PID {pid}" + (f" ({owner})" if owner else "") if pid else ""
+            raise FolderInUse(path, holder) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {owner}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # closing the last descriptor releases the lock
+
+
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write a text file (UTF-8) atomically."""
     data = text.encode("utf-8")
@@ -163,8 +225,12 @@ def write_json(path: str | os.PathLike[str], data: Any) -> Path:
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "FolderInUse",
     "Job",
+    "LOCK_NAME",
     "bad_checkpoints",
+    "folder_lock",
+    "folder_problem",
     "is_finished",
     "load_result",
     "result_path",

@@ -285,6 +285,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         parent_tags={"grid": json.dumps(grid)},
         keyed=False,
         desc="sweep",
+        label_of=lambda c: tags_of[c.config_hash()]["variant"],
     )
     paths = [args.out / "sweep.json", args.out / "sweep.md", args.out / "sweep.png"]
 

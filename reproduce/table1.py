@@ -204,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         jobs=jobs,
         params=cli.args_dict(args),
         tags_of=lambda r: {"variant": r.config.controller},
+        label_of=lambda c: c.controller if c == config else f"{c.controller} (baseline)",
     )
 
     def build(sweep: Sweep) -> Report:

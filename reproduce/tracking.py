@@ -73,6 +73,80 @@ def tracking_uri(uri: str | None = None) -> str:
     return chosen
 
 
+class TrackingUnavailable(Exception):
+    """The tracking store cannot be used (a server that does not answer, a path that cannot
+    be written); the message is one line naming the URI."""
+
+
+#: Seconds :func:`probe` waits for a tracking server's answer.
+PROBE_TIMEOUT_S = 3.0
+
+
+def probe(uri: str | None = None, timeout: float = PROBE_TIMEOUT_S) -> str:
+    """The tracking URI (:func:`tracking_uri`), checked before any run: a server (http,
+    https) must answer ``GET /health`` within ``timeout`` seconds (any HTTP answer counts:
+    the server is there); a sqlite database or a file store must lie in a folder that can be
+    made and written. Other stores (databricks, databases) are not probed. Raises
+    :class:`TrackingUnavailable`; writes nothing. MLflow's own client would instead retry a
+    dead server for minutes before failing with a long traceback."""
+    import urllib.error
+    import urllib.parse
+    import urllib.request
+
+    from .store import folder_problem
+
+    chosen = tracking_uri(uri)
+    try:
+        parsed = urllib.parse.urlparse(chosen)
+    except ValueError as exc:
+        raise TrackingUnavailable(f"MLflow tracking URI {chosen}: {exc}") from None
+    scheme = parsed.scheme.lower()
+    if scheme in ("http", "https"):
+        codes = []
+        for endpoint in ("health", "api/2.0/mlflow/experiments/search?max_results=1"):
+            try:
+                with urllib.request.urlopen(f"{chosen.rstrip('/')}/{endpoint}", timeout=timeout):
+                    return chosen
+            except urllib.error.HTTPError as exc:
+                if exc.code in (401, 403):  # an MLflow server asking for the client's login
+                    return chosen
+                codes.append(str(exc.code))
+            except (OSError, ValueError) as exc:
+                reason = getattr(exc, "reason", exc)
+                raise TrackingUnavailable(
+                    f"MLflow tracking server {chosen} does not answer within {timeout:g} s "
+                    f"({reason})"
+                ) from None
+        raise TrackingUnavailable(
+            f"MLflow tracking server {chosen} answers HTTP {codes[0]} at /health and "
+            f"{codes[1]} at its REST API: not an MLflow server?"
+        )
+    if scheme == "sqlite":
+        path = Path(chosen[len("sqlite:///") :]) if chosen.startswith("sqlite:///") else None
+        if path is None or str(path) == ":memory:":
+            return chosen
+        if path.exists() and not _writable_sqlite(path):
+            raise TrackingUnavailable(f"MLflow tracking URI {chosen}: not a writable sqlite file")
+        problem = folder_problem(path.parent)
+    elif scheme in ("", "file"):
+        path = Path(urllib.parse.unquote(parsed.path) if scheme else chosen)
+        problem = folder_problem(path)
+    else:
+        return chosen
+    if problem is not None:
+        folder = path.parent if scheme == "sqlite" else path
+        raise TrackingUnavailable(f"MLflow tracking URI {chosen}: {folder} {problem}")
+    return chosen
+
+
+def _writable_sqlite(path: Path) -> bool:
+    if not (path.is_file() and os.access(path, os.R_OK | os.W_OK)):
+        return False
+    with path.open("rb") as fh:
+        head = fh.read(16)
+    return head in (b"", b"SQLite format 3\0")
+
+
 def artifact_location(uri: str, experiment: str) -> str | None:
     """For a sqlite store: ``mlartifacts/<experiment>/`` beside the database file (a file URI);
     for a server (http/https) or any other store: None, the server decides."""
@@ -484,12 +558,15 @@ __all__ = [
     "DEFAULT_TRACKING_URI",
     "METRIC_POINTS",
     "MlflowReporter",
+    "PROBE_TIMEOUT_S",
     "Tracker",
+    "TrackingUnavailable",
     "artifact_location",
     "create_sqlite_store",
     "git_dirty",
     "metric_name",
     "param_items",
+    "probe",
     "reproduction_key",
     "stage_run_artifacts",
     "tracking_uri",

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
 import sys
@@ -134,6 +135,11 @@ class Args:
     set: tuple[str, ...] = cli.flag((), "config overrides, e.g. coding.motor_gain=1")
     no_mlflow: bool = cli.flag(False, "do not track in MLflow")
     no_progress: bool = cli.flag(False, "no progress bar")
+    dry_run: bool = cli.flag(
+        False,
+        "print the resolved configuration (JSON) and the plan, then exit without running or "
+        "writing anything",
+    )
 
 
 @dataclass
@@ -186,8 +192,7 @@ def stored_network(parser: cli.Parser, args: Args) -> tuple[ExperimentConfig | N
 
 def resolve_start(parser: cli.Parser, args: Args) -> Start:
     """Check every flag and file, and resolve what the run starts from (exit 2 on a mistake)."""
-    if args.out.exists() and not args.out.is_dir():
-        parser.fail(f"--out {str(args.out)!r} exists and is not a folder")
+    cli.check_out(parser, args.out)
     if args.from_run is not None and args.from_checkpoint is not None:
         parser.fail("--from-run and --from-checkpoint: expected at most one of them")
     network = None
@@ -433,9 +438,46 @@ def record_video(start: Start, args: Args, out: Path) -> dict[str, Any]:
     }
 
 
+def plan_doc(start: Start, args: Args, uri: str | None) -> dict[str, Any]:
+    """What ``--dry-run`` prints: the run's full configuration (stored form), its seed and
+    source, the frames it will draw, where the files and the tracking go, and the flags."""
+    return {
+        "script": "video.py",
+        "config": start.config.to_dict(),
+        "config_hash": start.config.config_hash(),
+        "seed": start.seed,
+        "source": start.source,
+        "frames": math.ceil(args.cycles / args.every),  # and one at the last cycle
+        "video": str(args.out / f"run.{args.format}"),
+        "tracking": None if uri is None else {"uri": uri, "experiment": "video"},
+        "args": cli.args_dict(args),
+    }
+
+
+def plan_lines(doc: dict[str, Any]) -> list[str]:
+    """The plan in a few lines (before the run, and with ``--dry-run``)."""
+    net = "a new network" if doc["source"] == "live" else f"the network of {doc['source']}"
+    track = doc["tracking"]
+    head = f"video.py: one run of {doc['config']['cycles']} cycles, seed {doc['seed']}"
+    return [
+        f"{head}, from {net}",
+        f"  {doc['frames']} frames into {doc['video']}",
+        "  tracking: off (--no-mlflow)"
+        if track is None
+        else f"  tracking: MLflow {track['uri']}, experiment 'video'",
+    ]
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser, args = cli.parse_args(Args, argv, "video.py", __doc__)
     start = resolve_start(parser, args)
+    uri = cli.tracking_target(args, "video.py")
+    doc = plan_doc(start, args, uri)
+    if args.dry_run:
+        print(json.dumps(doc, indent=1, allow_nan=False))
+        print("\n".join(plan_lines(doc)), file=sys.stderr)
+        raise SystemExit(0)
+    print("\n".join(plan_lines(doc)), file=sys.stderr, flush=True)
     tracker = cli.open_tracker(args, "video", paper="Sect. 6 (a watched run)")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
