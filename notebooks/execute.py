@@ -83,7 +83,7 @@ def stamp_readme(commit: str) -> None:
     text = README.read_text(encoding="utf-8")
     day = datetime.now(timezone.utc).strftime("%Y-%m-%d")
     line = (
-        f"The saved outputs show commit `{commit}` (every notebook, executed {day} with "
+        f"The saved outputs show commit `{commit}` (executed {day} by "
         "`python notebooks/execute.py`)."
     )
     if not STAMP.search(text):

@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,7 @@ import pytest
 from reproduce.notebook_utils import fault_response, stack_curve, trailing_rate, window_mean
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+README = NOTEBOOKS / "README.md"
 TINY = {"cycles": 200, "seeds": 2, "workers": 1}
 #: notebook -> (parameter overrides beyond TINY, variants it runs, figure files it writes)
 CASES = {
@@ -51,6 +54,7 @@ def test_notebooks_have_saved_outputs_from_a_real_run():
     """The committed notebooks carry the outputs of a real (not tiny) run, and each conclusion
     names the commit that run used."""
     nbformat = pytest.importorskip("nbformat")
+    commits = set()
     for name in CASES:
         nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
@@ -62,9 +66,25 @@ def test_notebooks_have_saved_outputs_from_a_real_run():
         commit = re.search(r"git commit of this run: (\S+)", text)
         assert commit, f"{name}: the commit is not printed"
         assert commit.group(1) in nb.cells[-1].source, f"{name}: conclusion lacks the commit"
+        assert nb.metadata["growsnn"]["commit"] == commit.group(1), f"{name}: stamp differs"
+        commits.add(commit.group(1))
         cycles = re.search(r"^cycles = (\d+)", code[0].source, re.M)
         assert cycles and int(cycles.group(1)) >= 2000, f"{name}: saved at tiny size"
         assert (NOTEBOOKS / "figures" / CASES[name][2][0]).is_file(), f"{name}: figure missing"
+    # notebooks/README.md names the commit they all show (notebooks/execute.py stamps it)
+    (stamp,) = re.findall(r"^The saved outputs show commit `([^`]+)`", README.read_text(), re.M)
+    assert commits == {stamp}
+
+
+def test_the_runner_refuses_an_unknown_notebook_with_one_line():
+    proc = subprocess.run(
+        [sys.executable, str(NOTEBOOKS / "execute.py"), "no_such_notebook"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "'no_such_notebook': no such notebook" in proc.stderr
 
 
 def inject(nb, values: dict) -> None:
