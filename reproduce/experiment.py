@@ -222,8 +222,9 @@ def run_script(plan: Plan, args: cli.CommonArgs, build: Callable[[Sweep], Report
             "another --out"
         )
     except OSError as exc:
-        if exc.filename is None or not Path(exc.filename).is_relative_to(Path(args.out)):
-            raise
+        inside = Path(exc.filename or "/").absolute().is_relative_to(Path(args.out).absolute())
+        if exc.filename is None or not inside:
+            raise  # not the output folder's fault: a real error, with its traceback
         cli.Parser(prog=prog).fail(f"--out {str(args.out)!r}: {exc.strerror}: {exc.filename}")
     except KeyboardInterrupt:
         print(_interrupted(plan, args, prog), file=sys.stderr)
