@@ -32,7 +32,7 @@ from .curves import SMOOTH_WINDOW, Curve, curve
 from .experiment import Plan, Report, run_experiment
 from .gitinfo import CODE_PATHS, short_commit
 from .parallel import Sweep
-from .tracking import Tracker, tracking_uri
+from .tracking import Tracker, probe, tracking_uri
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -64,10 +64,13 @@ def run_variants(
     parameters); tags = the project's (``paper``, ``git_commit``, ...) + ``notebook``; summary
     metrics ``late_reward.<variant>.mean``. Nested runs: tags ``variant`` and ``notebook``.
     ``executor``: where the runs execute (:mod:`reproduce.executors`, e.g. a
-    ``RayExecutor()``); default the local process pool of ``workers`` processes.
+    ``RayExecutor()``); default the local process pool of ``workers`` processes. A tracking
+    store that cannot be used raises :class:`reproduce.tracking.TrackingUnavailable` before
+    any run (:func:`reproduce.tracking.probe`: a server must answer within seconds).
     """
     if not variants:
         raise ValueError("run_variants: no variants")
+    probe(uri)
     seeds = [int(s) for s in seeds]
     cycles = {c.cycles for c in variants.values()}
     label_of = {c.config_hash(): label for label, c in variants.items()}

@@ -89,6 +89,17 @@ def test_a_tracking_server_that_never_answers_times_out_in_seconds(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_the_notebooks_runner_raises_before_any_run_for_a_dead_server(tmp_path):
+    from reproduce.notebook_utils import run_variants
+    from reproduce.tracking import TrackingUnavailable
+
+    uri = f"http://127.0.0.1:{free_port()}"
+    variants = {"default": ExperimentConfig(cycles=100)}
+    with pytest.raises(TrackingUnavailable, match="does not answer"):
+        run_variants("nb", "nb", "test", variants, [0], tmp_path / "out", 1, uri)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_an_unwritable_sqlite_store_or_out_folder_is_one_line(tmp_path):
     (tmp_path / "a_file").write_text("not a folder\n")
     uri = f"sqlite:///{tmp_path / 'a_file' / 'mlflow.db'}"
