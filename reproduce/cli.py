@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
-from .config import OFFICE, ConfigError, ExperimentConfig, check_world
+from .config import GENERATED, OFFICE, ConfigError, ExperimentConfig, check_world
 from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
 from .store import Job, bad_checkpoints, folder_problem, write_json
@@ -61,6 +61,12 @@ class CommonArgs:
     seed: int = flag(0, "first seed; runs use seed, seed+1, ...", type=non_negative_int)
     out: Path = flag(Path("out"), "output folder; runs are stored in OUT/runs", type=Path)
     map: str | None = flag(None, "a MobileRobots .map world instead of the office", metavar="PATH")
+    world: str | None = flag(
+        None,
+        "a generated office instead of the built-in one: gen:SEED or gen:SEED:clutter=C "
+        "(seeds 0-999 train, 1000-1999 validate; docs/sim.md)",
+        metavar="SPEC",
+    )
     no_mlflow: bool = flag(False, "do not track in MLflow")
     no_progress: bool = flag(False, "no progress bar")
     set: tuple[str, ...] = flag((), "config overrides, e.g. network.eta_a=0.02 coding.motor_gain=1")
@@ -126,12 +132,22 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     if args.ray_address is not None and args.executor != "ray":
         parser.fail("--ray-address is for --executor ray")
     world = OFFICE
+    if args.map is not None and args.world is not None:
+        parser.fail("--map and --world: expected at most one of them")
     if args.map is not None:
         world = str(Path(args.map).expanduser().resolve())
         try:
             check_world(world)
         except ConfigError as exc:
             parser.fail(f"--map {args.map!r}: {exc}")
+    if args.world is not None:
+        world = args.world
+        if not world.startswith(GENERATED):
+            parser.fail(f"--world {world!r}: expected {GENERATED}SEED[:clutter=C]; a .map: --map")
+        try:
+            check_world(world)
+        except ConfigError as exc:
+            parser.fail(f"--world {world!r}: {exc}")
     values: dict[str, Any] = {"cycles": args.cycles, "world": world}
     if getattr(args, "reward", None) is not None:
         values["reward"] = args.reward

@@ -242,3 +242,24 @@ def test_a_second_run_into_the_same_out_refuses_and_a_killed_one_leaves_no_lock(
     code, out, err = run("table1", [*args, *TINY], tmp_path)
     assert code == 0, err  # the system released the killed process's lock
     assert json.loads((tmp_path / "o" / "table1.json").read_text())["config"]["cycles"] == 100
+
+
+def test_world_selects_a_generated_office_and_refuses_anything_else(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    with pytest.raises(SystemExit) as stop:
+        table1.main(["--runs", "1", "--cycles", "100", "--world", "gen:1003", "--dry-run"])
+    assert stop.value.code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert ExperimentConfig.from_dict(doc["config"]).env.world == "gen:1003"
+    for argv, needle in (
+        (["--world", "gen:x"], "gen:x"),
+        (["--world", "office.map"], "--map"),
+        (["--world", "gen:3", "--map", "x.map"], "at most one"),
+    ):
+        with pytest.raises(SystemExit) as stop:
+            table1.main([*argv, "--no-mlflow"])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
+    assert list(tmp_path.iterdir()) == []
