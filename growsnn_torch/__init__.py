@@ -8,6 +8,7 @@ from .draw import plot_network, to_graph_dict, to_networkx
 from .events import EventLog, GrowthEvent
 from .invariants import InvariantError, check_invariants
 from .network import Network, NetworkSummary, warm_up
+from .population import Population
 
 __all__ = [
     "CheckpointError",
@@ -21,6 +22,7 @@ __all__ = [
     "NetworkConfig",
     "NetworkSummary",
     "PairedRateEncoder",
+    "Population",
     "SpikingController",
     "check_invariants",
     "load",

@@ -1,10 +1,13 @@
-"""One control cycle as tensor ops over explicit state: the tables and a compiled topology.
+"""One control cycle of a whole population as tensor ops over explicit state.
 
 Pure step code in the manner of Norse: :func:`propagate` (Eqs. 2–5) and :func:`learn`
-(Eqs. 6–10) read and write the three tables, through the packed buffers of a
-:class:`~growsnn_torch.compile.Topology` compiled from them; they keep no state of their
-own. :class:`growsnn_torch.network.Network` is the thin wrapper that owns the tables and
-decides when to recompile.
+(Eqs. 6–10) read and write the population's storage tables (every run's table columns,
+:mod:`growsnn_torch.population`) through the packed slots of
+:class:`~growsnn_torch.slots.PopulationSlots`; they keep no state of their own. The ops do
+not depend on the number of runs: one cycle is the same ~110 ops for 1 or 50 networks.
+:class:`growsnn_torch.population.Population` is the thin wrapper that owns the state and
+decides when to recompile; a single :class:`growsnn_torch.network.Network` steps as a
+population of one.
 
 These are the fast copies of the readable per-equation functions of
 :mod:`growsnn_torch.dynamics` (the reference the tests check them against): the same
@@ -15,13 +18,14 @@ way").
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from . import dynamics as eq
-from .compile import Topology
 from .config import NetworkConfig
 from .dynamics import Scalar
+from .slots import PopulationSlots
 from .tables import AxonTable, DendriteTable, NeuronTable
 
 
@@ -89,77 +93,83 @@ def reset(
 
 # ---------------------------------------------------------------------- one cycle
 def propagate(
-    topo: Topology,
+    slots: PopulationSlots,
     neurons: NeuronTable,
     dendrites: DendriteTable,
     axons: AxonTable,
     input_current: Tensor,
     config: NetworkConfig,
-    generator: torch.Generator,
 ) -> None:
-    """Eqs. 2–5 and the traces φ_j, φ_d for one cycle, in place on the tables.
+    """Eqs. 2–5 and the traces φ_j, φ_d for one cycle of every run, in place on the storage.
 
     Reference: :func:`dynamics.integrate_and_fire_input`, then per layer
     :func:`dynamics.dendrite_input`, :func:`dynamics.dendrite_output`,
     :func:`dynamics.neuron_input` and :func:`dynamics.integrate_and_fire`, then
-    :func:`dynamics.trace`. The inputs integrate their current (Eq. 5, input variant); each
+    :func:`dynamics.trace`. ``input_current`` holds every run's input currents, run by run
+    (``[N · n_inputs]``). The inputs integrate their current (Eq. 5, input variant); each
     non-input layer then runs in ascending layer order, so a spike at an input reaches an
     output in the same cycle; local inhibition reads its layer's spikes of the last cycle.
-    ``generator`` draws the exploration noise (``config.neuron_noise_std``).
+    With exploration noise (``config.neuron_noise_std``) the caller has drawn each run's
+    noise into ``slots.noise_rows``.
     """
     c = config
     nt, dt, at = neurons, dendrites, axons
-    b, k = topo.buffers, topo.constants
+    s, k = slots, slots.constants
     # Gather what this cycle reads into the packed buffers (one op per column).
-    torch.index_select(nt.spike, 0, topo.rows.neurons, out=b.spike)
-    torch.index_select(nt.potential, 0, topo.rows.neurons, out=b.potential)
-    torch.index_select(at.weight, 0, topo.rows.forward_axons, out=b.axon_weight)
-    b.axon_weight.mul_(topo.forward_axon_sign)  # −w_a-: Eq. 4 in one sum per layer
-    torch.index_select(dt.weight, 0, topo.rows.dendrites, out=b.dendrite_weight)
-    b.sums.zero_()  # neuron_in and dendrite_in: Eqs. 2 and 4 add into them
+    torch.index_select(nt.spike, 0, s.rows_neurons, out=s.spike)
+    torch.index_select(nt.potential, 0, s.rows_neurons, out=s.potential)
+    torch.index_select(at.weight, 0, s.forward_axons, out=s.axon_weight)
+    s.axon_weight.mul_(s.forward_axon_sign)  # −w_a-: Eq. 4 in one sum per layer
+    torch.index_select(dt.weight, 0, s.rows_dendrites, out=s.dendrite_weight)
+    s.sums.zero_()  # neuron_in and dendrite_in: Eqs. 2 and 4 add into them
     eq.integrate_and_fire_input(
-        b.input_potential,
+        s.input_potential,
         input_current,
-        b.input_decay,
-        b.input_threshold,
-        out=b.input_potential,
-        spike_out=b.input_spike,
-        cap=b.input_cap,
-        fired_out=b.input_fired,
-        scratch=b.input_scratch,
+        s.input_decay,
+        s.input_threshold,
+        out=s.input_potential,
+        spike_out=s.input_spike,
+        cap=s.input_cap,
+        fired_out=s.input_fired,
+        scratch=s.input_scratch,
     )
     # Eq. 5's leak δ·P does not depend on this cycle's spikes: all layers at once.
-    leak(b.hidden_potential, b.hidden_decay, out=b.hidden_potential)
+    leak(s.hidden_potential, s.hidden_decay, out=s.hidden_potential)
     noise = c.neuron_noise_std > 0.0
     if noise:
-        drawn = torch.randn(nt.n, generator=generator).mul_(c.neuron_noise_std)
-        torch.index_select(drawn, 0, topo.rows.neurons, out=b.noise)
+        torch.index_select(s.noise_rows, 0, s.rows_neurons, out=s.noise)
     # Layer by layer in feed-forward order: a layer reads the spikes its predecessors
     # fired in this cycle (and its own layer's, for local inhibition, of the last cycle).
-    for li in topo.layers:
-        torch.index_select(b.spike, 0, li.axon_source_packed, out=li.axon_out)
+    for li in s.layers:
+        torch.index_select(s.spike, 0, li.axon_source_packed, out=li.axon_out)
         eq.axon_output(li.axon_out, li.axon_weight, out=li.axon_out)
         eq.dendrite_input(
             li.exc_out, li.exc_dendrite_local, li.dendrite_in.numel(), out=li.dendrite_in
         )
         eq.dendrite_output(
-            li.dendrite_in, k.dendrite_threshold, k.dendrite_steepness, out=li.dendrite_out
+            li.dendrite_in,
+            k.dendrite_threshold,
+            k.dendrite_steepness,
+            out=li.dendrite_out,
+            one=k.one,
+            minus_steepness=k.minus_dendrite_steepness,
         )
         dendrite_term(li.dendrite_out, li.dendrite_weight, out=li.dendrite_terms)
         signed_neuron_input(li.neuron_terms, li.neuron_term_target, out=li.neuron_in)
         if noise:
             li.neuron_in.add_(li.noise)
         fire(li.potential, li.neuron_in, li.threshold, out=li.potential, spike_out=li.spike)
-    fired = b.hidden_fired.copy_(b.hidden_spike)  # (into a bool buffer: no allocation)
-    reset(b.hidden_potential, fired, out=b.hidden_potential, rest=k.zero)
-    # Write back what changed, then the traces φ_j and φ_d of every row.
-    # (scatter_ costs less per call than index_copy_; the rows are distinct, so the same)
-    nt.potential.scatter_(0, topo.rows.neurons, b.potential)
-    nt.spike.scatter_(0, topo.rows.neurons, b.spike)
-    dt.output.scatter_(0, topo.rows.dendrites, b.dendrite_out)
+    fired = s.hidden_fired.copy_(s.hidden_spike)  # (into a bool buffer: no allocation)
+    reset(s.hidden_potential, fired, out=s.hidden_potential, rest=k.zero)
+    # Write back what changed, then the traces φ_j and φ_d of every row. (scatter_ costs
+    # less per call than index_copy_; the rows are distinct but for the dummy row, which
+    # every padding entry writes the same value to.)
+    nt.potential.scatter_(0, s.rows_neurons, s.potential)
+    nt.spike.scatter_(0, s.rows_neurons, s.spike)
+    dt.output.scatter_(0, s.rows_dendrites, s.dendrite_out)
     for activity, value, scratch in (
-        (topo.activity_rows, topo.spike_rows, b.trace_scratch),
-        (topo.dendrite_activity_rows, topo.dendrite_output_rows, b.dendrite_trace_scratch),
+        (nt.activity, nt.spike, s.trace_scratch),
+        (dt.activity, dt.output, s.dendrite_trace_scratch),
     ):
         eq.trace(
             activity,
@@ -169,138 +179,149 @@ def propagate(
             out=activity,
             scratch=scratch,
         )
+    torch.index_select(nt.spike, 0, s.output_rows, out=s.output)
 
 
 def baseline_corrected_reward(
-    config: NetworkConfig, reward: float, baseline: float
-) -> tuple[float, float]:
-    """The reward Eqs. 6–9 learn from, and the next reward baseline: the raw ``reward`` (the
-    paper), or with ``config.reward_baseline_decay`` > 0 the reward minus its running mean
-    ``baseline``, clipped to [−1, 1] (a deviation; docs/model.md)."""
+    config: NetworkConfig, reward: np.ndarray, baseline: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rewards Eqs. 6–9 learn from, and the next reward baselines, one per run (float64,
+    the arithmetic of Python floats): the raw ``reward`` (the paper), or with
+    ``config.reward_baseline_decay`` > 0 the reward minus its running mean ``baseline``,
+    clipped to [−1, 1] (a deviation; docs/model.md)."""
     if config.reward_baseline_decay > 0.0:
-        corrected = min(1.0, max(-1.0, reward - baseline))
+        corrected = np.clip(reward - baseline, -1.0, 1.0)
         d = config.reward_baseline_decay
         return corrected, d * baseline + (1.0 - d) * reward
     return reward, baseline
 
 
 def learn(
-    topo: Topology,
+    slots: PopulationSlots,
     neurons: NeuronTable,
     dendrites: DendriteTable,
     axons: AxonTable,
     config: NetworkConfig,
-    reward: float,
-    learning_reward: float,
+    punished: np.ndarray | None,
 ) -> None:
-    """Eqs. 6–10 for one cycle, in place on the tables, and the structural trigger tests.
+    """Eqs. 6–10 for one cycle of every run, in place on the storage, and the structural
+    trigger tests.
 
     Reference: :func:`dynamics.backpropagate_reward` (Eq. 6, as the compiled gain),
     :func:`dynamics.presynaptic_activity`, :func:`dynamics.excitatory_axon_change`,
     :func:`dynamics.inhibitory_axon_change`, :func:`dynamics.dendrite_change`,
-    :func:`dynamics.normalise_per_owner` and :func:`dynamics.reward_potential`. ``reward``
-    is the cycle's global reward, ``learning_reward`` what :func:`baseline_corrected_reward` made of
-    it. Eqs. 7, 9 and 8 change every synapse in one batch; weights are clamped to [0, 1].
-    Leaves ``topo.buffers.due`` = [weak synapses | neurons whose |R_j| reached θ_R].
+    :func:`dynamics.normalise_per_owner` and :func:`dynamics.reward_potential`. The caller
+    has put each run's learning reward (float32) in ``slots.learning_reward`` and, when
+    Eq. 10 takes the raw reward instead (a reward baseline not used for growth), that in
+    ``slots.growth_reward_run``; ``punished``: per run whether
+    delayed punishment applies this cycle (with ``config.punishment_trace_decay`` > 0).
+    Eqs. 7, 9 and 8 change every synapse in one batch; weights are clamped to [0, 1].
+    Leaves ``slots.due`` = [weak synapses | neurons whose |R_j| reached θ_R].
     """
     c = config
     nt, dt, at = neurons, dendrites, axons
-    b, k = topo.buffers, topo.constants
-    # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once. (The
-    # rewards go in as 0-dim float32 tensors: a torch op costs less with a tensor operand
-    # than with a Python float, and rounds the float to float32 the same way.)
-    learning_reward_t = b.learning_reward.fill_(learning_reward)
-    torch.mul(topo.reward_gain, learning_reward_t, out=topo.reward_rows)
-    growth_reward_t = (
-        b.growth_reward_scalar.fill_(reward)
-        if c.reward_baseline_decay > 0.0 and not c.baseline_for_growth
-        else learning_reward_t
-    )
+    s, k = slots, slots.constants
+    # Eq. 6 is linear in the global reward: ρ = gain · reward, gain compiled once per run.
+    torch.index_select(s.learning_reward, 0, s.row_run, out=s.row_reward)
+    torch.mul(s.reward_gain, s.row_reward, out=nt.reward)
     eq.presynaptic_activity(
-        topo.activity_rows,
+        nt.activity,
         k.activity_pivot,
         pivot_complement=k.activity_pivot_complement,
         silent=c.phi_i_silent,
-        out=b.phi,
-        scratch=b.phi_scratch,
-        below_out=b.phi_below_pivot,
+        out=s.phi,
+        scratch=s.phi_scratch,
+        below_out=s.phi_below_pivot,
         one=k.one,
     )
     # Eqs. 7, 9 and 8 over all synapses at once: Δw = rate · ρ_j · pre · φ_j.
-    torch.index_select(b.phi, 0, topo.learned_axon_source, out=b.axon_pre)
-    torch.index_select(dt.activity, 0, topo.rows.dendrites, out=b.dendrite_pre)
-    torch.index_select(topo.reward_rows, 0, topo.synapse_post, out=b.post_reward)
-    torch.index_select(topo.activity_rows, 0, topo.synapse_post, out=b.post_activity)
-    eq.weight_change(topo.synapse_rate, b.post_reward, b.pre, b.post_activity, out=b.change)
+    torch.index_select(s.phi, 0, s.learned_axon_source, out=s.axon_pre)
+    torch.index_select(dt.activity, 0, s.rows_dendrites, out=s.dendrite_pre)
+    torch.index_select(nt.reward, 0, s.synapse_post, out=s.post_reward)
+    torch.index_select(nt.activity, 0, s.synapse_post, out=s.post_activity)
+    eq.weight_change(s.synapse_rate, s.post_reward, s.pre, s.post_activity, out=s.change)
     if c.punishment_trace_decay > 0.0:
-        delayed_punishment(topo, dendrites, axons, learning_reward <= c.punishment_level)
+        delayed_punishment(s, dendrites, axons, punished)
     # Eq. 9: a learned inhibitory axon is unchanged while φ_i < 0 (local ones are fixed).
     # (Without learned inhibitory axons, as in most robot networks, nothing is frozen.)
-    if topo.learned_inh_axons.numel():
-        torch.lt(b.pre, topo.synapse_frozen_below, out=b.frozen)
-        b.change.masked_fill_(b.frozen, k.zero)
+    if s.has_learned_inhibition:
+        torch.lt(s.pre, s.synapse_frozen_below, out=s.frozen)
+        s.change.masked_fill_(s.frozen, k.zero)
     # (The forward pass gathered the dendrite weights; they have not changed since.)
-    torch.index_select(at.weight, 0, topo.learned_axon_rows, out=b.learned_axon_weight)
-    b.weight.add_(b.change).clamp_(k.zero, k.one)
+    torch.index_select(at.weight, 0, s.learned_axon_rows, out=s.learned_axon_weight)
+    s.weight.add_(s.change).clamp_(k.zero, k.one)
     eq.normalise_per_owner(
-        b.dendrite_weight,
-        topo.dendrite_owner,
-        topo.owner_count,
-        topo.dendrite_equal_share,
-        out=b.dendrite_weight,
-        total=b.normalise_total,
-        scratch=b.normalise_scratch,
-        has_weight_out=b.normalise_has_weight,
+        s.dendrite_weight,
+        s.dendrite_owner,
+        nt.n,
+        s.dendrite_equal_share,
+        out=s.dendrite_weight,
+        total=s.normalise_total,
+        scratch=s.normalise_scratch,
+        has_weight_out=s.normalise_has_weight,
         zero=k.zero,
         smallest=k.normalise_floor,
     )
-    at.weight.scatter_(0, topo.learned_axon_rows, b.learned_axon_weight)
-    dt.weight.scatter_(0, topo.rows.dendrites, b.dendrite_weight)
-    torch.lt(b.weight, topo.synapse_prune_below, out=b.weak)
+    at.weight.scatter_(0, s.learned_axon_rows, s.learned_axon_weight)
+    dt.weight.scatter_(0, s.rows_dendrites, s.dendrite_weight)
+    torch.lt(s.weight, s.synapse_prune_below, out=s.weak)
     # Eq. 10: reward potential.
-    rows = topo.non_input_neurons
-    torch.index_select(nt.reward_potential, 0, rows, out=b.reward_potential)
-    torch.index_select(topo.activity_rows, 0, rows, out=b.activity)
-    torch.mul(topo.reward_gain_non_input, growth_reward_t, out=b.growth_reward)
-    eq.reward_potential(
-        b.reward_potential,
-        k.reward_potential_decay,
-        b.activity,
-        b.growth_reward,
-        out=b.reward_potential,
-        scratch=b.growth_reward,
+    rows = s.non_input_rows
+    torch.index_select(nt.reward_potential, 0, rows, out=s.reward_potential)
+    torch.index_select(nt.activity, 0, rows, out=s.activity)
+    growth_reward_run = (
+        s.growth_reward_run
+        if c.reward_baseline_decay > 0.0 and not c.baseline_for_growth
+        else s.learning_reward
     )
-    nt.reward_potential.scatter_(0, rows, b.reward_potential)
-    torch.ge(b.reward_potential, k.theta_R_positive, out=b.grow)
-    torch.le(b.reward_potential, k.minus_theta_R_negative, out=b.grow_negative)
-    b.grow.logical_or_(b.grow_negative)
+    torch.index_select(growth_reward_run, 0, s.non_input_run, out=s.growth_reward)
+    s.growth_reward.mul_(s.reward_gain_non_input)
+    eq.reward_potential(
+        s.reward_potential,
+        k.reward_potential_decay,
+        s.activity,
+        s.growth_reward,
+        out=s.reward_potential,
+        scratch=s.growth_reward,
+    )
+    nt.reward_potential.scatter_(0, rows, s.reward_potential)
+    torch.ge(s.reward_potential, k.theta_R_positive, out=s.grow)
+    torch.le(s.reward_potential, k.minus_theta_R_negative, out=s.grow_negative)
+    s.grow.logical_or_(s.grow_negative)
 
 
 def delayed_punishment(
-    topo: Topology, dendrites: DendriteTable, axons: AxonTable, punished: bool
+    slots: PopulationSlots,
+    dendrites: DendriteTable,
+    axons: AxonTable,
+    punished: np.ndarray | None,
 ) -> None:
     """Reference: :func:`dynamics.eligibility_trace` and :func:`dynamics.weight_change`.
 
     A deviation for Sect. 4.3 (``NetworkConfig.punishment_trace_decay``): advance each
-    synapse's eligibility trace by this cycle's pre · φ_j; in a punished cycle, Eqs. 7–9
-    change the weights by ``rate · ρ_j · g_p · e`` instead of ``rate · ρ_j · pre · φ_j``,
-    so that a collision's −1 also reaches the activity of the approach to it."""
-    b, k = topo.buffers, topo.constants
+    synapse's eligibility trace by this cycle's pre · φ_j; in a punished cycle of a run
+    (``punished``, per run), Eqs. 7–9 change its weights by ``rate · ρ_j · g_p · e``
+    instead of ``rate · ρ_j · pre · φ_j``, so that a collision's −1 also reaches the
+    activity of the approach to it."""
+    s, k = slots, slots.constants
     at, dt = axons, dendrites
-    torch.index_select(at.eligibility, 0, topo.learned_axon_rows, out=b.axon_eligibility)
-    torch.index_select(dt.eligibility, 0, topo.rows.dendrites, out=b.dendrite_eligibility)
-    torch.mul(b.pre, b.post_activity, out=b.coactivity)
-    eq.eligibility_trace(b.eligibility, b.coactivity, k.punishment_trace_decay, out=b.eligibility)
-    at.eligibility.scatter_(0, topo.learned_axon_rows, b.axon_eligibility)
-    dt.eligibility.scatter_(0, topo.rows.dendrites, b.dendrite_eligibility)
-    if punished:
+    torch.index_select(at.eligibility, 0, s.learned_axon_rows, out=s.axon_eligibility)
+    torch.index_select(dt.eligibility, 0, s.rows_dendrites, out=s.dendrite_eligibility)
+    torch.mul(s.pre, s.post_activity, out=s.coactivity)
+    eq.eligibility_trace(s.eligibility, s.coactivity, k.punishment_trace_decay, out=s.eligibility)
+    at.eligibility.scatter_(0, s.learned_axon_rows, s.axon_eligibility)
+    dt.eligibility.scatter_(0, s.rows_dendrites, s.dendrite_eligibility)
+    if punished is not None and punished.any():
         eq.weight_change(
-            topo.synapse_rate,
-            b.post_reward,
-            b.eligibility,
+            s.synapse_rate,
+            s.post_reward,
+            s.eligibility,
             k.punishment_trace_gain,
-            out=b.change,
+            out=s.punished_change,
         )
+        s.punished_run_np[:] = punished
+        torch.index_select(s.punished_run, 0, s.synapse_run, out=s.punished_synapse)
+        torch.where(s.punished_synapse, s.punished_change, s.change, out=s.change)
 
 
 __all__ = [

@@ -49,11 +49,26 @@ def dendrite_input(
 
 
 def dendrite_output(
-    dendrite_in: Tensor, threshold: Scalar, steepness: Scalar, *, out: Tensor | None = None
+    dendrite_in: Tensor,
+    threshold: Scalar,
+    steepness: Scalar,
+    *,
+    out: Tensor | None = None,
+    one: Scalar = 1.0,
+    minus_steepness: Scalar | None = None,
 ) -> Tensor:
-    """Eq. 3: ``O_d = 1 / (1 + exp(-b (I_d - θ_d)))``."""
+    """Eq. 3: ``O_d = 1 / (1 + exp(-b (I_d - θ_d)))``.
+
+    Written as those four ops (negate, exp, add 1, reciprocal), not ``sigmoid``: torch's
+    ``sigmoid`` rounds its vectorised body and its scalar tail differently (1 ulp on some
+    inputs), so a dendrite's output would depend on where it lies in the tensor, and a
+    run's bits on where it sits in a population. ``exp`` and ``reciprocal`` give the same
+    bits at every position (``tests/test_population.py``). ``one``: 1, or a 0-dim tensor
+    holding it; ``minus_steepness``: −b, if given (``x · (−b)`` is ``−(x · b)`` exactly)."""
+    if minus_steepness is None:
+        minus_steepness = -steepness
     x = torch.sub(dendrite_in, threshold, out=out)
-    return x.mul_(steepness).sigmoid_()  # in place: the kernel of sigmoid(out=x), called cheaper
+    return x.mul_(minus_steepness).exp_().add_(one).reciprocal_()
 
 
 def neuron_input(

@@ -1,12 +1,13 @@
 """The constructive spiking network: its tables, one control cycle, and when to grow.
 
 State lives in three :mod:`growsnn_torch.tables` (neurons, dendrites, axons). A control
-cycle is :mod:`growsnn_torch.cycle`'s tensor ops over a :class:`~growsnn_torch.compile.Topology`
-compiled from the tables; growth and pruning (:mod:`growsnn_torch.growth`, making the row
-edits of :mod:`growsnn_torch.edit`) are rare events, the only code that walks rows in
-Python. :class:`Network` owns the state and decides when: the topology is recompiled
-exactly when the event log changed since the last compile (every structural change is an
-event).
+cycle is :mod:`growsnn_torch.cycle`'s batched tensor ops for a population of one
+(:class:`~growsnn_torch.population.Population`), over a
+:class:`~growsnn_torch.compile.Topology` compiled from the tables; growth and pruning
+(:mod:`growsnn_torch.growth`, making the row edits of :mod:`growsnn_torch.edit`) are rare
+events, the only code that walks rows in Python. :class:`Network` owns the state and
+decides when: the topology is recompiled exactly when the event log changed since the
+last compile (every structural change is an event).
 """
 
 from __future__ import annotations
@@ -15,14 +16,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from . import cycle, edit, growth
+from . import edit, growth
 from .compile import Topology, compile_topology
 from .config import NetworkConfig
 from .events import EventLog
+from .population import Population
 from .tables import HIDDEN, INPUT, OUTPUT, AxonTable, DendriteTable, NeuronTable
 
 
@@ -63,6 +64,9 @@ class Network:
     ceiling_logged: bool = False
     reward_baseline: float = 0.0
     reward_mean: float = 0.0  # running mean reward (EMA) of config.class_axons_where_punished
+    population: Population | None = field(default=None, repr=False, compare=False)
+    """The population whose storage holds this network's tables: its own population of one
+    once it has stepped alone, or the population it is a run of."""
     _topology: Topology | None = None
     _compiled_at_event: int = -1  # events.total when _topology was compiled
     _prepared_at_event: int = -1  # events.total when _prepare_structure ran, until compiled
@@ -149,6 +153,8 @@ class Network:
 
         ``input_current`` (shape ``[n_inputs]``) drives the input neurons through Eq. 5.
         Returns the output neurons' spikes (0/1 floats) as a view valid until the next step.
+        The cycle is the batched cycle of :class:`~growsnn_torch.population.Population`,
+        for a population of one.
         """
         if input_current.shape != (self.config.n_inputs,):
             raise ValueError(
@@ -166,34 +172,28 @@ class Network:
         if not math.isfinite(sum(current.tolist())):
             # a NaN would stay in the input's potential forever (and fail check_invariants)
             raise ValueError(f"input_current {current.tolist()}: expected finite values")
-        with torch.inference_mode():
-            if self.cycle == 0 or self.topology_is_stale:
-                self._structural_update()
-            elif self._topology.config is not self.config:
-                self._topology = self._compile()  # constants changed, structure did not
-            topo = self._topology
-            tables = (self.neurons, self.dendrites, self.axons)
-            cycle.propagate(topo, *tables, current, self.config, self.generator)
-            reward = float(reward)
-            learning_reward, self.reward_baseline = cycle.baseline_corrected_reward(
-                self.config, reward, self.reward_baseline
+        pop = self.population
+        if pop is None or pop.config is not self.config:
+            pop = Population([self])  # (a replaced config: its constants, compiled anew)
+        elif len(pop) != 1:
+            raise ValueError(
+                f"this network is a run of a population of {len(pop)}: step the population"
             )
-            cycle.learn(topo, *tables, self.config, reward, learning_reward)
-            if self.config.class_axons_where_punished:
-                d = self.config.class_axon_reward_decay
-                self.reward_mean = d * self.reward_mean + (1.0 - d) * reward
-            self._structural_checks(topo)
-            self.cycle += 1
-        # (after a structural change the topology is compiled next cycle)
-        return self.output_spikes() if self.topology_is_stale else topo.output_spikes
+        pop.mark_changed(0)  # (hand edits between steps record events: checked each step)
+        spikes = pop.step(current.view(1, -1), (float(reward),))
+        pop.network(0)  # its counters, written back
+        return spikes[0]
 
     def topology(self) -> Topology:
         """The compiled topology of the tables, compiled now if it is stale (for inspection
-        and references; :meth:`step` keeps it current itself, and also recompiles when
-        ``config`` was replaced)."""
+        and references; :meth:`step` keeps it current itself)."""
         if self.topology_is_stale:
             self._topology = self._compile()
-            self._prepared_at_event = -1  # (as in _structural_update)
+            self._prepared_at_event = -1  # (as in update_structure)
+        return self._topology
+
+    def compiled_topology(self) -> Topology | None:
+        """The topology as last compiled (``None`` before the first compile), stale or not."""
         return self._topology
 
     @property
@@ -202,36 +202,32 @@ class Network:
         return self._topology is None or self._compiled_at_event != self.events.total
 
     def _compile(self) -> Topology:
-        previous = self._topology.constants if self._topology is not None else None
-        topo = compile_topology(self.neurons, self.dendrites, self.axons, self.config, previous)
+        topo = compile_topology(self.neurons, self.dendrites, self.axons, self.config)
         self._compiled_at_event = self.events.total
         return topo
 
     # ------------------------------------------------------------------ structure
-    def _structural_checks(self, topo: Topology) -> None:
-        """Cheap per-cycle tests that trigger the rare structural changes of Sect. 5."""
-        b = topo.buffers
+    def structural_checks(self, prune: bool, grow_rows: Sequence[int]) -> bool:
+        """The rare structural changes of Sect. 5 that a cycle's tests found due: pruning
+        (``prune``: a synapse fell below its threshold), growth from the reward potential of
+        each of ``grow_rows`` (|R_j| reached θ_R), and the next occasional class axon when
+        its cycle has come. Returns whether the structure changed; the change is then
+        prepared at once and compiled at the start of the next cycle, so that a growth and
+        its recompile land in two control cycles (the same work and results, a shorter
+        slowest cycle: bench/RESULTS.md). An evaluation that stored nothing (it only reset
+        R_j) records no event and leaves the topology current."""
         events = self.events.total
-        # The trigger tests were computed by cycle.learn from the values it had just written:
-        # b.due = [weak synapses | neurons whose |R_j| reached θ_R], one test for both, read
-        # through a numpy view (np.count_nonzero: ~0.3 µs, bool(Tensor.any()) ~2.5 µs).
-        if np.count_nonzero(b.due_array):
-            if np.count_nonzero(b.due_array[: b.weak.numel()]):
-                growth.prune(self)
-            due = b.grow
-            if bool(due.any()):
-                for row in topo.non_input_neurons[due].tolist():
-                    growth.grow_from_reward_potential(self, row)
+        if prune:
+            growth.prune(self)
+        for row in grow_rows:
+            growth.grow_from_reward_potential(self, row)
         if self.cycle >= self.next_class_axon_cycle:
             growth.add_class_axon(self)
             self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
-        if self.events.total != events:
-            # The recompile is left to the start of the next cycle (step's
-            # _structural_update), so that a growth or pruning and the compile after it land
-            # in two control cycles instead of one: the same work and the same results, and
-            # a shorter slowest cycle (bench/RESULTS.md). An evaluation that stored nothing
-            # (it only reset R_j) records no event and leaves the topology current.
-            self._prepare_structure()
+        if self.events.total == events:
+            return False
+        self._prepare_structure()
+        return True
 
     def _prepare_structure(self) -> None:
         """After a change: connect neurons without input, compact if worth it; the topology
@@ -240,7 +236,7 @@ class Network:
         edit.compact(self)
         self._prepared_at_event = self.events.total
 
-    def _structural_update(self) -> None:
+    def update_structure(self) -> None:
         """After a change: :meth:`_prepare_structure` (unless the cycle before ran it after
         the last structural change: every change is an event), then recompile."""
         if self._prepared_at_event != self.events.total:

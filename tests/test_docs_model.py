@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "model.md"
 MODULES = (
     "config|tables|dynamics|compile|cycle|edit|network|growth|events|invariants|checkpoint"
-    "|coding|controller"
+    "|coding|controller|population|slots"
 )
 
 

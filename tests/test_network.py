@@ -887,8 +887,8 @@ def test_compiled_reward_gain_and_equal_shares_are_the_torch_equations_bit_for_b
     original = network.compile_topology
     checked = []
 
-    def compile_and_check(neurons, dendrites, axons, config, constants=None):
-        topo = original(neurons, dendrites, axons, config, constants)
+    def compile_and_check(neurons, dendrites, axons, config):
+        topo = original(neurons, dendrites, axons, config)
         gain = torch.zeros(neurons.n)
         gain[config.n_inputs : config.n_inputs + config.n_outputs] = 1.0
         for e in topo.reward_layers:

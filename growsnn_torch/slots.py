@@ -1,0 +1,541 @@
+"""The packed slots of a population: N networks' compiled topologies as one set of flat tensors.
+
+A population (:mod:`growsnn_torch.population`) keeps the table columns of all its runs in
+one storage table per kind (neurons, dendrites, axons; row 0 of each is an inert dummy row),
+and steps them with one batched cycle (:mod:`growsnn_torch.cycle`). The cycle runs over the
+packed buffers laid out here. Each non-input layer ``k`` of the population (the ``k``-th
+non-input layer of every run, feed-forward order) is one block per buffer; in it each run
+owns a *slot* of fixed capacity, followed by one sink entry per block::
+
+    neurons:   [inputs of run 0 | run 1 | ...] [layer 1: slot run 0 | slot run 1 | ... | sink] ...
+    dendrites:                                 [layer 1: slot run 0 | slot run 1 | ... | sink] ...
+    terms:     per layer [dendrites | inhibitory axons (slots) | excitatory axons (slots)]
+    synapses:  [learned axons: slot run 0 | slot run 1 | ...] [dendrites, as above]
+    non-input neurons: [slot run 0 | slot run 1 | ...]
+
+Padding entries are inert: they read and write the dummy rows, have zero weights and rates,
+an infinite threshold and a pruning threshold of −∞, and they add only into a block's sink,
+so that no real entry ever reads what padding computed. A run's entries in each slot are in
+the order of its :class:`~growsnn_torch.compile.Topology`, which is the order of the network
+alone: every sum (``index_add_``) adds a row's terms in the same order, and every other op is
+elementwise, so a run's bits do not depend on the other runs or on its position.
+
+A structural change of run ``r`` rewrites only run ``r``'s slots (:meth:`PopulationSlots.write`);
+when its new topology does not fit its capacities, the population builds new slots for all
+runs (:func:`build_slots`), with capacities grown by half.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from . import dynamics as eq
+from .compile import Constants, Topology
+from .config import NetworkConfig
+from .tables import AxonTable, DendriteTable, NeuronTable
+
+DUMMY_ROW = 0
+"""Row 0 of every storage table: the inert row every padding entry reads and writes."""
+
+
+@dataclass
+class Needs:
+    """What one run's topology takes of each slot: per non-input layer (feed-forward order)
+    its neurons, dendrites, inhibitory and excitatory axons; its learned axons and its
+    non-input neurons."""
+
+    neurons: list[int]
+    dendrites: list[int]
+    inh: list[int]
+    exc: list[int]
+    learned: int
+    non_input: int
+
+    @classmethod
+    def of(cls, topo: Topology) -> Needs:
+        return cls(
+            neurons=[li.neurons.numel() for li in topo.layers],
+            dendrites=[li.dendrites.numel() for li in topo.layers],
+            inh=[li.inh_axons.numel() for li in topo.layers],
+            exc=[li.exc_axons.numel() for li in topo.layers],
+            learned=topo.exc_axons.numel() + topo.learned_inh_axons.numel(),
+            non_input=topo.non_input_neurons.numel(),
+        )
+
+
+def _headroom(need: int) -> int:
+    """Slot capacity for a need: half as much again, and at least 2 more."""
+    return need + max(2, math.ceil(need / 2))
+
+
+def capacities(needs: list[Needs]) -> dict[str, np.ndarray]:
+    """Slot capacities for runs with these needs: per layer ``[L, N]`` arrays for neurons,
+    dendrites, inh and exc (L: the most layers of any run, plus one spare layer), and ``[N]``
+    for learned and non_input. A layer's capacity covers the need of the layer itself and
+    of its neighbours, so that a run that inserts a layer (its layers move up by one) still
+    fits."""
+    n_layers = max(len(n.neurons) for n in needs) + 1
+    out: dict[str, np.ndarray] = {}
+    for name in ("neurons", "dendrites", "inh", "exc"):
+        cap = np.zeros((n_layers, len(needs)), dtype=np.int64)
+        for r, need in enumerate(needs):
+            per_layer = getattr(need, name) + [0, 0]
+            for k in range(n_layers):
+                near = per_layer[max(k - 1, 0) : k + 2]
+                cap[k, r] = _headroom(max(near))
+        out[name] = cap
+    out["learned"] = np.array([_headroom(n.learned) for n in needs], dtype=np.int64)
+    out["non_input"] = np.array([_headroom(n.non_input) for n in needs], dtype=np.int64)
+    return out
+
+
+def fits(caps: dict[str, np.ndarray], r: int, need: Needs) -> bool:
+    """Whether run ``r``'s topology with ``need`` fits its slots."""
+    if len(need.neurons) > caps["neurons"].shape[0]:
+        return False
+    for name in ("neurons", "dendrites", "inh", "exc"):
+        if any(v > c for v, c in zip(getattr(need, name), caps[name][:, r], strict=False)):
+            return False
+    return need.learned <= caps["learned"][r] and need.non_input <= caps["non_input"][r]
+
+
+@dataclass
+class LayerBlock:
+    """One non-input layer of the population's forward pass: views of the packed buffers
+    (:class:`PopulationSlots`) that one cycle's ops for this layer read and write."""
+
+    axon_source_packed: Tensor  # the sources' positions in the packed neuron buffers
+    axon_out: Tensor  # O_a of the sources, then O_a · w_a (−w_a for inhibitory axons)
+    axon_weight: Tensor
+    exc_out: Tensor  # the excitatory part of axon_out (Eq. 2)
+    exc_dendrite_local: Tensor  # target dendrite of each excitatory axon, in the block
+    neuron_terms: Tensor  # [O_d · w_d of the dendrites | −O_a · w_a of the inhibitory axons]
+    dendrite_terms: Tensor
+    neuron_term_target: Tensor  # the neuron of the block each term goes to
+    dendrite_in: Tensor
+    dendrite_out: Tensor
+    dendrite_weight: Tensor
+    neuron_in: Tensor
+    potential: Tensor
+    threshold: Tensor
+    spike: Tensor
+    noise: Tensor
+
+
+def _carve(dtype: torch.dtype, **sizes: int) -> dict[str, Tensor]:
+    """Zeroed 1-D tensors of the given sizes, as views of one block (one allocation)."""
+    block = torch.zeros(sum(sizes.values()), dtype=dtype)
+    return dict(zip(sizes, block.split_with_sizes(list(sizes.values())), strict=True))
+
+
+def _layout(caps: np.ndarray, sink: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per layer ``[L]`` the block starts (relative), and per ``[L, N]`` slot start within
+    its block, for slots of ``caps`` with ``sink`` extra entries at the end of each block."""
+    sizes = caps.sum(axis=1) + sink
+    block_start = np.cumsum(sizes) - sizes
+    slot_start = np.cumsum(caps, axis=1) - caps
+    return block_start, slot_start
+
+
+class PopulationSlots:
+    """Index tensors, per-entry constants and work buffers of one batched cycle over all runs.
+
+    Built by :func:`build_slots` for given capacities; :meth:`write` puts one run's compiled
+    topology into its slots. The integer and float arrays that slots hold are numpy arrays
+    sharing memory with the tensors the cycle reads (``torch.from_numpy``), so that a
+    slot write is a few numpy slice assignments.
+    """
+
+    def __init__(
+        self,
+        caps: dict[str, np.ndarray],
+        n_runs: int,
+        config: NetworkConfig,
+        constants: Constants,
+        neuron_rows: int,
+        dendrite_rows: int,
+    ) -> None:
+        c = config
+        self.caps = caps
+        self.n_runs = N = n_runs
+        self.config = c
+        self.constants = constants
+        self.n_in, self.n_out = c.n_inputs, c.n_outputs
+        L = caps["neurons"].shape[0]
+        self.n_layers = L
+        cn, cd, ch, ce = caps["neurons"], caps["dendrites"], caps["inh"], caps["exc"]
+        n_inputs = N * self.n_in
+        # neuron and dendrite blocks (one sink each), forward axons [inh | exc] per layer
+        nb, self.n_slot = _layout(cn, 1)
+        db, self.d_slot = _layout(cd, 1)
+        self.n_block = nb + n_inputs
+        self.d_block = db
+        self.n_size = cn.sum(axis=1) + 1
+        self.d_size = cd.sum(axis=1) + 1
+        self.h_size = ch.sum(axis=1)
+        self.e_size = ce.sum(axis=1)
+        self.h_slot = np.cumsum(ch, axis=1) - ch
+        self.e_slot = np.cumsum(ce, axis=1) - ce
+        f_sizes = self.h_size + self.e_size
+        self.f_block = np.cumsum(f_sizes) - f_sizes
+        t_sizes = self.d_size + f_sizes
+        self.t_block = np.cumsum(t_sizes) - t_sizes
+        nn = int(n_inputs + self.n_size.sum())
+        nd = int(self.d_size.sum())
+        nf = int(f_sizes.sum())
+        nt_ = int(t_sizes.sum())
+        self.la_slot = np.cumsum(caps["learned"]) - caps["learned"]
+        self.ni_slot = np.cumsum(caps["non_input"]) - caps["non_input"]
+        nla = int(caps["learned"].sum())
+        nni = int(caps["non_input"].sum())
+        nsyn = nla + nd
+        self.n_learned = nla
+        S, SD = neuron_rows, dendrite_rows
+
+        def ints(size: int, fill: int = 0) -> tuple[np.ndarray, Tensor]:
+            a = np.full(size, fill, dtype=np.int64)
+            return a, torch.from_numpy(a)
+
+        def floats(size: int, fill: float = 0.0) -> tuple[np.ndarray, Tensor]:
+            a = np.full(size, fill, dtype=np.float32)
+            return a, torch.from_numpy(a)
+
+        # ---- index arrays and per-entry constants (numpy twins written by `write`)
+        self.rows_neurons_np, self.rows_neurons = ints(nn)
+        self.decay_np, self.decay = floats(nn)
+        self.threshold_np, self.threshold = floats(nn, math.inf)
+        self.rows_dendrites_np, self.rows_dendrites = ints(nd)
+        self.equal_share_np, self.dendrite_equal_share = floats(nd)
+        self.forward_axons_np, self.forward_axons = ints(nf)
+        self.source_packed_np, self.source_packed = ints(nf)
+        self.forward_sign_np, self.forward_axon_sign = floats(nf, 1.0)
+        self.exc_local_np, self.exc_dendrite_local = ints(int(self.e_size.sum()))
+        self.term_target_np, self.neuron_term_target = ints(int((self.d_size + self.h_size).sum()))
+        self.learned_rows_np, self.learned_axon_rows = ints(nla)
+        self.learned_source_np, self.learned_axon_source = ints(nla)
+        self.synapse_post_np, self.synapse_post = ints(nsyn)
+        self.synapse_rate_np, self.synapse_rate = floats(nsyn)
+        self.frozen_below_np, self.synapse_frozen_below = floats(nsyn, -math.inf)
+        self.prune_below_np, self.synapse_prune_below = floats(nsyn, -math.inf)
+        self.synapse_run_np, self.synapse_run = ints(nsyn)
+        self.non_input_np, self.non_input_rows = ints(nni)
+        self.gain_ni_np, self.reward_gain_non_input = floats(nni)
+        self.ni_run_np, self.non_input_run = ints(nni)
+        self.ni_local_row = np.full(nni, -1, dtype=np.int64)  # the run's own row (growth)
+        self.gain_rows_np, self.reward_gain = floats(S)
+        self.row_run_np, self.row_run = ints(S)
+        self.output_rows_np, self.output_rows = ints(N * self.n_out)
+        self.learned_inh_count = np.zeros(N, dtype=np.int64)
+        self.layer_count = np.zeros(N, dtype=np.int64)  # non-input layers of each run
+        # padding defaults that are not the fill value of their array
+        self._fill_sinks()
+
+        # ---- work buffers
+        f = _carve(
+            torch.float32,
+            spike=nn, potential=nn, sums=nn + nd, noise=nn, dendrite_out=nd,
+            terms=nt_, axon_weight=nf,
+            weight=nsyn, pre=nsyn, post_reward=nsyn, post_activity=nsyn, change=nsyn,
+            punished_change=nsyn, eligibility=nsyn, coactivity=nsyn,
+            normalise_total=S, normalise_scratch=nd,
+            phi=S, phi_scratch=S, trace_scratch=S, row_reward=S, noise_rows=S,
+            dendrite_trace_scratch=SD,
+            reward_potential=nni, activity=nni, growth_reward=nni,
+            input_scratch=n_inputs, output=N * self.n_out,
+            learning_reward=N, growth_reward_run=N,
+        )  # fmt: skip
+        b = _carve(
+            torch.bool,
+            frozen=nsyn, due=nsyn + nni, grow_negative=nni, input_fired=n_inputs,
+            hidden_fired=nn - n_inputs, phi_below_pivot=S, normalise_has_weight=nd,
+            punished_synapse=nsyn, punished_run=N,
+        )  # fmt: skip
+        for name, t in {**f, **b}.items():
+            setattr(self, name, t)
+        self.neuron_in, self.dendrite_in = self.sums[:nn], self.sums[nn:]
+        self.input_spike, self.input_potential = self.spike[:n_inputs], self.potential[:n_inputs]
+        self.input_decay, self.input_threshold = self.decay[:n_inputs], self.threshold[:n_inputs]
+        self.input_cap_np, self.input_cap = floats(n_inputs)
+        self.hidden_spike = self.spike[n_inputs:]
+        self.hidden_potential = self.potential[n_inputs:]
+        self.hidden_decay = self.decay[n_inputs:]
+        self.learned_axon_weight, self.dendrite_weight = self.weight[:nla], self.weight[nla:]
+        self.axon_pre, self.dendrite_pre = self.pre[:nla], self.pre[nla:]
+        self.dendrite_owner = self.synapse_post[nla:]  # storage row of each dendrite's owner
+        self.axon_eligibility = self.eligibility[:nla]
+        self.dendrite_eligibility = self.eligibility[nla:]
+        self.weak, self.grow = self.due[:nsyn], self.due[nsyn:]
+        self.learning_reward_np = self.learning_reward.numpy()
+        self.growth_reward_run_np = self.growth_reward_run.numpy()
+        self.punished_run_np = self.punished_run.numpy()
+        self.due_array = self.due.numpy()
+        self.output_spikes = self.output.view(N, self.n_out)
+        self.all_layers = [self._layer_block(k) for k in range(L)]
+        self.layers: list[LayerBlock] = []  # those some run has entries in (the cycle's)
+
+    # ------------------------------------------------------------------ layout
+    def _sink(self, k: int) -> tuple[int, int, int]:
+        """Layer ``k``'s sinks: the neuron's packed position, its index in the block, and the
+        dendrite's index in the block."""
+        n_local = int(self.n_size[k]) - 1
+        return int(self.n_block[k]) + n_local, n_local, int(self.d_size[k]) - 1
+
+    def _fill_sinks(self) -> None:
+        for k in range(self.n_layers):
+            self._pad_layer(k, None)
+
+    def _layer_block(self, k: int) -> LayerBlock:
+        ns = slice(int(self.n_block[k]), int(self.n_block[k] + self.n_size[k]))
+        ds = slice(int(self.d_block[k]), int(self.d_block[k] + self.d_size[k]))
+        nd_k, nh_k, ne_k = int(self.d_size[k]), int(self.h_size[k]), int(self.e_size[k])
+        t0 = int(self.t_block[k])
+        f0 = int(self.f_block[k])
+        fs = slice(f0, f0 + nh_k + ne_k)
+        block = self.terms[t0 : t0 + nd_k + nh_k + ne_k]
+        axon_out = block[nd_k:]
+        e0 = int(self.e_size[:k].sum())
+        g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
+        return LayerBlock(
+            axon_source_packed=self.source_packed[fs],
+            axon_out=axon_out,
+            axon_weight=self.axon_weight[fs],
+            exc_out=axon_out[nh_k:],
+            exc_dendrite_local=self.exc_dendrite_local[e0 : e0 + ne_k],
+            neuron_terms=block[: nd_k + nh_k],
+            dendrite_terms=block[:nd_k],
+            neuron_term_target=self.neuron_term_target[g0 : g0 + nd_k + nh_k],
+            dendrite_in=self.dendrite_in[ds],
+            dendrite_out=self.dendrite_out[ds],
+            dendrite_weight=self.dendrite_weight[ds],
+            neuron_in=self.neuron_in[ns],
+            potential=self.potential[ns],
+            threshold=self.threshold[ns],
+            spike=self.spike[ns],
+            noise=self.noise[ns],
+        )
+
+    def _pad_layer(self, k: int, r: int | None) -> None:
+        """Make run ``r``'s slots of layer ``k`` padding (``None``: the layer's sinks)."""
+        sink_packed, sink_local, dsink_local = self._sink(k)
+        nla = self.n_learned
+        e0 = int(self.e_size[:k].sum())
+        g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
+        f0 = int(self.f_block[k])
+        if r is None:
+            ns = slice(sink_packed, sink_packed + 1)
+            ds = slice(int(self.d_block[k]) + dsink_local, int(self.d_block[k]) + dsink_local + 1)
+            gs = slice(g0 + dsink_local, g0 + dsink_local + 1)
+            hs = es = fh = fe = slice(0, 0)
+        else:
+            n0 = int(self.n_block[k] + self.n_slot[k, r])
+            ns = slice(n0, n0 + int(self.caps["neurons"][k, r]))
+            d0 = int(self.d_slot[k, r])
+            dc = int(self.caps["dendrites"][k, r])
+            ds = slice(int(self.d_block[k]) + d0, int(self.d_block[k]) + d0 + dc)
+            gs = slice(g0 + d0, g0 + d0 + dc)
+            h0, hc = int(self.h_slot[k, r]), int(self.caps["inh"][k, r])
+            hs = slice(g0 + int(self.d_size[k]) + h0, g0 + int(self.d_size[k]) + h0 + hc)
+            fh = slice(f0 + h0, f0 + h0 + hc)
+            x0, xc = int(self.e_slot[k, r]), int(self.caps["exc"][k, r])
+            es = slice(e0 + x0, e0 + x0 + xc)
+            fe = slice(f0 + int(self.h_size[k]) + x0, f0 + int(self.h_size[k]) + x0 + xc)
+        self.rows_neurons_np[ns] = DUMMY_ROW
+        self.decay_np[ns] = 0.0
+        self.threshold_np[ns] = math.inf
+        self.rows_dendrites_np[ds] = DUMMY_ROW
+        self.equal_share_np[ds] = 0.0
+        syn = slice(nla + ds.start, nla + ds.stop)
+        self.synapse_post_np[syn] = DUMMY_ROW
+        self.synapse_rate_np[syn] = 0.0
+        self.frozen_below_np[syn] = -math.inf
+        self.prune_below_np[syn] = -math.inf
+        self.synapse_run_np[syn] = 0
+        self.term_target_np[gs] = sink_local
+        self.term_target_np[hs] = sink_local
+        for fs in (fh, fe):
+            self.forward_axons_np[fs] = DUMMY_ROW
+            self.source_packed_np[fs] = sink_packed
+            self.forward_sign_np[fs] = 1.0
+        self.exc_local_np[es] = dsink_local
+
+    # ------------------------------------------------------------------ one run
+    def write(
+        self,
+        r: int,
+        topo: Topology,
+        starts: tuple[int, int, int],
+        row_capacity: int,
+        neurons: NeuronTable,
+        previous: tuple[int, int] | None = None,
+    ) -> None:
+        """Write run ``r``'s compiled ``topo`` into its slots (which it must fit: see
+        :func:`fits`). ``starts``: where its neuron, dendrite and axon tables begin in the
+        storage tables, ``row_capacity`` its neuron rows there, ``neurons`` the storage
+        neuron table (for δ and θ, set when a neuron is created). ``previous``: the
+        (start, capacity) of neuron rows the run held before, made inert."""
+        c = self.config
+        bn, bd, ba = starts
+        n_in, n_out = self.n_in, self.n_out
+        nla = self.n_learned
+        decay, threshold = neurons.view("decay"), neurons.view("threshold")
+        if previous is not None:
+            p0, pc = previous
+            self.gain_rows_np[p0 : p0 + pc] = 0.0
+            self.row_run_np[p0 : p0 + pc] = 0
+        # storage rows of the run: Eq. 6's gain and the run of each row
+        n_rows = topo.reward_gain.numel()
+        self.gain_rows_np[bn : bn + row_capacity] = 0.0
+        self.gain_rows_np[bn : bn + n_rows] = topo.reward_gain.numpy()
+        self.row_run_np[bn : bn + row_capacity] = r
+        self.output_rows_np[r * n_out : (r + 1) * n_out] = bn + n_in + np.arange(n_out)
+        # inputs: rows [0, n_in), packed run by run
+        packed_of_row = np.full(n_rows, -1, dtype=np.int64)
+        i0 = r * n_in
+        ins = slice(i0, i0 + n_in)
+        self.rows_neurons_np[ins] = bn + np.arange(n_in)
+        self.decay_np[ins] = decay[bn : bn + n_in]
+        self.threshold_np[ins] = threshold[bn : bn + n_in]
+        self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold[ins]).numpy()
+        packed_of_row[:n_in] = np.arange(i0, i0 + n_in)
+        for k in range(self.n_layers):
+            self._pad_layer(k, r)
+        # neurons first (the axons' sources may lie in any earlier layer)
+        for k, li in enumerate(topo.layers):
+            n0 = int(self.n_block[k] + self.n_slot[k, r])
+            rows = li.neurons.numpy()
+            ns = slice(n0, n0 + rows.size)
+            self.rows_neurons_np[ns] = bn + rows
+            self.decay_np[ns] = decay[bn + rows]
+            self.threshold_np[ns] = threshold[bn + rows]
+            packed_of_row[rows] = np.arange(ns.start, ns.stop)
+        dendrite_at = 0  # the run's dendrites in topology order (equal shares)
+        shares = topo.dendrite_equal_share.numpy()
+        for k, li in enumerate(topo.layers):
+            e0 = int(self.e_size[:k].sum())
+            g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
+            f0 = int(self.f_block[k])
+            n_local0 = int(self.n_slot[k, r])
+            d0 = int(self.d_slot[k, r])
+            rows = li.dendrites.numpy()
+            ds = slice(int(self.d_block[k]) + d0, int(self.d_block[k]) + d0 + rows.size)
+            owner_local = li.dendrite_owner_local.numpy()
+            self.rows_dendrites_np[ds] = bd + rows
+            self.equal_share_np[ds] = shares[dendrite_at : dendrite_at + rows.size]
+            dendrite_at += rows.size
+            syn = slice(nla + ds.start, nla + ds.stop)
+            self.synapse_post_np[syn] = bn + li.neurons.numpy()[owner_local]
+            self.synapse_rate_np[syn] = np.float32(c.eta_d)
+            self.frozen_below_np[syn] = -math.inf
+            self.prune_below_np[syn] = np.float32(c.dendrite_prune_threshold)
+            self.synapse_run_np[syn] = r
+            self.term_target_np[g0 + d0 : g0 + d0 + rows.size] = n_local0 + owner_local
+            h0 = int(self.h_slot[k, r])
+            inh = li.inh_axons.numpy()
+            hs = slice(g0 + int(self.d_size[k]) + h0, g0 + int(self.d_size[k]) + h0 + inh.size)
+            self.term_target_np[hs] = n_local0 + li.inh_target_local.numpy()
+            fh = slice(f0 + h0, f0 + h0 + inh.size)
+            self.forward_axons_np[fh] = ba + inh
+            self.source_packed_np[fh] = packed_of_row[li.inh_source.numpy()]
+            self.forward_sign_np[fh] = -1.0
+            x0 = int(self.e_slot[k, r])
+            exc = li.exc_axons.numpy()
+            fe = slice(f0 + int(self.h_size[k]) + x0, f0 + int(self.h_size[k]) + x0 + exc.size)
+            self.forward_axons_np[fe] = ba + exc
+            self.source_packed_np[fe] = packed_of_row[li.exc_source.numpy()]
+            self.forward_sign_np[fe] = 1.0
+            self.exc_local_np[e0 + x0 : e0 + x0 + exc.size] = d0 + li.exc_dendrite_local.numpy()
+        # learned axons: excitatory (forward order), then learned inhibitory
+        la0, lac = int(self.la_slot[r]), int(self.caps["learned"][r])
+        exc_rows, inh_rows = topo.exc_axons.numpy(), topo.learned_inh_axons.numpy()
+        ne, ni = exc_rows.size, inh_rows.size
+        pad = slice(la0, la0 + lac)
+        self.learned_rows_np[pad] = DUMMY_ROW
+        self.learned_source_np[pad] = DUMMY_ROW
+        self.synapse_post_np[pad] = DUMMY_ROW
+        self.synapse_rate_np[pad] = 0.0
+        self.frozen_below_np[pad] = -math.inf
+        self.prune_below_np[pad] = -math.inf
+        self.synapse_run_np[pad] = r
+        es = slice(la0, la0 + ne)
+        hs = slice(la0 + ne, la0 + ne + ni)
+        self.learned_rows_np[es] = ba + exc_rows
+        self.learned_rows_np[hs] = ba + inh_rows
+        self.learned_source_np[es] = bn + topo.exc_source.numpy()
+        self.learned_source_np[hs] = bn + topo.learned_inh_source.numpy()
+        self.synapse_post_np[es] = bn + topo.exc_post.numpy()
+        self.synapse_post_np[hs] = bn + topo.learned_inh_post.numpy()
+        self.synapse_rate_np[es] = np.float32(c.eta_a)
+        self.synapse_rate_np[hs] = np.float32(-c.eta_a)
+        self.frozen_below_np[hs] = 0.0  # Eq. 9: no change while φ_i < 0
+        self.prune_below_np[es] = np.float32(c.prune_threshold)
+        self.prune_below_np[hs] = np.float32(c.prune_threshold)
+        self.learned_inh_count[r] = ni
+        self.layer_count[r] = len(topo.layers)
+        self.layers = self.all_layers[: int(self.layer_count.max())]
+        # non-input neurons (Eq. 10)
+        q0, qc = int(self.ni_slot[r]), int(self.caps["non_input"][r])
+        rows = topo.non_input_neurons.numpy()
+        self.non_input_np[q0 : q0 + qc] = DUMMY_ROW
+        self.gain_ni_np[q0 : q0 + qc] = 0.0
+        self.ni_run_np[q0 : q0 + qc] = r
+        self.ni_local_row[q0 : q0 + qc] = -1
+        qs = slice(q0, q0 + rows.size)
+        self.non_input_np[qs] = bn + rows
+        self.gain_ni_np[qs] = topo.reward_gain_non_input.numpy()
+        self.ni_local_row[qs] = rows
+
+    @property
+    def has_learned_inhibition(self) -> bool:
+        """Whether some run has a learned inhibitory axon (Eq. 9's freeze is then applied)."""
+        return bool(self.learned_inh_count.any())
+
+    def runs_due(self) -> tuple[np.ndarray, dict[int, list[int]]]:
+        """After a cycle's learning: the runs with a weak synapse (pruning due), and per run
+        the rows of its neurons whose |R_j| reached θ_R (growth due), ascending."""
+        due = self.due_array
+        n_syn = self.weak.numel()
+        weak = np.flatnonzero(due[:n_syn])
+        weak_runs = np.unique(self.synapse_run_np[weak])
+        grow = np.flatnonzero(due[n_syn:])
+        rows: dict[int, list[int]] = {}
+        for run, row in zip(
+            self.ni_run_np[grow].tolist(), self.ni_local_row[grow].tolist(), strict=True
+        ):
+            rows.setdefault(run, []).append(row)
+        return weak_runs, rows
+
+
+def build_slots(
+    topologies: list[Topology],
+    starts: list[tuple[int, int, int]],
+    row_capacities: list[int],
+    config: NetworkConfig,
+    constants: Constants,
+    neurons: NeuronTable,
+    dendrites: DendriteTable,
+    axons: AxonTable,
+) -> PopulationSlots:
+    """New slots for every run, with capacities from their current topologies, each run's
+    topology written into its own."""
+    del axons  # (the axon storage is read by the cycle only)
+    caps = capacities([Needs.of(t) for t in topologies])
+    slots = PopulationSlots(caps, len(topologies), config, constants, neurons.n, dendrites.n)
+    for r, topo in enumerate(topologies):
+        slots.write(r, topo, starts[r], row_capacities[r], neurons)
+    return slots
+
+
+__all__ = [
+    "DUMMY_ROW",
+    "LayerBlock",
+    "Needs",
+    "PopulationSlots",
+    "build_slots",
+    "capacities",
+    "fits",
+]

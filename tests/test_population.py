@@ -1,0 +1,326 @@
+"""A population steps N networks as one batched cycle, and a run's results are the same bits
+whether it runs alone or in any population, at any position — growth, pruning, class axons,
+compaction, slot rewrites and re-packs included — and a run leaves and joins a population
+through its checkpoint."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from growsnn_torch import Network, NetworkConfig, Population, check_invariants, edit
+from growsnn_torch import checkpoint as ck
+from growsnn_torch import dynamics as eq
+from growsnn_torch import population as population_module
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from reproduce.config import robot_network  # noqa: E402
+
+CYCLES = 400
+
+
+class Driver:
+    """Run ``seed``'s inputs and rewards: inputs held for a few cycles from the run's own
+    generator, a reward that follows its output spikes (so a run whose bits differed would
+    also be driven differently), with a bias and noise that make it grow, prune, and now
+    and then punish hard (delayed punishment of the robot's config)."""
+
+    def __init__(self, seed: int, n_inputs: int) -> None:
+        self.seed = seed
+        self.gen = torch.Generator().manual_seed(1000 + seed)
+        self.n_inputs = n_inputs
+        self.bias = (seed % 5 - 2) * 0.3
+        self.punish = 0.03 if seed % 2 else 0.0  # (hard punishment stops the robot's growth)
+        self.current = torch.rand(n_inputs, generator=self.gen)
+        self.reward = 0.0
+
+    def nudge(self, t: int, net: Network) -> None:
+        """Every 80 cycles, a hand edit (as a test or a warm-up may make): one output's
+        reward potential set past ±θ_R, so that it is evaluated at the end of the cycle.
+        Random rewards alone seldom grow the robot's network within a few hundred cycles."""
+        if self.due(t):
+            row = net.config.n_inputs + (t // 80) % net.config.n_outputs
+            net.neurons.reward_potential[row] = 25.0 if self.seed % 3 else -25.0
+
+    def due(self, t: int) -> bool:
+        return t % 80 == 40 and self.seed % 3 != 2
+
+    def inputs(self, t: int) -> torch.Tensor:
+        if t % 7 == 0:
+            self.current = torch.rand(self.n_inputs, generator=self.gen)
+        return self.current
+
+    def feedback(self, spikes: torch.Tensor) -> float:
+        s = spikes.tolist()
+        noise = float(torch.rand((), generator=self.gen)) - 0.5
+        r = self.bias + 0.6 * (s[0] + s[2] - s[1] - s[3]) + noise
+        if self.seed % 2 == 0:  # gentle: connections live long enough to be evaluated
+            r = 0.3 + 0.2 * noise
+        if float(torch.rand((), generator=self.gen)) < self.punish:
+            r = -1.0
+        self.reward = min(1.0, max(-1.0, r))
+        return self.reward
+
+
+def _alone(config: NetworkConfig, seed: int, cycles: int = CYCLES):
+    net = Network.initial(config, seed=seed)
+    driver = Driver(seed, config.n_inputs)
+    spikes = []
+    for t in range(cycles):
+        driver.nudge(t, net)
+        s = net.step(driver.inputs(t), driver.reward).clone()
+        driver.feedback(s)
+        spikes.append(s)
+    return torch.stack(spikes), net
+
+
+def _batched(config: NetworkConfig, seeds: list[int], cycles: int = CYCLES):
+    nets = [Network.initial(config, seed=s) for s in seeds]
+    pop = Population(nets)
+    drivers = [Driver(s, config.n_inputs) for s in seeds]
+    spikes = []
+    for t in range(cycles):
+        for i, d in enumerate(drivers):
+            if d.due(t):
+                d.nudge(t, pop.network(i))
+        x = torch.stack([d.inputs(t) for d in drivers])
+        out = pop.step(x, [d.reward for d in drivers]).clone()
+        for d, s in zip(drivers, out, strict=True):
+            d.feedback(s)
+        spikes.append(out)
+    return torch.stack(spikes, dim=1), pop  # [N, cycles, n_outputs]
+
+
+def _bits(t: torch.Tensor) -> torch.Tensor:
+    """The bits of a column (tells -0.0 from 0.0 and compares NaNs, unlike torch.equal)."""
+    if t.dtype == torch.float32:
+        return t.view(torch.int32)
+    return t
+
+
+def assert_same_run(net_a: Network, net_b: Network) -> None:
+    """Two networks are the same run: every table column bit for bit, events, counters and
+    the random generator's state."""
+    for name in ("neurons", "dendrites", "axons"):
+        a, b = getattr(net_a, name), getattr(net_b, name)
+        assert (a.n, a.next_uid) == (b.n, b.next_uid), name
+        for col, values in a.columns().items():
+            assert torch.equal(_bits(values), _bits(b.columns()[col])), (name, col)
+    assert net_a.events.to_records() == net_b.events.to_records()
+    assert net_a.events.total == net_b.events.total
+    for attr in ("cycle", "next_class_axon_cycle", "ceiling_logged"):
+        assert getattr(net_a, attr) == getattr(net_b, attr), attr
+    for attr in ("reward_baseline", "reward_mean"):
+        assert (
+            np.float64(getattr(net_a, attr)).tobytes() == np.float64(getattr(net_b, attr)).tobytes()
+        ), attr
+    assert torch.equal(net_a.generator.get_state(), net_b.generator.get_state())
+
+
+def _compacted(net: Network) -> bool:
+    """Whether some table was ever compacted: rows are appended in uid order and only a
+    compaction renumbers them."""
+    return any(
+        not torch.equal(t.uid[: t.n], torch.arange(t.n)) for t in (net.neurons, net.dendrites)
+    ) or not torch.equal(net.axons.uid[: net.axons.n], torch.arange(net.axons.n))
+
+
+# ---------------------------------------------------------------------- the numerics
+def test_the_dendrite_output_has_the_same_bits_at_every_position_and_length() -> None:
+    """Eq. 3 as written (exp and reciprocal) gives an element the same bits wherever it lies
+    in a tensor (the vectorised body or the tail), at every length; torch's sigmoid_ does
+    not, which is why the cycle does not use it."""
+    gen = torch.Generator().manual_seed(0)
+    x = (torch.rand(600, generator=gen) - 0.5) * 3.0
+    one = [eq.dendrite_output(x[i : i + 1], 0.15, 20.0)[0] for i in range(x.numel())]
+    alone = torch.stack(one)
+    sigmoid_differs = False
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        for offset in range(0, 40):
+            for length in (1, 3, 8, 17, 33, 100, 500):
+                part = x[offset : offset + length].clone()
+                got = eq.dendrite_output(part, 0.15, 20.0)
+                assert torch.equal(_bits(got), _bits(alone[offset : offset + length]))
+                y = (x[offset : offset + length] - 0.15) * 20.0
+                ref = torch.stack([torch.sigmoid(v.reshape(1))[0] for v in y])
+                sigmoid_differs |= not torch.equal(_bits(torch.sigmoid(y)), _bits(ref))
+    torch.set_num_threads(1)
+    assert sigmoid_differs  # the pitfall is real on this torch: the test above matters
+
+
+def test_index_add_adds_in_index_order_at_any_offset() -> None:
+    """Eqs. 2, 4 and 8's sums (index_add_) add each target's terms in index order, so a
+    target's sum does not depend on other targets' terms around it."""
+    gen = torch.Generator().manual_seed(1)
+    values = torch.randn(300, generator=gen)
+    target = torch.randint(0, 5, (300,), generator=gen)
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        for pad in (0, 1, 13, 64):
+            padded_v = torch.cat([torch.randn(pad, generator=gen), values])
+            padded_t = torch.cat([torch.full((pad,), 5), target])
+            got = torch.zeros(6).index_add_(0, padded_t, padded_v)[:5]
+            want = torch.zeros(5)
+            for v, t in zip(values.tolist(), target.tolist(), strict=True):
+                want[t] = want[t] + torch.tensor(v)
+            assert torch.equal(_bits(got), _bits(want))
+    torch.set_num_threads(1)
+
+
+# ---------------------------------------------------------------------- the contract
+CONFIGS = {"default": NetworkConfig(), "robot": robot_network()}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def frequent_compaction():
+    """Compact from 16 rows instead of 64, so that 400 cycles compact some runs' tables
+    (alone and in populations alike)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(edit, "COMPACT_MIN_ROWS", 16)
+        yield
+
+
+@pytest.fixture(scope="module", params=sorted(CONFIGS))
+def alone_runs(request):
+    """50 runs, each stepped alone (its own ``Network.step``)."""
+    config = CONFIGS[request.param]
+    return config, {seed: _alone(config, seed) for seed in range(50)}
+
+
+def test_a_run_is_the_same_alone_and_in_populations_of_1_7_and_50(alone_runs, monkeypatch):
+    config, alone = alone_runs
+    builds = []
+    original = population_module.build_slots
+    monkeypatch.setattr(
+        population_module,
+        "build_slots",
+        lambda *a, **k: builds.append(1) or original(*a, **k),
+    )
+    writes = []
+    original_write = population_module.PopulationSlots.write
+    monkeypatch.setattr(
+        population_module.PopulationSlots,
+        "write",
+        lambda self, *a, **k: writes.append(1) or original_write(self, *a, **k),
+    )
+    layouts = {
+        "one": [17],
+        "seven": [44, 3, 17, 0, 29, 8, 49],  # 17 at position 2, 0 at 3, 49 at 6
+        "fifty": list(range(49, -1, -1)),  # every run, in reverse: each at another position
+    }
+    for name, seeds in layouts.items():
+        builds.clear()
+        writes.clear()
+        spikes, pop = _batched(config, seeds)
+        for i, seed in enumerate(seeds):
+            want_spikes, want_net = alone[seed]
+            assert torch.equal(spikes[i], want_spikes), (name, seed, i)
+            net = pop.network(i)
+            assert_same_run(net, want_net)
+            check_invariants(net)
+        if name == "fifty":
+            # slots were rewritten for one run at a time, and re-packed when outgrown
+            assert len(builds) >= 2 and len(writes) > 10 * len(builds)
+    nets = [net for _, net in alone.values()]
+    counts = {
+        "neurons grown": sum(n.events.count("neuron_created") for n in nets),
+        "layers inserted": sum(n.events.count("layer_created") for n in nets),
+        "axons pruned": sum(n.events.count("axon_removed", "weak_weight") for n in nets),
+        "class axons": sum(n.events.count("axon_created", "class_axon") for n in nets),
+        "runs compacted": sum(_compacted(n) for n in nets),
+    }
+    if config == CONFIGS["default"]:
+        # the library's η_a prunes too little in 400 cycles to leave a table half dead:
+        # the robot's configuration covers compaction
+        del counts["runs compacted"]
+    assert min(counts.values()) >= 3, counts
+
+
+def test_a_run_leaves_a_population_by_its_checkpoint_and_resumes_alone_or_elsewhere(
+    alone_runs,
+) -> None:
+    """Run 3 of 7 is saved at cycle 150 and continued alone, and in another population at
+    another position: both continue as the run that never stopped."""
+    config, alone = alone_runs
+    seeds = [5, 6, 7, 8, 9, 10, 11]
+    nets = [Network.initial(config, seed=s) for s in seeds]
+    pop = Population(nets)
+    drivers = [Driver(s, config.n_inputs) for s in seeds]
+    for t in range(150):
+        x = torch.stack([d.inputs(t) for d in drivers])
+        out = pop.step(x, [d.reward for d in drivers]).clone()
+        for d, s in zip(drivers, out, strict=True):
+            d.feedback(s)
+    data = ck.to_bytes(pop.network(3))
+    # alone
+    resumed = ck.from_bytes(data)
+    driver = drivers[3]
+    state = driver.gen.get_state(), driver.current.clone(), driver.reward
+    for t in range(150, CYCLES):
+        driver.feedback(resumed.step(driver.inputs(t), driver.reward).clone())
+    assert_same_run(resumed, alone[8][1])
+    # in another population (position 0 of 2, next to a fresh run), put in by replace
+    driver.gen.set_state(state[0])
+    driver.current, driver.reward = state[1], state[2]
+    other = Population([Network.initial(config, seed=s) for s in (30, 31)])
+    other.replace(0, ck.from_bytes(data))
+    with pytest.raises(ValueError, match="already a run"):
+        other.replace(1, other.network(0))
+    fresh = Driver(31, config.n_inputs)
+    for t in range(150, CYCLES):
+        x = torch.stack([driver.inputs(t), fresh.inputs(t)])
+        out = other.step(x, [driver.reward, fresh.reward]).clone()
+        driver.feedback(out[0])
+        fresh.feedback(out[1])
+    assert_same_run(other.network(0), alone[8][1])
+
+
+# ---------------------------------------------------------------------- the API
+def test_a_population_refuses_bad_input_with_one_line_naming_it() -> None:
+    pop = Population([Network.initial(seed=s) for s in range(3)])
+    with pytest.raises(ValueError, match=r"expected \(3, 12\)"):
+        pop.step(torch.zeros(2, 12), [0.0, 0.0])
+    with pytest.raises(ValueError, match=r"reward\[1\]=2.0"):
+        pop.step(torch.zeros(3, 12), [0.0, 2.0, 0.0])
+    bad = torch.zeros(3, 12)
+    bad[2, 4] = float("nan")
+    with pytest.raises(ValueError, match=r"input_current\[2\]"):
+        pop.step(bad, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="config differs"):
+        Population([Network.initial(seed=0), Network.initial(NetworkConfig(eta_a=0.5), seed=1)])
+    member = pop.network(0)
+    with pytest.raises(ValueError, match="population of 3"):
+        member.step(torch.zeros(12), 0.0)
+    with pytest.raises(ValueError, match="already a run of another population"):
+        Population([member])
+
+
+def test_a_population_steps_in_one_call_the_ops_of_a_network_alone() -> None:
+    """The batched cycle's tensor ops do not grow with the number of runs."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Count(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            self.ops += 1
+            return func(*args, **(kwargs or {}))
+
+    counts = []
+    config = NetworkConfig(class_axon_rate=0.0)  # (no structural event in these cycles)
+    for n in (1, 10):
+        pop = Population([Network.initial(config, seed=s) for s in range(n)])
+        x = torch.full((n, 12), 0.6)
+        for _ in range(3):
+            pop.step(x, [0.1] * n)
+        with Count() as count:
+            pop.step(x, [0.1] * n)
+        counts.append(count.ops)
+    assert counts[0] == counts[1] and counts[0] < 200
