@@ -84,7 +84,7 @@ def capacities(needs: list[Needs]) -> dict[str, np.ndarray]:
     for name in ("neurons", "dendrites", "inh", "exc"):
         cap = np.zeros((n_layers, len(needs)), dtype=np.int64)
         for r, need in enumerate(needs):
-            per_layer = getattr(need, name) + [0, 0]
+            per_layer = getattr(need, name) + [0] * (n_layers + 1)
             for k in range(n_layers):
                 near = per_layer[max(k - 1, 0) : k + 2]
                 cap[k, r] = _headroom(max(near))

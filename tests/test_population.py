@@ -66,33 +66,41 @@ class Driver:
         return self.reward
 
 
-def _alone(config: NetworkConfig, seed: int, cycles: int = CYCLES):
-    net = Network.initial(config, seed=seed)
-    driver = Driver(seed, config.n_inputs)
+def _drive(net: Network, driver: Driver, start: int, stop: int) -> list[torch.Tensor]:
+    """Cycles ``[start, stop)`` of a run stepped alone; returns its output spikes."""
     spikes = []
-    for t in range(cycles):
+    for t in range(start, stop):
         driver.nudge(t, net)
         s = net.step(driver.inputs(t), driver.reward).clone()
         driver.feedback(s)
         spikes.append(s)
-    return torch.stack(spikes), net
+    return spikes
+
+
+def _alone(config: NetworkConfig, seed: int, cycles: int = CYCLES):
+    net = Network.initial(config, seed=seed)
+    return torch.stack(_drive(net, Driver(seed, config.n_inputs), 0, cycles)), net
 
 
 def _batched(config: NetworkConfig, seeds: list[int], cycles: int = CYCLES):
     nets = [Network.initial(config, seed=s) for s in seeds]
     pop = Population(nets)
     drivers = [Driver(s, config.n_inputs) for s in seeds]
-    spikes = []
-    for t in range(cycles):
-        for i, d in enumerate(drivers):
-            if d.due(t):
-                d.nudge(t, pop.network(i))
-        x = torch.stack([d.inputs(t) for d in drivers])
-        out = pop.step(x, [d.reward for d in drivers]).clone()
-        for d, s in zip(drivers, out, strict=True):
-            d.feedback(s)
-        spikes.append(out)
+    spikes = [_step(pop, drivers, [t] * len(drivers)) for t in range(cycles)]
     return torch.stack(spikes, dim=1), pop  # [N, cycles, n_outputs]
+
+
+def _step(pop: Population, drivers: list[Driver], times: list[int]) -> torch.Tensor:
+    """One population cycle, run ``i`` at its cycle ``times[i]``: the hand edits due, the
+    inputs, the step, the feedback; returns the output spikes."""
+    for i, (d, t) in enumerate(zip(drivers, times, strict=True)):
+        if d.due(t):
+            d.nudge(t, pop.network(i))
+    x = torch.stack([d.inputs(t) for d, t in zip(drivers, times, strict=True)])
+    out = pop.step(x, [d.reward for d in drivers]).clone()
+    for d, s in zip(drivers, out, strict=True):
+        d.feedback(s)
+    return out
 
 
 def _bits(t: torch.Tensor) -> torch.Tensor:
@@ -247,23 +255,19 @@ def test_a_run_leaves_a_population_by_its_checkpoint_and_resumes_alone_or_elsewh
     """Run 3 of 7 is saved at cycle 150 and continued alone, and in another population at
     another position: both continue as the run that never stopped."""
     config, alone = alone_runs
-    seeds = [5, 6, 7, 8, 9, 10, 11]
+    seeds = [5, 6, 7, 9, 8, 10, 11]  # (seed 9 is nudged by hand edits)
     nets = [Network.initial(config, seed=s) for s in seeds]
     pop = Population(nets)
     drivers = [Driver(s, config.n_inputs) for s in seeds]
     for t in range(150):
-        x = torch.stack([d.inputs(t) for d in drivers])
-        out = pop.step(x, [d.reward for d in drivers]).clone()
-        for d, s in zip(drivers, out, strict=True):
-            d.feedback(s)
+        _step(pop, drivers, [t] * len(drivers))
     data = ck.to_bytes(pop.network(3))
     # alone
     resumed = ck.from_bytes(data)
     driver = drivers[3]
     state = driver.gen.get_state(), driver.current.clone(), driver.reward
-    for t in range(150, CYCLES):
-        driver.feedback(resumed.step(driver.inputs(t), driver.reward).clone())
-    assert_same_run(resumed, alone[8][1])
+    _drive(resumed, driver, 150, CYCLES)
+    assert_same_run(resumed, alone[9][1])
     # in another population (position 0 of 2, next to a fresh run), put in by replace
     driver.gen.set_state(state[0])
     driver.current, driver.reward = state[1], state[2]
@@ -273,11 +277,8 @@ def test_a_run_leaves_a_population_by_its_checkpoint_and_resumes_alone_or_elsewh
         other.replace(1, other.network(0))
     fresh = Driver(31, config.n_inputs)
     for t in range(150, CYCLES):
-        x = torch.stack([driver.inputs(t), fresh.inputs(t)])
-        out = other.step(x, [driver.reward, fresh.reward]).clone()
-        driver.feedback(out[0])
-        fresh.feedback(out[1])
-    assert_same_run(other.network(0), alone[8][1])
+        _step(other, [driver, fresh], [t, t - 150])
+    assert_same_run(other.network(0), alone[9][1])
 
 
 # ---------------------------------------------------------------------- the API
@@ -324,3 +325,29 @@ def test_a_population_steps_in_one_call_the_ops_of_a_network_alone() -> None:
             pop.step(x, [0.1] * n)
         counts.append(count.ops)
     assert counts[0] == counts[1] and counts[0] < 200
+
+
+def test_runs_of_different_depths_and_ages_share_a_population_bit_for_bit() -> None:
+    """A deep, old run (grown 600 cycles with a low θ_R) joins a population next to fresh
+    runs; each continues as it does alone."""
+    config = NetworkConfig(
+        theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, class_axon_rate=0.05
+    )
+    old = Network.initial(config, seed=2)
+    driver = Driver(2, config.n_inputs)
+    _drive(old, driver, 0, 600)
+    assert old.summary().layers >= 5
+    data, state = ck.to_bytes(old), (driver.gen.get_state(), driver.current, driver.reward)
+    _drive(old, driver, 600, 800)
+    fresh_alone = [_alone(config, seed, cycles=200)[1] for seed in (3, 4)]
+    pop = Population(
+        [Network.initial(config, seed=3), ck.from_bytes(data), Network.initial(config, seed=4)]
+    )
+    drivers = [Driver(3, config.n_inputs), Driver(2, config.n_inputs), Driver(4, config.n_inputs)]
+    drivers[1].gen.set_state(state[0])
+    drivers[1].current, drivers[1].reward = state[1], state[2]
+    for t in range(200):
+        _step(pop, drivers, [t, 600 + t, t])
+    assert_same_run(pop.network(0), fresh_alone[0])
+    assert_same_run(pop.network(1), old)
+    assert_same_run(pop.network(2), fresh_alone[1])
