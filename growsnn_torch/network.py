@@ -16,6 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -180,7 +181,7 @@ class Network:
                 f"this network is a run of a population of {len(pop)}: step the population"
             )
         pop.mark_changed(0)  # (hand edits between steps record events: checked each step)
-        spikes = pop.step(current.view(1, -1), (float(reward),))
+        spikes = pop.step_validated(current, np.array((float(reward),)))
         pop.network(0)  # its counters, written back
         return spikes[0]
 

@@ -112,6 +112,7 @@ class Population:
         self._written: list[Topology | None] = [None] * n
         self._slots: PopulationSlots | None = None
         self._check: set[int] = set(range(n))
+        self._count_down()
         for m in networks:
             m.population = self
 
@@ -192,6 +193,7 @@ class Population:
         self.next_class_axon_cycle[i] = net.next_class_axon_cycle
         self.reward_baseline[i] = net.reward_baseline
         self.reward_mean[i] = net.reward_mean
+        self._count_down()
         for kind in _KINDS:
             self._views[i][kind] = None
         self._written[i] = None
@@ -215,6 +217,10 @@ class Population:
         m = self.members[r]
         self.next_class_axon_cycle[r] = m.next_class_axon_cycle
 
+    def _count_down(self) -> None:
+        """Cycles until some run's next class axon is due (a per-cycle test of one int)."""
+        self._class_axon_in = int((self.next_class_axon_cycle - self.cycle).min())
+
     # ------------------------------------------------------------------ structure
     def _update_structures(self) -> None:
         """Compile the runs whose structure changed and write them into their slots; build
@@ -224,8 +230,15 @@ class Population:
             net = self.members[r]
             if net.config is not self.config and net.config != self.config:
                 raise ValueError(f"run {r}: its config was replaced; expected the population's")
+            first = self.cycle[r] == 0
+            if not (first or net.topology_is_stale or self._written[r] is None):
+                if (
+                    net.compiled_topology() is self._written[r]
+                    and net.neurons.uid is (self._views[r]["neurons"])
+                ):
+                    continue  # (unchanged: the common case of a lone network's step)
             self._sync_out(r)
-            if net.cycle == 0 or net.topology_is_stale:
+            if first or net.topology_is_stale:
                 net.update_structure()
             moved = self._home(r)
             rebuild = rebuild or self._slots is None
@@ -269,13 +282,17 @@ class Population:
         if np.count_nonzero(s.due_array):
             weak, grow_rows = s.runs_due()
             weak_runs = set(weak.tolist())
-        class_due = np.flatnonzero(self.cycle >= self.next_class_axon_cycle).tolist()
-        due = weak_runs | grow_rows.keys() | set(class_due)
-        for r in sorted(due):
+        class_due: list[int] = []
+        if self._class_axon_in <= 0:  # (the cycles until the next class axon of any run)
+            class_due = np.flatnonzero(self.cycle >= self.next_class_axon_cycle).tolist()
+        if not (weak_runs or grow_rows or class_due):
+            return
+        for r in sorted(weak_runs | grow_rows.keys() | set(class_due)):
             self._sync_out(r)
             if self.members[r].structural_checks(r in weak_runs, grow_rows.get(r, ())):
                 self._check.add(r)  # compiled at the start of the next cycle
             self._sync_in(r)
+        self._count_down()
 
     # ------------------------------------------------------------------ one cycle
     def step(self, input_current: Tensor, reward: np.ndarray | Sequence[float]) -> Tensor:
@@ -307,6 +324,12 @@ class Population:
             raise ValueError(
                 f"input_current[{bad}] {current[bad].tolist()}: expected finite values"
             )
+        return self.step_validated(current.reshape(-1), rewards)
+
+    def step_validated(self, input_current: Tensor, reward: np.ndarray) -> Tensor:
+        """:meth:`step` for arguments the caller has validated: ``input_current`` finite
+        float32 ``[N · n_inputs]`` (run by run), ``reward`` float64 ``[N]`` in [-1, 1]."""
+        c, rewards = self.config, reward
         self._update_structures()  # (may give the storage new tables)
         nt, dt, at = (self.storage[k] for k in _KINDS)
         s = self._slots
@@ -318,7 +341,7 @@ class Population:
                     drawn = torch.randn(count, generator=m.generator)
                     s.noise_rows[start : start + count] = drawn
                 s.noise_rows.mul_(c.neuron_noise_std)
-            cycle.propagate(s, nt, dt, at, current.reshape(-1), c)
+            cycle.propagate(s, nt, dt, at, input_current, c)
             learning, self.reward_baseline = cycle.baseline_corrected_reward(
                 c, rewards, self.reward_baseline
             )
@@ -333,6 +356,7 @@ class Population:
                 self.reward_mean = d * self.reward_mean + (1.0 - d) * rewards
             self._structural_checks()
             self.cycle += 1
+            self._class_axon_in -= 1
         return s.output_spikes
 
 
