@@ -4,7 +4,8 @@ Pure step code in the manner of Norse: :func:`propagate` (Eqs. 2–5) and :func:
 (Eqs. 6–10) read and write the population's storage tables (every run's table columns,
 :mod:`growsnn_torch.population`) through the packed slots of
 :class:`~growsnn_torch.slots.PopulationSlots`; they keep no state of their own. The ops do
-not depend on the number of runs: one cycle is the same ~110 ops for 1 or 50 networks.
+not depend on the number of runs: one cycle is the same ops for 1 or 50 networks (about
+150 for networks of 6 non-input layers, 12 more per layer).
 :class:`growsnn_torch.population.Population` is the thin wrapper that owns the state and
 decides when to recompile; a single :class:`growsnn_torch.network.Network` steps as a
 population of one.

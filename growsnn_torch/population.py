@@ -2,7 +2,7 @@
 
 A :class:`Population` holds N networks (:class:`~growsnn_torch.network.Network`, each with
 its own tables, event log, random generator and counters) and steps them all with one
-batched cycle (:mod:`growsnn_torch.cycle`), whose ~110 tensor ops per cycle do not depend
+batched cycle (:mod:`growsnn_torch.cycle`), whose ~150 tensor ops per cycle do not depend
 on N. Every run's table columns are views of one storage table per kind (neurons,
 dendrites, axons), so that the growth and pruning rules (:mod:`growsnn_torch.growth`,
 :mod:`growsnn_torch.edit`) run on one run's tables exactly as they do on a lone network,

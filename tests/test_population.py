@@ -351,3 +351,23 @@ def test_runs_of_different_depths_and_ages_share_a_population_bit_for_bit() -> N
     assert_same_run(pop.network(0), fresh_alone[0])
     assert_same_run(pop.network(1), old)
     assert_same_run(pop.network(2), fresh_alone[1])
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"neuron_noise_std": 0.3},  # each run's noise from its own generator
+        {"reward_baseline_decay": 0.9},  # Eq. 10 from the raw reward, Eqs. 7–9 corrected
+        {"reward_baseline_decay": 0.9, "baseline_for_growth": True},
+        {"local_inhibition": False, "class_axon_rate": 0.05},
+    ],
+)
+def test_the_options_that_change_the_cycle_keep_a_run_the_same_in_a_population(changes):
+    config = NetworkConfig(theta_R_positive=1.0, theta_R_negative=1.0, young_cycles=20, **changes)
+    seeds = [4, 0, 3, 1, 2]
+    spikes, pop = _batched(config, seeds, cycles=150)
+    for i, seed in enumerate(seeds):
+        want_spikes, want = _alone(config, seed, cycles=150)
+        assert torch.equal(spikes[i], want_spikes), seed
+        assert_same_run(pop.network(i), want)
+    assert sum(pop.network(i).events.count("neuron_created") for i in range(5)) >= 1
