@@ -92,6 +92,7 @@ def measure(templates: list[Network], cycles: int, repeats: int) -> dict:
     times: dict[object, list[float]] = {n: [] for n in SIZES}
     times["alone"] = []
     structure = {n: 0 for n in SIZES}
+    out_repacks: dict[int, tuple[int, int]] = {}
     gen = torch.Generator().manual_seed(2)
     for rep in range(repeats):
         currents, reward = _inputs(1, cycles, rep), 0.0
@@ -109,6 +110,8 @@ def measure(templates: list[Network], cycles: int, repeats: int) -> dict:
                 times[n].append(clock() - t0)
                 rewards = robot_rewards(out, gen).tolist()
             structure[n] += sum(pop.network(i).events.total for i in range(n)) - events
+    for n, pop in pops.items():
+        out_repacks[n] = (pop.repacks - 1, pop.slot_writes)
     warm = cycles // 10
     out = {"alone": statistics.median(times["alone"][warm:]) * 1e6}
     out["mean_alone"] = statistics.fmean(times["alone"][warm:]) * 1e6
@@ -116,6 +119,7 @@ def measure(templates: list[Network], cycles: int, repeats: int) -> dict:
         out[n] = statistics.median(times[n][warm:]) * 1e6 / n
         out[f"mean_{n}"] = statistics.fmean(times[n][warm:]) * 1e6 / n
         out[f"events_{n}"] = structure[n] / (cycles * repeats)
+        out[f"repacks_{n}"] = out_repacks[n]
     summary = templates[0].summary()
     out["neurons"] = summary.neurons
     out["axons"] = summary.excitatory_axons + summary.inhibitory_axons
@@ -146,7 +150,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{r[f'mean_{n}']:9.1f}{r['mean_alone'] / r[f'mean_{n}']:6.1f}x" for n in SIZES
         )
         print("  mean".ljust(30) + f"{r['mean_alone']:9.1f}" + means)
-        events = ", ".join(f"N={n}: {r[f'events_{n}']:.2f}" for n in SIZES)
+        events = ", ".join(
+            f"N={n}: {r[f'events_{n}']:.2f} ({r[f'repacks_{n}'][0]} re-packs,"
+            f" {r[f'repacks_{n}'][1]} slot writes)"
+            for n in SIZES
+        )
         print(
             f"  (template: {r['neurons']} neurons, {r['axons']} axons;"
             f" events per batch cycle {events})"

@@ -110,6 +110,8 @@ class Population:
             for r in range(n):
                 self._place(kind, r)
         self._written: list[Topology | None] = [None] * n
+        self.repacks = 0  # slots built for all runs (the first build included)
+        self.slot_writes = 0  # one run's slots rewritten after its structural change
         self._slots: PopulationSlots | None = None
         self._check: set[int] = set(range(n))
         self._count_down()
@@ -263,6 +265,7 @@ class Population:
                 self.storage["axons"],
             )
             self._written = topologies
+            self.repacks += 1
 
     def _starts_of(self, r: int) -> tuple[int, int, int]:
         return (self.starts["neurons"][r], self.starts["dendrites"][r], self.starts["axons"][r])
@@ -272,6 +275,7 @@ class Population:
             r, topo, self._starts_of(r), self.members[r].neurons.capacity, self.storage["neurons"]
         )
         self._written[r] = topo
+        self.slot_writes += 1
 
     def _structural_checks(self) -> None:
         """The per-cycle tests that trigger the rare structural changes of Sect. 5, for every
