@@ -3,7 +3,7 @@
 :class:`NumpyReference` copies a :class:`growsnn_torch.Network`'s compiled topology
 (``net.topology()``) and state into numpy arrays and then runs, each cycle, exactly the math
 of ``growsnn_torch.cycle.propagate``, ``growsnn_torch.cycle.learn`` and the cheap threshold
-tests of ``Network._structural_checks``:
+tests that decide when ``Network.structural_checks`` runs:
 
 - input neurons: Eq. 5 with subtractive reset (``dynamics.integrate_and_fire_input``);
 - per non-input layer, in feed-forward order: Eq. 2 (dendrite input, a weighted bincount),
