@@ -147,6 +147,7 @@ def test_the_dendrite_output_has_the_same_bits_at_every_position_and_length() ->
     one = [eq.dendrite_output(x[i : i + 1], 0.15, 20.0)[0] for i in range(x.numel())]
     alone = torch.stack(one)
     sigmoid_differs = False
+    before = torch.get_num_threads()
     for threads in (1, 2):
         torch.set_num_threads(threads)
         for offset in range(0, 40):
@@ -157,7 +158,7 @@ def test_the_dendrite_output_has_the_same_bits_at_every_position_and_length() ->
                 y = (x[offset : offset + length] - 0.15) * 20.0
                 ref = torch.stack([torch.sigmoid(v.reshape(1))[0] for v in y])
                 sigmoid_differs |= not torch.equal(_bits(torch.sigmoid(y)), _bits(ref))
-    torch.set_num_threads(1)
+    torch.set_num_threads(before)
     assert sigmoid_differs  # the pitfall is real on this torch: the test above matters
 
 
@@ -167,6 +168,7 @@ def test_index_add_adds_in_index_order_at_any_offset() -> None:
     gen = torch.Generator().manual_seed(1)
     values = torch.randn(300, generator=gen)
     target = torch.randint(0, 5, (300,), generator=gen)
+    before = torch.get_num_threads()
     for threads in (1, 2):
         torch.set_num_threads(threads)
         for pad in (0, 1, 13, 64):
@@ -177,7 +179,7 @@ def test_index_add_adds_in_index_order_at_any_offset() -> None:
             for v, t in zip(values.tolist(), target.tolist(), strict=True):
                 want[t] = want[t] + torch.tensor(v)
             assert torch.equal(_bits(got), _bits(want))
-    torch.set_num_threads(1)
+    torch.set_num_threads(before)
 
 
 # ---------------------------------------------------------------------- the contract
