@@ -9,6 +9,7 @@ from .events import EventLog, GrowthEvent
 from .invariants import InvariantError, check_invariants
 from .monitors import RateMonitor, SpikeMonitor
 from .network import Network, NetworkSummary, warm_up
+from .population import Population
 
 __all__ = [
     "CheckpointError",
@@ -22,6 +23,7 @@ __all__ = [
     "NetworkConfig",
     "NetworkSummary",
     "PairedRateEncoder",
+    "Population",
     "RateMonitor",
     "SpikeMonitor",
     "SpikingController",
