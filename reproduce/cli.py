@@ -46,6 +46,16 @@ positive_int = _bounded_int(1)
 non_negative_int = _bounded_int(0)
 
 
+def name_text(text: str) -> str:
+    """A name (of an MLflow experiment or run): any text but a blank one."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is blank; expected a name")
+    return text
+
+
+name_text.__name__ = "name"
+
+
 def flag(default: Any, help: str, type: Any = None, choices: Any = None, metavar: Any = None):
     """A field of an Args dataclass that is also a command-line flag (``--field-name``)."""
     meta = {"help": help, "type": type, "choices": choices, "metavar": metavar}
@@ -62,6 +72,18 @@ class CommonArgs:
     out: Path = flag(Path("out"), "output folder; runs are stored in OUT/runs", type=Path)
     map: str | None = flag(None, "a MobileRobots .map world instead of the office", metavar="PATH")
     no_mlflow: bool = flag(False, "do not track in MLflow")
+    experiment: str | None = flag(
+        None,
+        "MLflow experiment (default: MLFLOW_EXPERIMENT_NAME, else the script's name)",
+        type=name_text,
+        metavar="NAME",
+    )
+    run_name: str | None = flag(
+        None,
+        "name of the MLflow parent run (default: script, size and --set)",
+        type=name_text,
+        metavar="NAME",
+    )
     no_progress: bool = flag(False, "no progress bar")
     set: tuple[str, ...] = flag((), "config overrides, e.g. network.eta_a=0.02 coding.motor_gain=1")
     executor: str = flag(
@@ -190,12 +212,20 @@ class NullTracker:
 
 def open_tracker(args: CommonArgs, experiment: str, paper: str) -> Any:
     """A :class:`reproduce.tracking.Tracker` (its store and experiment opened now, so that an
-    unreachable server fails before any run), or a :class:`NullTracker` with ``--no-mlflow``."""
+    unreachable server fails before any run), or a :class:`NullTracker` with ``--no-mlflow``.
+    ``experiment``: the script's name, the experiment unless ``--experiment`` or
+    ``MLFLOW_EXPERIMENT_NAME`` names another."""
     if args.no_mlflow:
         return NullTracker()
-    from .tracking import Tracker
+    from .tracking import Tracker, experiment_name
 
-    return Tracker(experiment, paper=paper)
+    return Tracker(
+        experiment_name(experiment, args.experiment),
+        paper=paper,
+        source=experiment,
+        run_name=args.run_name,
+        announce=True,
+    )
 
 
 def args_dict(args: CommonArgs) -> dict[str, Any]:

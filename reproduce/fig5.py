@@ -45,6 +45,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         variants=variants,
         test_pair=("Run 3 (run3)", "Run 1 (run1)"),
         args=args,
+        metric_keys=VARIANTS,  # late_reward.run1.mean ...
     )
 
 

@@ -48,6 +48,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         variants=variants,
         test_pair=(ON, OFF),
         args=args,
+        metric_keys={OFF: "inhibition_off", ON: "inhibition_on"},
     )
 
 

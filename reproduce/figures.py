@@ -37,9 +37,13 @@ def run_figure(
     variants: Mapping[str, ExperimentConfig],
     test_pair: tuple[str, str],
     args: Any,
+    metric_keys: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Run every variant on seeds ``args.seed .. args.seed + args.seeds - 1``; write
-    ``OUT/<name>.png`` and ``OUT/<name>.json``; track in MLflow (experiment ``name``)."""
+    ``OUT/<name>.png`` and ``OUT/<name>.json``; track in MLflow (experiment ``name``).
+    ``metric_keys``: label -> the variant's part of the parent run's metric names
+    (``late_reward.<key>.mean``); default the label."""
+    keys = {label: (metric_keys or {}).get(label, label) for label in variants}
     seeds = cli.seeds(args.seed, args.seeds)
     run_name = f"{name}-{args.seeds}seeds-{args.cycles}"
     plan = Plan.of_variants(name, paper_ref, run_name, variants, seeds, cli.args_dict(args))
@@ -56,10 +60,10 @@ def run_figure(
         }
         doc = figure_doc(by_variant, curves, variants, test_pair, seeds)
         plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
-        summary = {f"late_reward.{k}.mean": v["mean"] for k, v in doc["late_reward"].items()}
-        summary |= {
-            f"late_positive_share.{k}.mean": v["mean"]
-            for k, v in doc["late_positive_share"].items()
+        summary = {
+            f"{stat}.{keys[k]}.mean": v["mean"]
+            for stat in ("late_reward", "late_positive_share")
+            for k, v in doc[stat].items()
         }
         summary |= {f"test.{k}": doc["test"][k] for k in ("welch_p", "mannwhitney_p", "difference")}
         return Report(summary, doc, js, artifacts=[png, js])

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,7 +61,10 @@ def run_variants(
 
     Parent run: params = the first variant's full config + ``args.*`` (the notebook's
     parameters); tags = the project's (``paper``, ``git_commit``, ...) + ``notebook``; summary
-    metrics ``late_reward.<variant>.mean``. Nested runs: tags ``variant`` and ``notebook``.
+    metrics ``late_reward.<variant>.mean`` (the variant's label as
+    :func:`reproduce.tracking.metric_name` maps it). Nested runs: tags ``variant`` and
+    ``notebook``. Run again with the same variants, seeds and ``out_dir``, it logs nothing
+    twice: the parent run is found again by its reproduction key.
     ``executor``: where the runs execute (:mod:`reproduce.executors`, e.g. a
     ``RayExecutor()``); default the local process pool of ``workers`` processes.
     """
@@ -81,7 +83,6 @@ def run_variants(
         params | dict(args or {}),
         run_tags={"notebook": notebook},
         parent_tags={"notebook": notebook},
-        keyed=False,
         desc=notebook,
         log_live=False,
     )
@@ -92,7 +93,7 @@ def run_variants(
             late[label_of[result.config.config_hash()]].append(
                 result.table1["extra"]["reward_last_quarter"]
             )
-        return Report({f"late_reward.{_key(k)}.mean": float(np.mean(v)) for k, v in late.items()})
+        return Report({f"late_reward.{k}.mean": float(np.mean(v)) for k, v in late.items()})
 
     done = run_experiment(
         plan, lambda: Tracker(experiment, paper=paper, uri=uri), out_dir, build,
@@ -105,11 +106,6 @@ def run_variants(
         f"MLflow parent run {parent} in experiment {experiment!r} at {tracking_uri(uri)}"
     )
     return parent
-
-
-def _key(label: str) -> str:
-    """``label`` as part of an MLflow metric name (other characters become ``_``)."""
-    return re.sub(r"[^A-Za-z0-9_\-. :/]", "_", label)
 
 
 def child_runs(parent_run_id: str, uri: str | None = None, experiment: str | None = None):

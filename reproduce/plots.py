@@ -1,5 +1,5 @@
-"""Figures: reward curves with a band, a run's trajectory, and (re-exported from the library)
-the drawing of a grown network.
+"""Figures: reward curves with a band, a run's trajectory, Table 1 against the paper's bands,
+and (re-exported from the library) the drawing of a grown network.
 
 All draw on bare Agg ``Figure`` objects (no pyplot state, no GUI backend).
 """
@@ -9,9 +9,9 @@ from __future__ import annotations
 import gc
 import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from growsnn_torch.draw import plot_network
 
@@ -90,4 +90,50 @@ def plot_curves(
     return fig
 
 
-__all__ = ["import_matplotlib", "plot_curves", "plot_network", "plot_trajectory"]
+def plot_table1(
+    rows: Mapping[str, Mapping[str, float | None]],
+    runs: Sequence[Mapping[str, Any]],
+    path: str | Path | None = None,
+) -> Figure:
+    """Table 1 against the paper: one panel per row (its own units), the paper's min–max band
+    shaded and its average a black line; our runs as dots, our average a diamond, green where
+    it lies in the paper's band, red where not. ``rows``: row -> our min/max/avg (Table 1's
+    ``rows``); ``runs``: each run's values (its ``runs``)."""
+    from matplotlib.figure import Figure
+
+    from .paper import TABLE1, TABLE1_LABELS
+
+    fig = Figure(figsize=(10, 5.6), layout="constrained")
+    axes = fig.subplots(3, 3).ravel()
+    inside = 0
+    for ax, (key, (lo, hi, avg)) in zip(axes, TABLE1.items(), strict=True):
+        ours = rows[key]["avg"]
+        values = [float(r[key]) for r in runs if r.get(key) is not None]
+        ax.axvspan(lo, hi, color="0.85", lw=0, label="paper min–max")
+        ax.axvline(avg, color="k", lw=1.2, label="paper avg")
+        ax.plot(values, [0.0] * len(values), "o", color="C0", ms=4, alpha=0.5, label="our runs")
+        title = TABLE1_LABELS[key]
+        if ours is not None:
+            ok = lo <= ours <= hi
+            inside += ok
+            colour = "C2" if ok else "C3"
+            ax.plot([ours], [0.0], "D", color=colour, ms=9, mec="k", label="our avg")
+            title += f": ours {ours:.4g}, paper {avg:.4g}"
+        ax.set_title(title, fontsize="small")
+        ax.set_yticks([])
+        ax.set_ylim(-1, 1)
+        ax.tick_params(axis="x", labelsize="small")
+        ax.margins(x=0.08)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize="small")
+    fig.suptitle(
+        f"Table 1: {len(runs)} runs against the paper's 50; "
+        f"{inside} of {len(TABLE1)} averages inside the paper's min–max",
+        fontsize="medium",
+    )
+    if path is not None:
+        fig.savefig(path, dpi=90)
+    return fig
+
+
+__all__ = ["import_matplotlib", "plot_curves", "plot_network", "plot_table1", "plot_trajectory"]

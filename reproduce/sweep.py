@@ -283,7 +283,6 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         params=cli.args_dict(args),
         tags_of=lambda r: tags_of[r.config.config_hash()],
         parent_tags={"grid": json.dumps(grid)},
-        keyed=False,
         desc="sweep",
     )
     paths = [args.out / "sweep.json", args.out / "sweep.md", args.out / "sweep.png"]

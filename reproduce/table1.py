@@ -6,7 +6,8 @@
 
 Runs seeds SEED..SEED+RUNS-1 in parallel (resuming: finished runs under OUT/runs are reused),
 plus a few baseline runs (random, Braitenberg, the hand-wired network) for scale; prints our
-min/max/avg beside the paper's and writes OUT/table1.json, OUT/table1.md, OUT/table1.csv.
+min/max/avg beside the paper's and writes OUT/table1.json, OUT/table1.md, OUT/table1.csv and
+OUT/table1.png (the nine rows against the paper's bands).
 Tracked in MLflow (experiment "table1") unless --no-mlflow. See docs/reproduce.md.
 """
 
@@ -22,6 +23,7 @@ from reproduce import cli, paper
 from reproduce.config import REWARDS, ExperimentConfig
 from reproduce.experiment import Plan, Report, reuse_line, run_script
 from reproduce.parallel import Sweep
+from reproduce.plots import plot_table1
 from reproduce.runner import TABLE1_ROWS, RunResult, seed_independent, table1_row
 
 BASELINES = ("random", "braitenberg", "handwired")
@@ -82,6 +84,15 @@ def in_range(rows: dict[str, dict[str, Any]]) -> dict[str, bool | None]:
         avg = rows[key]["avg"]
         out[key] = None if avg is None else bool(lo <= avg <= hi)
     return out
+
+
+def summary_metrics(doc: dict[str, Any]) -> dict[str, float | None]:
+    """The parent run's metrics: the nine rows' averages (``total_reward.avg`` ...), how many
+    lie in the paper's min–max (``rows_in_paper_range``), and the learning counts
+    (``learning.*``). Min and max of each row are in ``table1.json``."""
+    out: dict[str, float | None] = {f"{k}.avg": row["avg"] for k, row in doc["rows"].items()}
+    out["rows_in_paper_range"] = sum(ok is True for ok in doc["in_paper_range"].values())
+    return out | {f"learning.{k}": v for k, v in doc["learning"].items()}
 
 
 def _f(v: Any) -> str:
@@ -214,12 +225,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if args.baseline_runs
         }
         doc = build_doc(config, results, baselines)
-        summary = {f"{k}.{s}": v for k, row in doc["rows"].items() for s, v in row.items()}
-        summary |= {f"learning.{k}": v for k, v in doc["learning"].items()}
         md, csv_ = args.out / "table1.md", args.out / "table1.csv"
         texts = {md: render_markdown(doc), csv_: render_csv(doc)}
-        json_ = args.out / "table1.json"
-        return Report(summary, doc, json_, texts, artifacts=[json_, md, csv_])
+        json_, png = args.out / "table1.json", args.out / "table1.png"
+        plot_table1(doc["rows"], doc["runs"], png)
+        return Report(summary_metrics(doc), doc, json_, texts, artifacts=[json_, md, csv_, png])
 
     done = run_script(plan, args, build)
     sweep, doc = done.sweep, done.report.doc

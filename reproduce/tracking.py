@@ -1,14 +1,21 @@
 """MLflow tracking of reproductions: one experiment per script, a parent run per reproduction,
-one nested run per (config, seed).
+one nested run per (config, seed). How to read them in the UI: docs/mlflow.md.
 
 * Where: ``MLFLOW_TRACKING_URI`` if set, else MLflow's embedded local store in the working
   directory, ``sqlite:///mlflow.db``, with artifacts in ``./mlartifacts/<experiment>/<run id>``
   (for any sqlite store: ``mlartifacts/`` beside the database file). Open the UI with
   ``mlflow ui --backend-store-uri sqlite:///mlflow.db``.
+* Experiment: tagged ``mlflow.experimentKind`` = ``custom_model_development`` (MLflow 3's
+  value for model training, :data:`EXPERIMENT_KIND`), so that the UI opens on its runs.
+* Once per reproduction: a parent run is found again by its tag ``reproduction_key``
+  (:func:`reproduction_key`), finished or not, and a nested run by its tags ``config_hash``
+  and ``seed``; running a command again logs nothing twice.
+* Every run: MLflow's standard tags (``mlflow.user``, ``mlflow.source.name``,
+  ``mlflow.source.type``, ``mlflow.source.git.commit``: :func:`standard_tags`).
 * Parent run: params = the full resolved base configuration (flattened keys such as
   ``network.eta_a``) and the script's arguments (``args.*``); tags = git commit, paper figure or
-  table, config hash; metrics = the summary (e.g. Table 1's min/max/avg); artifacts = the
-  figures and table files.
+  table, config hash; metrics = the summary (e.g. Table 1's row averages), names made by
+  :func:`metric_name`; artifacts = the figures and table files.
 * Nested run (tag ``mlflow.parentRunId``): params = its full config and seed; tags = seed,
   config hash, controller, git commit, paper reference; metrics, logged in batches
   (``MlflowClient.log_batch``, full batches of 1000) every ``stride`` cycles:
@@ -26,15 +33,19 @@ it logs a live run when passed to ``run_one`` and a finished one through ``runne
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import hashlib
 import json
+import logging
 import math
 import os
 import re
 import shutil
 import tempfile
 import time
-from collections.abc import Iterable, Mapping
+import unicodedata
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +60,10 @@ from .plots import import_matplotlib
 from .runner import TABLE1_ROWS, Reporter, RunRecords, RunResult, replay
 
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
+#: The experiment tag MLflow 3's UI reads to choose an experiment's first page, and its value
+#: for model training (the other main kind, ``genai_development``, opens on a tracing wizard).
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
 #: Metric points per nested run and metric (the stride is derived from the run length).
 METRIC_POINTS = 500
 #: MLflow's limit of metrics in one ``log_batch`` call.
@@ -71,6 +86,12 @@ def tracking_uri(uri: str | None = None) -> str:
     if chosen.startswith(prefix) and not chosen[len(prefix) :].startswith("/"):
         chosen = prefix + str(Path(chosen[len(prefix) :]).resolve())
     return chosen
+
+
+def experiment_name(default: str, chosen: str | None = None) -> str:
+    """The MLflow experiment of a script: ``chosen`` (its ``--experiment``), else
+    ``MLFLOW_EXPERIMENT_NAME``, else ``default`` (the script's name)."""
+    return chosen or os.environ.get("MLFLOW_EXPERIMENT_NAME") or default
 
 
 def artifact_location(uri: str, experiment: str) -> str | None:
@@ -105,7 +126,8 @@ def create_sqlite_store(uri: str) -> None:
         if not _alive(old.name[len(stem) :].split(".")[0]):  # left by a killed process
             old.unlink(missing_ok=True)
     tmp = db.parent / f"{stem}{os.getpid()}.{os.urandom(4).hex()}.creating"
-    MlflowClient(tracking_uri=prefix + str(tmp)).search_experiments(max_results=1)
+    with _quiet_logger("mlflow.store.db.utils"):  # "Creating initial MLflow database tables..."
+        MlflowClient(tracking_uri=prefix + str(tmp)).search_experiments(max_results=1)
     try:
         os.link(tmp, db)  # atomic, and never replaces an existing file
     except FileExistsError:
@@ -115,6 +137,50 @@ def create_sqlite_store(uri: str) -> None:
             os.replace(tmp, db)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _quiet_logger(name: str, level: int = logging.WARNING) -> Iterator[None]:
+    logger = logging.getLogger(name)
+    old = logger.level
+    logger.setLevel(max(level, old))
+    try:
+        yield
+    finally:
+        logger.setLevel(old)
+
+
+def terminate(client: Any, run_id: str, status: str = "FINISHED") -> None:
+    """End a run without MLflow's two "View run ... / View experiment ..." lines on stdout
+    (printed for a tracking server; a reproduction ends dozens of runs): its own switch
+    ``MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT``, set for this call unless the user set it."""
+    key = "MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT"
+    if key in os.environ:
+        client.set_terminated(run_id, status)
+        return
+    os.environ[key] = "true"
+    try:
+        client.set_terminated(run_id, status)
+    finally:
+        os.environ.pop(key, None)
+
+
+@functools.cache
+def _context_tags() -> dict[str, str]:
+    from mlflow.tracking.context.registry import resolve_tags
+    from mlflow.utils import mlflow_tags as t
+
+    keep = (t.MLFLOW_USER, t.MLFLOW_SOURCE_NAME, t.MLFLOW_SOURCE_TYPE)
+    return {k: v for k, v in resolve_tags().items() if k in keep}
+
+
+def standard_tags() -> dict[str, str]:
+    """MLflow's standard run tags, which :class:`MlflowClient` (unlike ``mlflow.start_run``)
+    does not add: ``mlflow.user``, ``mlflow.source.name`` (the script), ``mlflow.source.type``
+    (as MLflow resolves them) and ``mlflow.source.git.commit`` (this package's checkout, also
+    as the project's own tag ``git_commit``)."""
+    commit = git_commit()
+    return {**_context_tags(), "mlflow.source.git.commit": commit, "git_commit": commit}
 
 
 def _alive(pid: str) -> bool:
@@ -209,11 +275,13 @@ class MlflowReporter(Reporter, _Logger):
         tags: Mapping[str, str] | None = None,
         stride: int | None = None,
         window: int = SMOOTH_WINDOW,
+        run_name: str | None = None,
     ) -> None:
         _Logger.__init__(self, client)
         self.experiment_id = experiment_id
         self.parent_run_id = parent_run_id
         self.tags = dict(tags or {})
+        self.run_name = run_name
         self.stride = stride
         self.window = window
         self.run_id: str | None = None
@@ -225,19 +293,17 @@ class MlflowReporter(Reporter, _Logger):
         import_matplotlib()  # the artifacts' figures: a one-time import, not in a hook
 
     def on_run_start(self, config: ExperimentConfig, seed: int) -> None:
-        commit = git_commit()
         tags = {
+            **standard_tags(),
             "seed": str(seed),
             "config_hash": config.config_hash(),
             "controller": config.controller,
             "reward": config.env.reward,
-            "git_commit": commit,
-            "mlflow.source.git.commit": commit,
             **self.tags,
         }
         if self.parent_run_id:
             tags["mlflow.parentRunId"] = self.parent_run_id
-        name = f"{config.controller}-{config.env.reward}-seed{seed}"
+        name = self.run_name or f"{config.controller}-{config.env.reward}-seed{seed}"
         run = self.client.create_run(self.experiment_id, tags=tags, run_name=name)
         self.run_id = run.info.run_id
         self.log_params(self.run_id, {**flatten(config.to_dict()), "seed": seed})
@@ -297,7 +363,7 @@ class MlflowReporter(Reporter, _Logger):
         with tempfile.TemporaryDirectory() as tmp:
             stage_run_artifacts(result, Path(tmp))
             self.client.log_artifacts(self.run_id, tmp)
-        self.client.set_terminated(self.run_id, "FINISHED")
+        terminate(self.client, self.run_id, "FINISHED")
 
 
 def stage_run_artifacts(result: RunResult, folder: Path) -> list[Path]:
@@ -335,36 +401,78 @@ class Tracker(_Logger):
     ::
 
         with Tracker("table1", paper="Table 1") as tr:
-            tr.start(config, args)
+            tr.start(config, args, run_name="table1-50x20000", key=key)
             for result in results:
-                tr.log_result(result)
+                tr.log_result(result, tags={"variant": "growsnn"})
+            tr.log_summary({"total_reward.avg": 4014.0})
             tr.log_artifacts([out / "table1.json"])
+
+    ``experiment``: the MLflow experiment (created, tagged :data:`EXPERIMENT_KIND`, if it is
+    new); ``source``: the script the runs come from, the first word of the nested runs' names
+    (default ``experiment``); ``run_name``: the parent run's name instead of the one
+    :meth:`start` is given; ``announce``: print one line at the end saying where the runs went.
     """
 
-    def __init__(self, experiment: str, paper: str, uri: str | None = None) -> None:
+    def __init__(
+        self,
+        experiment: str,
+        paper: str,
+        uri: str | None = None,
+        *,
+        source: str | None = None,
+        run_name: str | None = None,
+        announce: bool = False,
+    ) -> None:
         from mlflow import MlflowClient
 
         self.uri = tracking_uri(uri)
         create_sqlite_store(self.uri)
         super().__init__(MlflowClient(tracking_uri=self.uri))
         self.paper = paper
+        self.experiment = experiment
+        self.source = source or experiment
+        self.run_name = run_name
+        self.announce = announce
         found = self.client.get_experiment_by_name(experiment)
-        if found is not None:
-            self.experiment_id = found.experiment_id
-        else:
+        if found is None:
             self.experiment_id = self.client.create_experiment(
-                experiment, artifact_location=artifact_location(self.uri, experiment)
+                experiment,
+                artifact_location=artifact_location(self.uri, experiment),
+                tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND},
             )
+        else:
+            self.experiment_id = found.experiment_id
+            if EXPERIMENT_KIND_TAG not in found.tags:  # made by an older version of this code
+                self.client.set_experiment_tag(
+                    self.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
+                )
         self.parent_run_id: str | None = None
+        self.parent_name: str | None = None
+        self.reused = False
+        """Whether :meth:`start` found the parent run of an earlier invocation."""
         self._logged: dict[tuple[str, str], str] = {}
-        """(config hash, seed) -> nested run already FINISHED under a resumed parent."""
+        """(config hash, seed) -> its FINISHED nested run under the parent."""
+        self._new = 0
 
     def __enter__(self) -> Tracker:
         return self
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        if self.parent_run_id is not None:
-            self.client.set_terminated(self.parent_run_id, "FAILED" if exc_type else "FINISHED")
+        if self.parent_run_id is None:
+            return
+        terminate(self.client, self.parent_run_id, "FAILED" if exc_type else "FINISHED")
+        if self.announce and exc_type is None:
+            print(self.where())
+
+    def where(self) -> str:
+        """One line: the parent run, how many nested runs it holds, and where to see them."""
+        assert self.parent_run_id is not None, "start() first"
+        runs = f"{len(self._logged)} nested runs ({self._new} logged now)"
+        head = f"MLflow: parent run {self.parent_name!r}, {runs}, experiment {self.experiment!r}"
+        if self.uri.startswith(("http://", "https://")):
+            url = self.uri.rstrip("/")
+            return f"{head}: {url}/#/experiments/{self.experiment_id}/runs/{self.parent_run_id}"
+        return f"{head} in {self.uri} (see them: mlflow ui --backend-store-uri {self.uri})"
 
     def start(
         self,
@@ -375,49 +483,56 @@ class Tracker(_Logger):
         key: str | None = None,
     ) -> str:
         """Create the parent run: params = full config + ``args.*``; tags as in the module doc.
+        Its name: the tracker's ``run_name`` if given, else ``run_name`` followed by the
+        ``--set`` overrides in ``args["set"]`` (so that two ablations are told apart).
 
         ``key`` names the reproduction (:func:`reproduction_key`: the jobs and the output
-        folder). If a parent run with this key exists that did not finish (the script was
-        killed, or failed), it is resumed instead: set RUNNING again, its params kept, its
-        FINISHED nested runs kept (:meth:`log_result` does not log them twice) and its other
-        nested runs (cut short while being logged) marked FAILED."""
-        if key is not None and self._resume(key):
+        folder). If a parent run with this key exists, finished or not (the command ran
+        before, or was killed, or failed), it is used again instead: set RUNNING, its params
+        kept, its FINISHED nested runs kept (:meth:`log_result` does not log them twice) and
+        its other nested runs (cut short while being logged) marked FAILED."""
+        overrides = [str(s) for s in args.get("set") or ()]
+        name = self.run_name or " ".join([run_name or self.source, *overrides])
+        self.parent_name = name
+        if key is not None and self._reuse(key):
             assert self.parent_run_id is not None
             return self.parent_run_id
-        commit = git_commit()
         all_tags = {
+            **standard_tags(),
             "paper": self.paper,
-            "git_commit": commit,
-            "mlflow.source.git.commit": commit,
             "git_dirty": git_dirty(),
             "config_hash": config.config_hash(),
             "role": "reproduction",
             **({"reproduction_key": key} if key is not None else {}),
             **(tags or {}),
         }
-        run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=run_name)
+        run = self.client.create_run(self.experiment_id, tags=all_tags, run_name=name)
         self.parent_run_id = run.info.run_id
         params = flatten(config.to_dict()) | {f"args.{k}": v for k, v in args.items()}
         self.log_params(self.parent_run_id, params)
         return self.parent_run_id
 
-    def _resume(self, key: str) -> bool:
+    def _reuse(self, key: str) -> bool:
         found = self.client.search_runs(
             [self.experiment_id],
             filter_string=f"tags.reproduction_key = '{key}'",
             order_by=["attributes.start_time DESC"],
         )
-        unfinished = [r for r in found if r.info.status != "FINISHED"]
-        if not unfinished:
+        if not found:
             return False
-        parent = unfinished[0]
+        parent = found[0]  # the newest, if an older version of this code made twins
         self.parent_run_id = parent.info.run_id
-        self.client.update_run(self.parent_run_id, status="RUNNING")
+        self.reused = True
+        self.client.update_run(
+            self.parent_run_id, status="RUNNING", name=self.run_name or parent.info.run_name
+        )
+        self.parent_name = self.run_name or parent.info.run_name
         attempts = int(parent.data.tags.get("attempts", "1")) + 1
         self.client.set_tag(self.parent_run_id, "attempts", str(attempts))
         children = self.client.search_runs(
             [self.experiment_id],
             filter_string=f"tags.mlflow.parentRunId = '{self.parent_run_id}'",
+            max_results=50_000,
         )
         for child in children:
             t = child.data.tags
@@ -425,34 +540,50 @@ class Tracker(_Logger):
                 self._logged[(t.get("config_hash", ""), t.get("seed", ""))] = child.info.run_id
             elif child.info.status != "FAILED":
                 self.client.set_tag(child.info.run_id, "cut_short", "true")
-                self.client.set_terminated(child.info.run_id, "FAILED")
+                terminate(self.client, child.info.run_id, "FAILED")
         return True
 
     def log_result(self, result: RunResult, tags: Mapping[str, str] | None = None) -> str:
         """Log a finished run as a nested run of the parent; returns its run id. A run the
-        resumed parent already holds as FINISHED is not logged again."""
-        done = self._logged.get((result.config.config_hash(), str(result.seed)))
+        parent already holds as FINISHED (same config hash and seed) is not logged again.
+        Its name: ``<source> <variant tag, else controller> seed<seed>``."""
+        assert self.parent_run_id is not None, "start() first"
+        job = (result.config.config_hash(), str(result.seed))
+        done = self._logged.get(job)
         if done is not None:
             return done
+        tags = {"paper": self.paper, "controller": result.config.controller, **(tags or {})}
+        variant = tags.get("variant", result.config.controller)
         reporter = MlflowReporter(
             self.client,
             self.experiment_id,
             self.parent_run_id,
-            tags={"paper": self.paper, "controller": result.config.controller, **(tags or {})},
+            tags=tags,
+            run_name=f"{self.source} {variant} seed{result.seed}",
         )
         replay(result, [reporter])
         assert reporter.run_id is not None
+        self._logged[job] = reporter.run_id
+        self._new += 1
         return reporter.run_id
 
     def log_summary(self, values: Mapping[str, float | None]) -> None:
-        """Summary metrics of the parent run (step 0); None and non-finite values are skipped.
-        Names are made valid for MLflow (variant labels such as "Run 1 (run1)" carry
-        characters it refuses)."""
+        """Summary metrics of the parent run (step 0), named by :func:`metric_name`; None
+        and non-finite values are skipped, and so are values the (reused) parent already
+        holds, so that a rerun adds no second point to their histories."""
         assert self.parent_run_id is not None, "start() first"
-        self.log_metrics(
-            self.parent_run_id,
-            [(metric_name(k), v, 0) for k, v in values.items() if _finite(v)],
-        )
+        names: dict[str, str] = {}
+        for key in values:
+            name = metric_name(key)
+            if names.setdefault(name, key) != key:
+                raise ValueError(f"metrics {names[name]!r} and {key!r} both map to {name!r}")
+        held = self.client.get_run(self.parent_run_id).data.metrics if self.reused else {}
+        points = []
+        for name, key in names.items():
+            value = values[key]
+            if _finite(value) and held.get(name) != float(value):
+                points.append((name, float(value), 0))
+        self.log_metrics(self.parent_run_id, points)
 
     def log_artifacts(self, paths: Iterable[Path], artifact_path: str | None = None) -> None:
         assert self.parent_run_id is not None, "start() first"
@@ -475,22 +606,42 @@ def reproduction_key(
 
 
 def metric_name(name: str) -> str:
-    """``name`` with every character MLflow refuses in a metric name replaced by ``_``
-    (allowed: alphanumerics, ``_ - . / :`` and spaces)."""
-    return re.sub(r"[^0-9A-Za-z_\-./: ]", "_", name)
+    """``name`` as an MLflow metric name without spaces or punctuation, a stable mapping: in
+    each dot-separated part, a non-ASCII letter becomes its name (``θ`` → ``theta``), every
+    run of other characters than ASCII letters, digits and ``_`` one ``_``, with none at the
+    part's ends; empty parts are dropped. ``late_reward.Run 1 (run1).mean`` →
+    ``late_reward.Run_1_run1.mean``; ``eta_a=0.02, reward=run1`` → ``eta_a_0.02_reward_run1``."""
+    parts = []
+    for part in name.split("."):
+        text = "".join(_ascii_letter(ch) for ch in part)
+        text = re.sub(r"[^0-9A-Za-z_]+", "_", text).strip("_")
+        if text:
+            parts.append(text)
+    return ".".join(parts)
+
+
+def _ascii_letter(ch: str) -> str:
+    if ch.isascii() or not ch.isalpha():
+        return ch
+    return unicodedata.name(ch, "_").split()[-1].lower()
 
 
 __all__ = [
     "DEFAULT_TRACKING_URI",
+    "EXPERIMENT_KIND",
+    "EXPERIMENT_KIND_TAG",
     "METRIC_POINTS",
     "MlflowReporter",
     "Tracker",
     "artifact_location",
     "create_sqlite_store",
+    "experiment_name",
     "git_dirty",
     "metric_name",
     "param_items",
     "reproduction_key",
     "stage_run_artifacts",
+    "standard_tags",
+    "terminate",
     "tracking_uri",
 ]

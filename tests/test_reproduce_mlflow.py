@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 import growsnn_torch
 from reproduce import fig6, table1, tracking
@@ -188,25 +191,48 @@ def test_a_live_runs_hooks_import_no_plotting_module(tmp_path):
     assert line.endswith(" []"), line  # no matplotlib or PIL module imported during the run
 
 
-def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
-    from mlflow import MlflowClient
+TABLE1_ARGS = ["--runs", "2", "--cycles", "150", "--workers", "1", "--baseline-runs", "1"]
 
-    url, _ = server
-    since_ms = int(time.time() * 1000) - 1000
-    env = {**os.environ, "MLFLOW_TRACKING_URI": url, "MPLBACKEND": "Agg"}
-    args = ["--runs", "2", "--cycles", "150", "--workers", "1", "--baseline-runs", "1"]
+
+def run_table1(url: str, cwd: Path, *args: str, **env: str) -> subprocess.CompletedProcess:
+    """``reproduce/table1.py`` in a subprocess, tracked at ``url``; it must succeed."""
     proc = subprocess.run(
         [sys.executable, str(REPO / "reproduce" / "table1.py"), *args, "--no-progress"],
-        cwd=tmp_path,
-        env=env,
+        cwd=cwd,
+        env={**os.environ, "MLFLOW_TRACKING_URI": url, "MPLBACKEND": "Agg", **env},
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.fixture(scope="module")
+def table1_on_server(server, tmp_path_factory):
+    """One tiny Table 1 reproduction logged to the real server: (url, its folder, the
+    process, the time it started in ms)."""
+    url, _ = server
+    folder = tmp_path_factory.mktemp("table1_on_server")
+    since_ms = int(time.time() * 1000) - 1000
+    return url, folder, run_table1(url, folder, *TABLE1_ARGS), since_ms
+
+
+def rest(url: str, endpoint: str, **query: str) -> dict:
+    """GET ``url/api/2.0/mlflow/<endpoint>?query``: the server's REST API, as the UI reads it."""
+    from urllib.parse import urlencode
+
+    with urllib.request.urlopen(f"{url}/api/2.0/mlflow/{endpoint}?{urlencode(query)}") as r:
+        return json.load(r)
+
+
+def test_reproduction_against_a_real_mlflow_server(table1_on_server, tmp_path):
+    from mlflow import MlflowClient
+
+    url, folder, _, since_ms = table1_on_server
     client = MlflowClient(tracking_uri=url)
     check_table1_runs(client, tmp_path, cycles=150, runs=2, baseline_runs=1, since_ms=since_ms)
-    assert not (tmp_path / "mlflow.db").exists()  # everything went to the server
+    assert not (folder / "mlflow.db").exists()  # everything went to the server
 
     # a figure reproduction: its own experiment, the figure and its data on the parent
     os.environ["MLFLOW_TRACKING_URI"] = url
@@ -223,6 +249,134 @@ def test_reproduction_against_a_real_mlflow_server(server, tmp_path):
     }
     assert parents[0].data.tags["paper"] == "Fig. 6"
     assert {"fig6.png", "fig6.json"} <= artifact_names(client, parents[0].info.run_id)
+    assert {"late_reward.inhibition_on.mean", "late_reward.inhibition_off.mean"} <= set(
+        parents[0].data.metrics
+    )
+    assert {c.info.run_name for c in children} == {
+        f"fig6 {fig6.OFF} seed0",
+        f"fig6 {fig6.ON} seed0",
+    }
+
+
+def test_the_experiment_is_a_model_training_one_and_the_metrics_have_steps(table1_on_server):
+    """Read back as the UI reads it (the REST API): the experiment tag that makes MLflow 3's
+    UI open on the runs, not on its GenAI tracing wizard; per-cycle metrics with steps (the
+    cycle numbers), which the UI draws as curves; summary metrics at one step."""
+    url, _, _, since_ms = table1_on_server
+    exp = rest(url, "experiments/get-by-name", experiment_name="table1")["experiment"]
+    tags = {t["key"]: t["value"] for t in exp["tags"]}
+    assert tags[tracking.EXPERIMENT_KIND_TAG] == "custom_model_development"
+    found = rest(url, "runs/search", experiment_ids=exp["experiment_id"], max_results="1000")
+    runs = [r for r in found["runs"] if int(r["info"]["start_time"]) >= since_ms]
+    nested = [r for r in runs if r["info"]["run_name"] == "table1 growsnn seed1"]
+    assert len(nested) == 1
+    for key in ("reward_smoothed", "crashes", "speed_mm_s", "neurons"):
+        history = rest(url, "metrics/get-history", run_id=nested[0]["info"]["run_id"],
+                       metric_key=key)["metrics"]  # fmt: skip
+        steps = [int(m.get("step", 0)) for m in history]
+        assert steps == sorted(set(steps)) and steps[-1] == 150, key
+    rewards = rest(url, "metrics/get-history", run_id=nested[0]["info"]["run_id"],
+                   metric_key="reward_smoothed")["metrics"]  # fmt: skip
+    assert len(rewards) >= 10  # a curve, not a bar
+    (parent,) = [r for r in runs if r["info"]["run_name"] == "table1-2x150"]
+    history = rest(url, "metrics/get-history", run_id=parent["info"]["run_id"],
+                   metric_key="total_reward.avg")["metrics"]  # fmt: skip
+    assert [int(m.get("step", 0)) for m in history] == [0]
+
+
+def test_runs_carry_the_standard_tags_and_names_without_spaces(table1_on_server):
+    from mlflow import MlflowClient
+
+    url, folder, proc, since_ms = table1_on_server
+    client = MlflowClient(tracking_uri=url)
+    parents, children = runs_of(client, "table1", since_ms)
+    (parent,) = parents
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                            text=True, check=True).stdout.strip()  # fmt: skip
+    for run in (parent, *children):
+        t = run.data.tags
+        assert t["mlflow.source.git.commit"] == commit
+        assert t["mlflow.source.name"].endswith("table1.py") and t["mlflow.user"]
+        assert t["mlflow.source.type"] == "LOCAL"
+    assert parent.info.run_name == "table1-2x150"
+    assert sorted(c.info.run_name for c in children) == [
+        "table1 braitenberg seed0", "table1 growsnn seed0", "table1 growsnn seed1",
+        "table1 handwired seed0", "table1 random seed0",
+    ]  # fmt: skip
+    # the summary: the nine row averages, how many lie in the paper's band, learning counts
+    doc = json.loads((folder / "out" / "table1.json").read_text())
+    metrics = parent.data.metrics
+    assert {f"{k}.avg" for k in doc["rows"]} <= set(metrics)
+    assert metrics["rows_in_paper_range"] == sum(v is True for v in doc["in_paper_range"].values())
+    for run in (parent, *children):
+        for name in run.data.metrics:
+            assert re.fullmatch(r"[A-Za-z0-9_.]+", name), name
+    assert "table1.png" in artifact_names(client, parent.info.run_id)
+    # one line says where the runs went; none of MLflow's "View run" lines
+    lines = [line for line in proc.stdout.splitlines() if "MLflow" in line or "View" in line]
+    assert lines == [
+        f"MLflow: parent run 'table1-2x150', 5 nested runs (5 logged now), experiment 'table1': "
+        f"{url}/#/experiments/{parent.info.experiment_id}/runs/{parent.info.run_id}"
+    ]
+
+
+def test_running_a_finished_command_again_logs_no_twin_runs(table1_on_server):
+    """The same command again: the parent is found by its reproduction key, the nested runs by
+    config hash and seed; no run is added, no summary point either."""
+    from mlflow import MlflowClient
+
+    url, folder, _, since_ms = table1_on_server
+    client = MlflowClient(tracking_uri=url)
+    before = runs_of(client, "table1", since_ms)
+    again = run_table1(url, folder, *TABLE1_ARGS)
+    after = runs_of(client, "table1", since_ms)
+    ids = [sorted(r.info.run_id for r in runs) for runs in (*before, *after)]
+    assert ids[0] == ids[2] and ids[1] == ids[3] and len(ids[1]) == 5
+    (parent,) = after[0]
+    assert parent.info.status == "FINISHED" and parent.data.tags["attempts"] == "2"
+    assert len(client.get_metric_history(parent.info.run_id, "total_reward.avg")) == 1
+    assert "(0 logged now)" in again.stdout
+
+
+def test_experiment_from_the_environment_or_the_flag_and_a_run_name(server, tmp_path):
+    """MLFLOW_EXPERIMENT_NAME routes a script's runs; --experiment wins over it; a --set
+    ablation's parent is named by its overrides, or by --run-name."""
+    from mlflow import MlflowClient
+
+    url, _ = server
+    client = MlflowClient(tracking_uri=url)
+    tiny = ["--runs", "1", "--cycles", "100", "--workers", "1", "--baseline-runs", "0"]
+    env = {"MLFLOW_EXPERIMENT_NAME": "table1-ablations"}
+    run_table1(url, tmp_path, *tiny, "--set", "network.eta_a=0.02", **env)
+    run_table1(url, tmp_path, *tiny, "--set", "network.eta_a=0.08", "--experiment",
+               "table1-mine", "--run-name", "eta 0.08", **env)  # fmt: skip
+    for name, run_name, eta in (
+        ("table1-ablations", "table1-1x100 network.eta_a=0.02", "0.02"),
+        ("table1-mine", "eta 0.08", "0.08"),
+    ):
+        exp = client.get_experiment_by_name(name)
+        assert exp.tags[tracking.EXPERIMENT_KIND_TAG] == tracking.EXPERIMENT_KIND
+        parents, children = runs_of(client, name)
+        assert [p.info.run_name for p in parents] == [run_name]
+        assert [c.info.run_name for c in children] == ["table1 growsnn seed0"]
+        assert children[0].data.params["network.eta_a"] == eta
+
+
+def test_metric_names_are_a_stable_mapping_without_spaces_or_punctuation():
+    m = tracking.metric_name
+    assert m("late_reward.Run 1 (run1).mean") == "late_reward.Run_1_run1.mean"
+    assert m("eta_a=0.02, reward=run1.crashes.mean") == "eta_a_0.02_reward_run1.crashes.mean"
+    assert m("late_reward.θ_R x0.4, η x1.mean") == "late_reward.theta_R_x0.4_eta_x1.mean"
+    assert m("total_reward.avg") == "total_reward.avg"
+    assert m(m("a (b).c")) == m("a (b).c")
+
+
+def test_two_labels_that_map_to_one_metric_name_are_refused(tmp_path):
+    cfg = ExperimentConfig(cycles=30, controller="braitenberg")
+    with tracking.Tracker("clash", paper="test", uri=f"sqlite:///{tmp_path / 'db'}") as tr:
+        tr.start(cfg, {})
+        with pytest.raises(ValueError, match="both map to 'late_reward.a_b.mean'"):
+            tr.log_summary({"late_reward.a b.mean": 1.0, "late_reward.a(b).mean": 2.0})
 
 
 def test_default_local_store_in_the_working_directory(tmp_path, monkeypatch):
@@ -292,13 +446,12 @@ def test_a_killed_creations_leftover_is_removed_a_live_ones_kept(tmp_path):
 
 def test_fig5_logs_its_summary_with_variant_labels_mlflow_refuses_raw(tmp_path, monkeypatch):
     """fig5's variant labels ("Run 1 (run1)") carry characters MLflow refuses in metric names;
-    the full-size reproduction failed there after its runs had finished."""
+    the full-size reproduction failed there after its runs had finished. Its metrics are
+    named by the reward variant instead."""
     from mlflow import MlflowClient
 
     from reproduce import fig5
-    from reproduce.tracking import metric_name
 
-    assert metric_name("late_reward.Run 1 (run1).mean") == "late_reward.Run 1 _run1_.mean"
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     fig5.main(["--seeds", "1", "--cycles", "120", "--workers", "1", "--no-progress"])
@@ -306,4 +459,6 @@ def test_fig5_logs_its_summary_with_variant_labels_mlflow_refuses_raw(tmp_path, 
     parents, children = runs_of(client, "fig5")
     assert len(parents) == 1 and len(children) == 3
     names = set(parents[0].data.metrics)
-    assert "late_reward.Run 1 _run1_.mean" in names
+    assert {f"{m}.{r}.mean" for m in ("late_reward", "late_positive_share")
+            for r in ("run1", "run2", "run3")} <= names  # fmt: skip
+    assert {"test.welch_p", "test.mannwhitney_p", "test.difference"} <= names

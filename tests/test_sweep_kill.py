@@ -144,6 +144,9 @@ def test_a_restarted_reproduction_resumes_its_parent_and_logs_each_run_once(tmp_
     assert c.get_run(cut).info.status == "FAILED" and c.get_run(cut).data.tags["cut_short"]
     assert c.get_run(done).info.status == c.get_run(redone).info.status == "FINISHED"
     assert len(c.search_runs([again.experiment_id])) == 4  # parent, 2 finished, 1 failed
-    # a finished reproduction is not resumed: invoking it again is a new record
+    # a finished reproduction invoked again is the same record: nothing is logged twice
     with Tracker("t", paper="Table 1", uri=uri) as third:
-        assert third.start(cfg, {"runs": 2}, key=key) != parent
+        assert third.start(cfg, {"runs": 2}, key=key) == parent
+        assert [third.log_result(r) for r in results] == [done, redone]
+    assert len(c.search_runs([again.experiment_id])) == 4
+    assert c.get_run(parent).data.tags["attempts"] == "3"
