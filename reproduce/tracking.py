@@ -465,14 +465,20 @@ class Tracker(_Logger):
             print(self.where())
 
     def where(self) -> str:
-        """One line: the parent run, how many nested runs it holds, and where to see them."""
+        """One line: the parent run, how many nested runs it holds, and the address of the
+        experiment's runs in the UI. ``workflowType=machine_learning`` in it: MLflow 3.18's
+        UI opens every experiment on its GenAI pages until that is chosen (the sidebar's
+        "Model training" switch, or this URL parameter)."""
         assert self.parent_run_id is not None, "start() first"
         runs = f"{len(self._logged)} nested runs ({self._new} logged now)"
         head = f"MLflow: parent run {self.parent_name!r}, {runs}, experiment {self.experiment!r}"
+        page = f"#/experiments/{self.experiment_id}/runs?workflowType=machine_learning"
         if self.uri.startswith(("http://", "https://")):
-            url = self.uri.rstrip("/")
-            return f"{head}: {url}/#/experiments/{self.experiment_id}/runs/{self.parent_run_id}"
-        return f"{head} in {self.uri} (see them: mlflow ui --backend-store-uri {self.uri})"
+            return f"{head}: {self.uri.rstrip('/')}/{page}"
+        return (
+            f"{head} in {self.uri}; see them: mlflow ui --backend-store-uri {self.uri}, "
+            f"then http://127.0.0.1:5000/{page}"
+        )
 
     def start(
         self,

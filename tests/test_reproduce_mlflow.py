@@ -218,11 +218,15 @@ def table1_on_server(server, tmp_path_factory):
     return url, folder, run_table1(url, folder, *TABLE1_ARGS), since_ms
 
 
-def rest(url: str, endpoint: str, **query: str) -> dict:
-    """GET ``url/api/2.0/mlflow/<endpoint>?query``: the server's REST API, as the UI reads it."""
+def rest(url: str, endpoint: str, body: dict | None = None, **query: str) -> dict:
+    """``url/api/2.0/mlflow/<endpoint>``, the server's REST API as the UI reads it: GET with
+    ``query``, or POST of the JSON ``body``."""
     from urllib.parse import urlencode
 
-    with urllib.request.urlopen(f"{url}/api/2.0/mlflow/{endpoint}?{urlencode(query)}") as r:
+    address = f"{url}/api/2.0/mlflow/{endpoint}?{urlencode(query)}"
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(address, data, {"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=30) as r:
         return json.load(r)
 
 
@@ -266,7 +270,9 @@ def test_the_experiment_is_a_model_training_one_and_the_metrics_have_steps(table
     exp = rest(url, "experiments/get-by-name", experiment_name="table1")["experiment"]
     tags = {t["key"]: t["value"] for t in exp["tags"]}
     assert tags[tracking.EXPERIMENT_KIND_TAG] == "custom_model_development"
-    found = rest(url, "runs/search", experiment_ids=exp["experiment_id"], max_results="1000")
+    found = rest(
+        url, "runs/search", {"experiment_ids": [exp["experiment_id"]], "max_results": 1000}
+    )
     runs = [r for r in found["runs"] if int(r["info"]["start_time"]) >= since_ms]
     nested = [r for r in runs if r["info"]["run_name"] == "table1 growsnn seed1"]
     assert len(nested) == 1
@@ -316,7 +322,7 @@ def test_runs_carry_the_standard_tags_and_names_without_spaces(table1_on_server)
     lines = [line for line in proc.stdout.splitlines() if "MLflow" in line or "View" in line]
     assert lines == [
         f"MLflow: parent run 'table1-2x150', 5 nested runs (5 logged now), experiment 'table1': "
-        f"{url}/#/experiments/{parent.info.experiment_id}/runs/{parent.info.run_id}"
+        f"{url}/#/experiments/{parent.info.experiment_id}/runs?workflowType=machine_learning"
     ]
 
 
