@@ -215,7 +215,15 @@ def table1_on_server(server, tmp_path_factory):
     url, _ = server
     folder = tmp_path_factory.mktemp("table1_on_server")
     since_ms = int(time.time() * 1000) - 1000
-    return url, folder, run_table1(url, folder, *TABLE1_ARGS), since_ms
+    commit = head_commit()
+    proc = run_table1(url, folder, *TABLE1_ARGS)
+    assert head_commit() == commit, "a commit during the run: its tags cannot be checked"
+    return url, folder, proc, since_ms
+
+
+def head_commit() -> str:
+    return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                          text=True, check=True).stdout.strip()  # fmt: skip
 
 
 def rest(url: str, endpoint: str, body: dict | None = None, **query: str) -> dict:
@@ -297,8 +305,7 @@ def test_runs_carry_the_standard_tags_and_names_without_spaces(table1_on_server)
     client = MlflowClient(tracking_uri=url)
     parents, children = runs_of(client, "table1", since_ms)
     (parent,) = parents
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                            text=True, check=True).stdout.strip()  # fmt: skip
+    commit = head_commit()
     for run in (parent, *children):
         t = run.data.tags
         assert t["mlflow.source.git.commit"] == commit
@@ -467,4 +474,4 @@ def test_fig5_logs_its_summary_with_variant_labels_mlflow_refuses_raw(tmp_path, 
     names = set(parents[0].data.metrics)
     assert {f"{m}.{r}.mean" for m in ("late_reward", "late_positive_share")
             for r in ("run1", "run2", "run3")} <= names  # fmt: skip
-    assert {"test.welch_p", "test.mannwhitney_p", "test.difference"} <= names
+    assert "test.difference" in names  # (the p-values need two seeds a variant)
