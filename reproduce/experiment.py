@@ -31,7 +31,7 @@ from .executors import Executor, default_workers
 from .parallel import Sweep, run_many
 from .runner import RunResult, seed_everything
 from .store import Job, write_json, write_text
-from .tracking import reproduction_key
+from .tracking import experiment_name, reproduction_key
 
 
 @dataclass(frozen=True)
@@ -316,7 +316,9 @@ def plan_doc(plan: Plan, args: cli.CommonArgs, uri: str | None) -> dict[str, Any
         "cycles": sorted({c.cycles for c, _ in plan.jobs}),
         "executor": _workers(args, len(plan.jobs) - reused),
         "out": str(args.out),
-        "tracking": None if uri is None else {"uri": uri, "experiment": plan.experiment},
+        "tracking": None
+        if uri is None
+        else {"uri": uri, "experiment": experiment_name(plan.experiment, args.experiment)},
         "args": cli.args_dict(args),
     }
 
@@ -344,7 +346,7 @@ def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
     if uri is None:
         lines.append("  tracking: off (--no-mlflow)")
     else:
-        lines.append(f"  tracking: MLflow {uri}, experiment {plan.experiment!r}")
+        lines.append(f"  tracking: MLflow {uri}, experiment {doc['tracking']['experiment']!r}")
     return lines
 
 
