@@ -4,24 +4,18 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 import urllib.request
 
 import pytest
+from raycluster import free_port
 
 # Ray (tests/test_reproduce_ray.py) on Linux replaces a loopback node address by the machine's
 # own; this switch (read when ray is imported) keeps a test's local instance, its GCS, raylet
 # and workers on 127.0.0.1. Subprocesses inherit it.
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,232 @@
+"""Sweeps on a real two-node Ray cluster (tests/raycluster.py: ``ray start --head`` plus a
+worker node joined with ``ray start --address``, all on 127.0.0.1) tracked on a real ``mlflow
+server``, under the failures users meet: the worker node lost mid-sweep (SIGKILL of its
+raylet), and the driver killed mid-sweep and started again with the same command.
+
+Each ends with exactly the requested runs, bit-identical to a local run of the same seeds,
+each logged once under one MLflow parent; runs cut short continue from their last checkpoint
+(streamed to the driver, no shared disk needed), not from cycle 0."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from raycluster import RayCluster
+
+from reproduce import resume
+from reproduce.parallel import load_result
+
+pytest.importorskip("ray")
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+# 9 growing runs + 3 baselines (random, braitenberg, handwired) = 12 runs
+ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", "1500"]
+ARGS += ["--checkpoint-every", "100", "--no-progress"]
+JOBS = 12
+CONTINUES = re.compile(r"continues from cycle (\d+)")
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A head of 1 CPU and (see ``worker``) a worker node of 2 CPUs."""
+    c = RayCluster(tmp_path_factory.mktemp("raycluster"))
+    try:
+        c.start_head(num_cpus=1)
+        yield c
+    finally:
+        c.stop()
+
+
+@pytest.fixture
+def worker(cluster):
+    """A live worker node of 2 CPUs (a fresh one if a test lost the last)."""
+    node = next((n for n in reversed(cluster.nodes) if n.name != "head"), None)
+    if node is None or not node.alive():
+        if node is not None:
+            node.stop()
+        node = cluster.add_worker(num_cpus=2)
+    return node
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The same Table 1 on the local pool, untracked: what every cluster run must equal."""
+    folder = tmp_path_factory.mktemp("local")
+    cmd = [sys.executable, str(REPO / "reproduce" / "table1.py"), *ARGS]
+    cmd += ["--workers", "2", "--no-mlflow", "--out", str(folder / "out")]
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run(cmd, cwd=folder, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return folder / "out"
+
+
+def start_driver(cluster: RayCluster, cwd: Path, url: str, extra: list[str] = ()):
+    """``table1.py --executor ray`` joining ``cluster``, tracked on the server at ``url``."""
+    cmd = [sys.executable, str(REPO / "reproduce" / "table1.py"), *ARGS, *extra]
+    cmd += ["--executor", "ray", "--ray-address", cluster.address, "--out", str(cwd / "out")]
+    env = {**cluster.env, "MPLBACKEND": "Agg", "MLFLOW_TRACKING_URI": url}
+    return subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def finish(proc: subprocess.Popen) -> tuple[str, str]:
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    return out, err
+
+
+def wait_for(condition, what: str, proc: subprocess.Popen, timeout: float = 120.0):
+    deadline = time.monotonic() + timeout
+    while True:
+        found = condition()
+        if found:
+            return found
+        if proc.poll() is not None or time.monotonic() > deadline:
+            err = proc.communicate()[1] if proc.poll() is not None else ""
+            raise AssertionError(f"never saw {what} (driver exit {proc.poll()}): {err[-3000:]}")
+        time.sleep(0.05)
+
+
+def checkpoints(runs: Path) -> dict[str, int]:
+    """Run stem -> cycle of each checkpoint the driver holds in ``runs``."""
+    out = {}
+    for path in runs.glob(f"*{resume.SUFFIX}"):
+        try:
+            meta, _ = resume.read(path.read_bytes(), str(path))
+        except (OSError, resume.RunCheckpointError):
+            continue  # being replaced
+        out[path.name.removesuffix(resume.SUFFIX)] = meta["cycle"]
+    return out
+
+
+def assert_same_as_reference(out: Path, reference: Path) -> None:
+    runs, ref_runs = out / "runs", reference / "runs"
+    names = sorted(p.name for p in ref_runs.iterdir())
+    assert len([n for n in names if n.endswith(".json")]) == JOBS
+    assert sorted(p.name for p in runs.iterdir()) == names  # none lost, none extra, no leftovers
+    doc = json.loads((out / "table1.json").read_text())
+    ref = json.loads((reference / "table1.json").read_text())
+    for key in ("rows", "runs", "baselines", "extra_rows", "learning", "config_hash"):
+        assert json.dumps(doc[key]) == json.dumps(ref[key]), key  # bit for bit (repr)
+    for name in (n for n in names if n.endswith(".json")):
+        a, b = load_result(runs / name), load_result(ref_runs / name)
+        for k in a.records.cycle:
+            assert np.array_equal(a.records.cycle[k], b.records.cycle[k]), (name, k)
+        assert a.events == b.events
+        stem = name.removesuffix(".json")
+        if (ref_runs / f"{stem}.safetensors").exists():
+            network = f"{stem}.safetensors"
+            assert (runs / network).read_bytes() == (ref_runs / network).read_bytes()
+
+
+def tracked(url: str, out: Path):
+    """The MLflow parent run of the Table 1 written to ``out``, and its nested runs."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(tracking_uri=url)
+    exp = client.get_experiment_by_name("table1")
+    parents = client.search_runs([exp.experiment_id], filter_string=f"params.`args.out` = '{out}'")
+    assert len(parents) == 1, [p.info.run_id for p in parents]  # one reproduction, one parent
+    parent = parents[0]
+    children = client.search_runs(
+        [exp.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent.info.run_id}'"
+    )
+    return parent, children
+
+
+def assert_each_run_logged_once(url: str, out: Path) -> object:
+    parent, children = tracked(url, out)
+    assert parent.info.status == "FINISHED"
+    finished = [c for c in children if c.info.status == "FINISHED"]
+    keys = sorted((c.data.tags["controller"], c.data.tags["seed"]) for c in finished)
+    expected = [("braitenberg", "0"), *[("growsnn", str(s)) for s in range(9)]]
+    expected += [("handwired", "0"), ("random", "0")]
+    assert keys == sorted(expected)  # each run once
+    assert all(c.info.status == "FAILED" for c in children if c not in finished)
+    for c in finished:
+        assert "table1.total_reward" in c.data.metrics
+    return parent
+
+
+def test_a_lost_worker_node_loses_no_run_runs_none_twice_and_retries_from_checkpoints(
+    cluster, worker, server, reference, tmp_path
+):
+    """The worker node's raylet SIGKILLed while two runs that already sent checkpoints run
+    there: they are retried on the head, each from its last checkpoint."""
+    url, _ = server
+    proc = start_driver(cluster, tmp_path, url)
+    runs = tmp_path / "out" / "runs"
+
+    def in_flight():  # every CPU busy with a run that sent a checkpoint, far from its end
+        held = checkpoints(runs)
+        early = {s: c for s, c in held.items() if c <= 700}
+        return early if len(held) == 3 and len(early) == 3 and worker.busy_workers() else None
+
+    held = wait_for(in_flight, "3 runs in flight with checkpoints", proc)
+    worker.kill_raylet()
+    out, err = finish(proc)
+    assert not worker.alive()  # the node is gone, with its workers
+
+    continued = {int(c) for c in CONTINUES.findall(err)}
+    assert len(continued) >= 1 and min(continued) >= min(held.values()) > 0, err
+    assert err.count("node lost") >= 2, err  # both runs of the worker node
+    assert_same_as_reference(tmp_path / "out", reference)
+    assert_each_run_logged_once(url, tmp_path / "out")
+
+
+def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_parent(
+    cluster, worker, server, reference, tmp_path
+):
+    """The driver (the script) SIGKILLed with some runs stored and others half done; the same
+    command started again stores only the missing runs, continuing the half-done ones from
+    the checkpoints it holds, and resumes the same MLflow parent run."""
+    url, _ = server
+    proc = start_driver(cluster, tmp_path, url, ["--resume"])
+    runs = tmp_path / "out" / "runs"
+
+    def some_stored_some_held():
+        stored = list(runs.glob("*.json"))
+        held = checkpoints(runs)
+        return (len(stored), held) if 3 <= len(stored) < JOBS and held else None
+
+    n_stored, held = wait_for(some_stored_some_held, "runs stored and checkpoints held", proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    first_parent, _ = tracked(url, tmp_path / "out")
+    assert first_parent.info.status == "RUNNING"  # killed: nobody closed it
+
+    # the killed driver's tasks do not go on computing for nobody
+    nodes = [n for n in cluster.nodes if n.alive()]
+    deadline = time.monotonic() + 60
+    while any(n.busy_workers() for n in nodes):
+        assert time.monotonic() < deadline, "tasks of the killed driver still run"
+        time.sleep(0.2)
+
+    out, err = finish(start_driver(cluster, tmp_path, url, ["--resume"]))
+    doc = json.loads((tmp_path / "out" / "table1.json").read_text())
+    assert doc["sweep"]["skipped"] >= n_stored and doc["sweep"]["ran"] + doc["sweep"]["skipped"]
+    assert doc["sweep"]["ran"] + doc["sweep"]["skipped"] == JOBS
+    assert "reused" in out
+    continued = [int(c) for c in CONTINUES.findall(err)]
+    assert continued and min(continued) > 0, err  # half-done runs went on from a checkpoint
+    assert_same_as_reference(tmp_path / "out", reference)
+    parent = assert_each_run_logged_once(url, tmp_path / "out")
+    assert parent.info.run_id == first_parent.info.run_id
+    assert parent.data.tags["attempts"] == "2"
