@@ -156,8 +156,6 @@ def check_resume(prog: str, args: CommonArgs, jobs: Sequence[Job]) -> None:
     if not args.resume:
         return
     parser = Parser(prog=prog)
-    if args.executor != "local":
-        parser.fail("--resume is for --executor local (Ray tasks keep no checkpoints)")
     bad = bad_checkpoints(jobs, args.out)
     if bad:
         more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""

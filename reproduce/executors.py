@@ -10,13 +10,14 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
     sweep = run_many(jobs, "out", executor=RayExecutor(address="ray://head:10001"))
 
 * :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`.
-* :class:`RayExecutor` — each run is a Ray task of one CPU. The task stores the run in a
-  temporary folder *on the worker*, and returns the stored files' bytes; the driver writes
-  them into ``runs_dir`` (JSON last). So the workers need not share the driver's file
-  system, and a task that dies half way leaves nothing behind. A worker that dies (killed,
-  out of memory, node lost) is retried by Ray (``max_retries``); an exception raised by the
-  run itself is not retried (it would fail again) and ends the sweep, with every run
-  finished so far kept.
+* :class:`RayExecutor` — each run is a Ray task of one CPU (:mod:`reproduce.ray_runs`). The
+  task runs in a temporary folder *on the worker* and sends the driver bytes only: its
+  checkpoints while it runs, the stored run's files at the end; the driver writes them into
+  ``runs_dir`` (JSON last). So the workers need not share the driver's file system, and a
+  task that dies half way leaves nothing but its latest checkpoint behind. A run whose
+  worker or node is lost is submitted again (``max_retries``) and continues from that
+  checkpoint; an exception raised by the run itself is not retried (it would fail again)
+  and ends the sweep, with every run finished so far kept.
 
 Ray is an optional extra (``pip install -e .[ray]``); nothing here imports it until a
 :class:`RayExecutor` runs.
@@ -30,7 +31,6 @@ import multiprocessing as mp
 import os
 import signal
 import sys
-import tempfile
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -39,17 +39,14 @@ from typing import Any
 
 import torch
 
-from growsnn_torch.checkpoint import atomic_write
-
 from . import resume as resume_
 from .config import ExperimentConfig
+from .ray_runs import RunFiles, Task, map_runs_on_ray, run_task, store_files
 from .runner import run_one
 from .store import Job, save_result
 
 EXECUTORS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install -e .[ray]"
-#: What a Ray task returns: file name -> bytes of one stored run (as save_result wrote them).
-RunFiles = dict[str, bytes]
 
 
 def default_workers() -> int:
@@ -200,37 +197,17 @@ def ray_available() -> bool:
     return True
 
 
-def run_task(config: dict[str, Any], seed: int) -> RunFiles:
-    """The body of one Ray task: run (config, seed) with one torch thread, store it in a
-    temporary folder of the worker, return the stored files' bytes (JSON included)."""
-    torch.set_num_threads(1)
-    result = run_one(ExperimentConfig.from_dict(config), seed)
-    with tempfile.TemporaryDirectory(prefix="growsnn-run-") as tmp:
-        save_result(result, tmp)
-        return {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
-
-
-def store_files(files: RunFiles, runs_dir: Path) -> Path:
-    """Write one run's files (from :func:`run_task`) into ``runs_dir``, each atomically, the
-    JSON last (its presence marks the run finished). Returns the JSON's path."""
-    (result,) = [n for n in files if n.endswith(".json")]
-    for name in [n for n in files if n != result] + [result]:
-        if Path(name).name != name:
-            raise ValueError(f"a Ray task returned a file name with a folder: {name!r}")
-        data = files[name]
-        atomic_write(runs_dir / name, lambda fh, data=data: fh.write(data))
-    return runs_dir / result
-
-
 class RayExecutor(Executor):
-    """Each run is a Ray task of one CPU (``num_cpus=1``), retried ``max_retries`` times when
-    its worker dies.
+    """Each run is a Ray task of one CPU (``num_cpus=1``), submitted again up to
+    ``max_retries`` times when its worker or node is lost, from its latest checkpoint
+    (written every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With
+    ``resume``, runs continue from the checkpoints an earlier invocation left in ``runs_dir``.
 
     Cluster: ``address`` (e.g. ``ray://head:10001`` or ``head:6379``), else ``RAY_ADDRESS``;
     when neither is given, a local Ray instance of ``workers`` CPUs (default: all cores) is
     started on 127.0.0.1 without a dashboard and shut down afterwards. When Ray is already
     initialised in this process (a notebook, a test), that connection is used as it is.
-    ``task`` is what each Ray task runs (:func:`run_task`; tests wrap it).
+    ``task`` is what each Ray task runs (:func:`reproduce.ray_runs.run_task`; tests wrap it).
     """
 
     name = "ray"
@@ -240,12 +217,16 @@ class RayExecutor(Executor):
         address: str | None = None,
         workers: int | None = None,
         max_retries: int = 3,
-        task: Callable[[dict[str, Any], int], RunFiles] = run_task,
+        task: Task = run_task,
+        checkpoint_every: int = 0,
+        resume: bool = False,
     ) -> None:
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         self.workers = workers
         self.max_retries = max_retries
         self.task = task
+        self.checkpoint_every = checkpoint_every
+        self.resume = resume
 
     def _connect(self, ray: Any) -> bool:
         """Initialise Ray unless it is already; returns whether this call did (and so owns the
@@ -273,18 +254,16 @@ class RayExecutor(Executor):
             raise RuntimeError(f"--executor ray needs Ray: {RAY_INSTALL_HINT}") from None
         owned = self._connect(ray)
         try:
-            remote = ray.remote(num_cpus=1, max_retries=self.max_retries)(self.task)
-            pending = [remote.remote(config.to_dict(), seed) for config, seed in jobs]
-            try:
-                while pending:
-                    done, pending = ray.wait(pending, num_returns=1)
-                    for ref in done:
-                        store_files(ray.get(ref), runs_dir)
-                        on_done()
-            except BaseException:
-                for ref in pending:  # runs not finished; finished ones stay stored
-                    ray.cancel(ref, force=True)
-                raise
+            map_runs_on_ray(
+                ray,
+                self.task,
+                jobs,
+                runs_dir,
+                on_done,
+                self.max_retries,
+                self.checkpoint_every,
+                self.resume,
+            )
         finally:
             if owned:
                 ray.shutdown()
@@ -297,12 +276,14 @@ def make_executor(
     checkpoint_every: int = 0,
     resume: bool = False,
 ) -> Executor:
-    """The executor called ``name`` (:data:`EXECUTORS`). ``checkpoint_every`` / ``resume``
-    (run checkpoints, reproduce/resume.py) apply to the local one."""
+    """The executor called ``name`` (:data:`EXECUTORS`); ``checkpoint_every`` / ``resume``:
+    run checkpoints (reproduce/resume.py)."""
     if name == "local":
         return LocalExecutor(workers, checkpoint_every, resume)
     if name == "ray":
-        return RayExecutor(address=ray_address, workers=workers)
+        return RayExecutor(
+            address=ray_address, workers=workers, checkpoint_every=checkpoint_every, resume=resume
+        )
     raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")
 
 

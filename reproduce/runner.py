@@ -154,6 +154,10 @@ class Reporter:
     def on_cycle_block(self, records: RunRecords, start: int, end: int) -> None:
         """After cycles ``[start, end)`` (0-based rows of ``records.cycle``) are filled in."""
 
+    def on_checkpoint(self, path: Path, cycle: int) -> None:
+        """After the run checkpoint at ``path`` was written, ``cycle`` cycles done (runs
+        given a ``checkpoint`` path only)."""
+
     def on_run_end(self, result: RunResult) -> None:
         """After the last cycle, with the finished result."""
 
@@ -370,6 +374,8 @@ def run_cycles(
                 safe = not (bf[t] or br[t])
                 if safe:
                     saver.save(env, controller, t + 1, obs, reward)
+                    for r in reporters:
+                        r.on_checkpoint(saver.path, t + 1)
                     if ckpt_every:
                         next_ckpt = (t + 1 + ckpt_every) // ckpt_every * ckpt_every
                 else:

@@ -3,9 +3,10 @@
 A head started with ``ray start --head`` and worker nodes started with ``ray start --address``,
 each a separate set of processes with its own ``--temp-dir``, its own ports (all picked free
 here) and its own CPUs, as on separate machines. Every node is started as ``ray start
---block`` in a new session, so that all its processes (GCS, raylet, agents, the workers it
-spawns) share one process group: :meth:`RayNode.stop` ends exactly that group. ``ray stop``
-is never used: it stops every Ray process of the machine, other users' included.
+--block`` in a new session, so that all its processes (GCS, raylet, agents, and the workers
+it spawns, each in a process group of its own) share one session id: :meth:`RayNode.stop`
+ends exactly that session. ``ray stop`` is never used: it stops every Ray process of the
+machine, other users' included.
 
 Loopback. On Linux, ``ray start --node-ip-address 127.0.0.1`` replaces the loopback address
 by the machine's own, unless ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (tests/conftest.py sets
@@ -42,15 +43,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _group(pgid: int) -> list[int]:
-    """Live (non-zombie) processes of process group ``pgid``."""
+def _session(sid: int) -> list[int]:
+    """Live (non-zombie) processes of session ``sid``."""
     out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
+            state, _ppid, _pgrp, session = stat.read_text().rsplit(")", 1)[1].split()[:4]
+        except (OSError, ValueError):
             continue
-        if fields[0] != "Z" and int(fields[2]) == pgid:
+        if state != "Z" and int(session) == sid:
             out.append(int(stat.parent.name))
     return out
 
@@ -63,7 +64,7 @@ def _cmdline(pid: int) -> str:
 
 
 class RayNode:
-    """One ``ray start --block`` and everything it started (one process group)."""
+    """One ``ray start --block`` and everything it started (one session)."""
 
     def __init__(self, name: str, args: list[str], folder: Path, env: dict[str, str]) -> None:
         self.name = name
@@ -89,7 +90,7 @@ class RayNode:
             self.proc = subprocess.Popen(
                 cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
             )
-        self.pgid = self.proc.pid
+        self.sid = self.proc.pid
 
     def wait_ready(self, timeout: float = 120.0) -> None:
         deadline = time.monotonic() + timeout
@@ -102,7 +103,7 @@ class RayNode:
         return self.log_path.read_text(errors="replace")[-4000:]
 
     def processes(self) -> list[int]:
-        return _group(self.pgid)
+        return _session(self.sid)
 
     def raylet_pid(self) -> int:
         (pid,) = [p for p in self.processes() if "/raylet/raylet " in _cmdline(p)]
@@ -126,12 +127,13 @@ class RayNode:
         return bool(self.processes())
 
     def stop(self, grace: float = 5.0) -> None:
-        """End the node's process group: SIGTERM, then SIGKILL after ``grace`` seconds."""
+        """End the node's session: SIGTERM, then SIGKILL after ``grace`` seconds."""
         for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, 10.0)):
-            try:
-                os.killpg(self.pgid, sig)
-            except ProcessLookupError:
-                pass
+            for pid in self.processes():
+                try:
+                    os.kill(pid, sig)
+                except ProcessLookupError:
+                    pass
             deadline = time.monotonic() + wait
             while self.processes() and time.monotonic() < deadline:
                 time.sleep(0.2)

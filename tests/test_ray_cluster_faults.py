@@ -30,7 +30,7 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 # 9 growing runs + 3 baselines (random, braitenberg, handwired) = 12 runs
-ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", "1500"]
+ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", "800"]
 ARGS += ["--checkpoint-every", "100", "--no-progress"]
 JOBS = 12
 CONTINUES = re.compile(r"continues from cycle (\d+)")
@@ -176,7 +176,7 @@ def test_a_lost_worker_node_loses_no_run_runs_none_twice_and_retries_from_checkp
 
     def in_flight():  # every CPU busy with a run that sent a checkpoint, far from its end
         held = checkpoints(runs)
-        early = {s: c for s, c in held.items() if c <= 700}
+        early = {s: c for s, c in held.items() if c <= 300}
         return early if len(held) == 3 and len(early) == 3 and worker.busy_workers() else None
 
     held = wait_for(in_flight, "3 runs in flight with checkpoints", proc)

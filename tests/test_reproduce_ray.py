@@ -4,19 +4,22 @@ sweep through ``--ray-address`` against a real ``mlflow server``."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from reproduce import sweep, table1
+from reproduce import resume, sweep, table1
 from reproduce.config import ExperimentConfig
 from reproduce.executors import RayExecutor, run_task
 from reproduce.parallel import load_result, run_many
+from reproduce.ray_runs import LOST
 from reproduce.tracking import Tracker
 from sim import WanderConfig
 
@@ -58,9 +61,11 @@ class FakeRay:
     def shutdown(self):
         self.calls.append(("shutdown", {}))
 
+    exceptions = SimpleNamespace(**{name: type(name, (Exception,), {}) for name in LOST})
+
     def remote(self, **options):
         self.calls.append(("remote", options))
-        return lambda fn: type("Remote", (), {"remote": staticmethod(fn)})
+        return lambda fn: type("Remote", (), {"remote": staticmethod(fn)})  # a task: its stream
 
     def wait(self, pending, num_returns):
         return pending[:num_returns], pending[num_returns:]
@@ -85,15 +90,16 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     monkeypatch.setitem(sys.modules, "ray", fake)
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
 
-    def task(config, seed):
-        return {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
+    def task(config, seed, checkpoint, checkpoint_every):
+        yield "result", {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
 
     done = []
     executor = RayExecutor(address=address, workers=3, max_retries=5, task=task)
     jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
     executor.map_runs(jobs, tmp_path, lambda: done.append(1))
     owned = [("shutdown", {})] if not initialized else []
-    assert fake.calls == [*expected, ("remote", {"num_cpus": 1, "max_retries": 5}), *owned]
+    remote = {"num_cpus": 1, "max_retries": 0, "num_returns": "streaming"}  # retries: ours
+    assert fake.calls == [*expected, ("remote", remote), *owned]
     assert len(done) == 2  # one progress step per stored run
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "h_0.json",
@@ -144,13 +150,13 @@ def dies_on_first_attempt(folder: Path, seed_to_kill: int):
     """A Ray task body that kills its worker process (``os._exit``) on the first attempt of
     ``seed_to_kill``; each attempt appends a line to ``folder/attempts_<seed>``."""
 
-    def task(config, seed):
+    def task(config, seed, checkpoint, checkpoint_every):
         attempts = folder / f"attempts_{seed}"
         with attempts.open("a") as fh:
             fh.write(f"{os.getpid()}\n")
         if seed == seed_to_kill and len(attempts.read_text().splitlines()) == 1:
             os._exit(1)  # the worker dies: no exception, no result
-        return run_task(config, seed)
+        yield from run_task(config, seed, checkpoint, checkpoint_every)
 
     return task
 
@@ -250,3 +256,30 @@ def test_sweep_on_ray_against_a_real_mlflow_server(ray_address, server, tmp_path
     )
     assert again["sweep"] == {"ran": 0, "skipped": 4}
     assert again["points"] == doc["points"]
+
+
+def test_a_run_task_sends_checkpoints_and_continues_from_one_bit_identically(tmp_path):
+    """The task body alone (no Ray): the messages it sends, and a run continued from the
+    bytes of its first checkpoint ends with the same stored files as the run that never
+    stopped (the JSON's wall time aside)."""
+    config = ExperimentConfig(cycles=300).to_dict()
+    whole = list(run_task(config, 3, None, 100))
+    kinds = [kind for kind, _ in whole]
+    assert kinds[0] == "started" and whole[0][1]["cycle"] == 0
+    assert kinds[-1] == "result" and set(kinds[1:-1]) == {"checkpoint"} and len(kinds) >= 3
+    first = whole[1][1]
+    cycle = resume.read(first)[0]["cycle"]
+    assert 100 <= cycle < 300
+    continued = list(run_task(config, 3, first, 100))
+    assert continued[0] == ("started", {"cycle": cycle, "node": ""})
+    files = [dict(msgs[-1][1]) for msgs in (whole, continued)]
+    assert sorted(files[0]) == sorted(files[1])
+    for name in sorted(files[0]):
+        if name.endswith(".json"):
+            a, b = (json.loads(f.pop(name)) for f in files)
+            assert a.pop("wall_s") > 0 and b.pop("wall_s") > 0 and a == b
+        elif name.endswith(".npz"):
+            a, b = (np.load(io.BytesIO(f.pop(name))) for f in files)
+            assert a.files == b.files
+            assert all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert files[0] == files[1]  # network checkpoint and growth events: byte for byte
