@@ -34,6 +34,7 @@ ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", "800"]
 ARGS += ["--checkpoint-every", "100", "--no-progress"]
 JOBS = 12
 CONTINUES = re.compile(r"continues from cycle (\d+)")
+LOST = re.compile(r": (?:node|worker|output) lost \(\w+\); retry 1 of")
 
 
 @pytest.fixture(scope="module")
@@ -184,9 +185,11 @@ def test_a_lost_worker_node_loses_no_run_runs_none_twice_and_retries_from_checkp
     out, err = finish(proc)
     assert not worker.alive()  # the node is gone, with its workers
 
-    continued = {int(c) for c in CONTINUES.findall(err)}
-    assert len(continued) >= 1 and min(continued) >= min(held.values()) > 0, err
-    assert err.count("node lost") >= 2, err  # both runs of the worker node
+    print(err)  # the driver's lines on lost and continued runs
+    retried = LOST.findall(err)
+    assert len(retried) >= 2, err  # both runs of the worker node
+    continued = [int(c) for c in CONTINUES.findall(err)]  # each from its checkpoint
+    assert len(continued) == len(retried) and min(continued) >= min(held.values()) > 0, err
     assert_same_as_reference(tmp_path / "out", reference)
     assert_each_run_logged_once(url, tmp_path / "out")
 
@@ -224,6 +227,7 @@ def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_p
     assert doc["sweep"]["skipped"] >= n_stored and doc["sweep"]["ran"] + doc["sweep"]["skipped"]
     assert doc["sweep"]["ran"] + doc["sweep"]["skipped"] == JOBS
     assert "reused" in out
+    print(err)
     continued = [int(c) for c in CONTINUES.findall(err)]
     assert continued and min(continued) > 0, err  # half-done runs went on from a checkpoint
     assert_same_as_reference(tmp_path / "out", reference)
