@@ -44,7 +44,7 @@ from growsnn_torch.checkpoint import atomic_write
 from . import resume as resume_
 from .config import ExperimentConfig
 from .runner import Reporter, run_one
-from .store import Job, run_stem, save_result
+from .store import Job, save_result
 
 #: What a run's task sends: ("started", {...}), ("checkpoint", bytes) or ("result", RunFiles).
 Message = tuple[str, Any]
@@ -167,7 +167,7 @@ def map_runs_on_ray(
 
     def label(i: int) -> str:
         config, seed = jobs[i]
-        return f"run {run_stem(config, seed)} ({config.controller}, seed {seed})"
+        return f"run {config.controller} seed {seed} (config {config.config_hash()[:12]})"
 
     def submit(i: int) -> None:
         config, seed = jobs[i]

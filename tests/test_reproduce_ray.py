@@ -71,7 +71,12 @@ class FakeRay:
         return pending[:num_returns], pending[num_returns:]
 
     def get(self, ref):
+        if isinstance(ref, Exception):  # what a lost or failed task's stream gives
+            raise ref
         return ref
+
+    def cancel(self, ref, force):
+        self.calls.append(("cancel", {"force": force}))
 
 
 @pytest.mark.parametrize(
@@ -109,6 +114,71 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     ]
     monkeypatch.setenv("RAY_ADDRESS", "from-env:6379")
     assert RayExecutor().address == "from-env:6379"
+
+
+def losing_task(lost_attempts: int, calls: list):
+    """A fake Ray task body: seed 0's first ``lost_attempts`` attempts each send a checkpoint
+    (b"c1", b"c2", ...) and then lose their node; every other attempt sends its result."""
+
+    def task(config, seed, checkpoint, checkpoint_every):
+        calls.append((seed, checkpoint, checkpoint_every))
+        yield "started", {"cycle": 0 if checkpoint is None else 100, "node": "n1"}
+        n = sum(1 for c in calls if c[0] == seed)
+        if seed == 0 and n <= lost_attempts:
+            yield "checkpoint", f"c{n}".encode()
+            yield FakeRay.exceptions.NodeDiedError("node n1 died")
+        stem = f"{ExperimentConfig.from_dict(config).config_hash()}_{seed}"
+        yield "result", {f"{stem}.json": b"{}", f"{stem}.npz": b"records"}
+
+    return task
+
+
+def test_a_lost_run_is_submitted_again_with_its_latest_checkpoint(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", FakeRay(initialized=True))
+    config = ExperimentConfig(cycles=10)
+    jobs = [(config, 0), (config, 1)]
+    calls, done = [], []
+    task = losing_task(lost_attempts=2, calls=calls)
+    executor = RayExecutor(max_retries=2, task=task, checkpoint_every=100)
+    executor.map_runs(jobs, tmp_path, lambda: done.append(1))
+    assert [c for c in calls if c[0] == 0] == [(0, None, 100), (0, b"c1", 100), (0, b"c2", 100)]
+    assert [c for c in calls if c[0] == 1] == [(1, None, 100)]
+    assert len(done) == 2
+    stems = [f"{config.config_hash()}_{s}" for s in (0, 1)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f"{stem}.{ext}" for stem in stems for ext in ("json", "npz")
+    )  # stored once each, the checkpoint removed with the result
+    err = capsys.readouterr().err
+    assert err.count("node lost (NodeDiedError); retry") == 2
+    assert err.count("continues from cycle 100") == 2
+
+    # one loss more than max_retries: the loss is raised, the latest checkpoint kept
+    calls.clear()
+    ckpt = resume.checkpoint_path(tmp_path / "again", config, 0)
+    ckpt.parent.mkdir()
+    executor = RayExecutor(max_retries=1, task=task, checkpoint_every=100)
+    with pytest.raises(FakeRay.exceptions.NodeDiedError):
+        executor.map_runs(jobs, ckpt.parent)
+    assert [c[1] for c in calls if c[0] == 0] == [None, b"c1"]
+    assert ckpt.read_bytes() == b"c2"
+
+
+def test_a_failing_run_is_not_submitted_again_and_the_others_are_cancelled(tmp_path, monkeypatch):
+    fake = FakeRay(initialized=True)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    calls = []
+
+    def task(config, seed, checkpoint, checkpoint_every):
+        calls.append(seed)
+        yield "started", {"cycle": 0, "node": "n1"}
+        yield ValueError(f"seed {seed}: bad map")  # the run's own exception
+
+    jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
+    with pytest.raises(ValueError, match="seed 0: bad map"):
+        RayExecutor(task=task).map_runs(jobs, tmp_path)
+    assert calls == [0]  # not submitted again (seed 1's fake stream never started)
+    assert fake.calls[-1] == ("cancel", {"force": True})  # seed 1's, still pending
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
