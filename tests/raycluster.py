@@ -14,7 +14,7 @@ it), which keeps every process on 127.0.0.1 but also makes ``ray start --address
 join a cluster ("Multi-node Ray clusters are not supported"). A worker node is therefore
 started through this file (``python tests/raycluster.py start --address ...``): Ray's own
 ``ray start``, with that refusal lifted and the loopback address kept, in that process only.
-The head is a plain ``ray start --head``.
+The head is a plain ``ray start --head`` (:data:`RAY`).
 
 Authentication: every node and driver gets the same random ``RAY_AUTH_TOKEN`` in its
 environment (:attr:`RayCluster.env`); nothing is written to ``~/.ray``.
@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 
 READY = "Ray runtime started."
+#: The ``ray`` command of this interpreter (no PATH needed).
+RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 
 
 def free_port() -> int:
@@ -43,7 +45,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _session(sid: int) -> list[int]:
+def session(sid: int) -> list[int]:
     """Live (non-zombie) processes of session ``sid``."""
     out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
@@ -69,7 +71,9 @@ class RayNode:
     def __init__(self, name: str, args: list[str], folder: Path, env: dict[str, str]) -> None:
         self.name = name
         self.folder = folder
-        folder.mkdir(parents=True)
+        self.tmp = folder / "tmp"
+        """The node's TMPDIR, as if on its own machine: where its tasks' temporary folders go."""
+        self.tmp.mkdir(parents=True)
         # Ray's socket paths (under the temp dir) must stay below 108 bytes: a short folder
         self.temp_dir = Path(tempfile.mkdtemp(prefix=f"ray-{name}-"))
         self.log_path = folder / "start.log"
@@ -88,7 +92,11 @@ class RayNode:
             cmd += [flag, str(port)]
         with self.log_path.open("w") as log:
             self.proc = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+                cmd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env={**env, "TMPDIR": str(self.tmp)},
+                start_new_session=True,
             )
         self.sid = self.proc.pid
 
@@ -103,7 +111,7 @@ class RayNode:
         return self.log_path.read_text(errors="replace")[-4000:]
 
     def processes(self) -> list[int]:
-        return _session(self.sid)
+        return session(self.sid)
 
     def raylet_pid(self) -> int:
         (pid,) = [p for p in self.processes() if "/raylet/raylet " in _cmdline(p)]
@@ -117,6 +125,10 @@ class RayNode:
             if _cmdline(p).startswith("ray::") and "IDLE" not in _cmdline(p)
             and "Agent" not in _cmdline(p)
         ]  # fmt: skip
+
+    def temp_files(self, pattern: str) -> list[Path]:
+        """Files matching ``pattern`` in the temporary folders of this node's tasks."""
+        return sorted(self.tmp.glob(f"*/{pattern}"))
 
     def kill_raylet(self) -> None:
         """SIGKILL the node's raylet: the node is lost as if its machine went away (its
@@ -167,7 +179,7 @@ class RayCluster:
         self.nodes: list[RayNode] = []
 
     def start_head(self, num_cpus: int) -> RayNode:
-        args = ["ray", "start", "--head", "--port", str(self.port)]
+        args = [*RAY, "start", "--head", "--port", str(self.port)]
         args += ["--num-cpus", str(num_cpus), "--resources", json.dumps({"head_node": 1})]
         args += ["--include-dashboard", "false", "--dashboard-port", str(free_port())]
         args += ["--ray-client-server-port", str(free_port())]

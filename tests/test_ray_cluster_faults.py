@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from raycluster import RayCluster
+from raycluster import RayCluster, session
 
 from reproduce import resume
 from reproduce.parallel import load_result
@@ -30,10 +30,11 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 # 9 growing runs + 3 baselines (random, braitenberg, handwired) = 12 runs
-ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", "800"]
+CYCLES = 1000
+ARGS = ["--runs", "9", "--baseline-runs", "1", "--cycles", str(CYCLES)]
 ARGS += ["--checkpoint-every", "100", "--no-progress"]
 JOBS = 12
-CONTINUES = re.compile(r"continues from cycle (\d+)")
+CONTINUES = re.compile(r"seed (\d+) \(config (\w+)\): continues from cycle (\d+)")
 LOST = re.compile(r": (?:node|worker|output) lost \(\w+\); retry 1 of")
 
 
@@ -169,27 +170,29 @@ def assert_each_run_logged_once(url: str, out: Path) -> object:
 def test_a_lost_worker_node_loses_no_run_runs_none_twice_and_retries_from_checkpoints(
     cluster, worker, server, reference, tmp_path
 ):
-    """The worker node's raylet SIGKILLed while two runs that already sent checkpoints run
-    there: they are retried on the head, each from its last checkpoint."""
+    """The worker node's raylet SIGKILLed while runs whose checkpoints the driver holds run
+    there (seen in the node's own TMPDIR): they are submitted again and go on on the head,
+    each from its last checkpoint."""
     url, _ = server
     proc = start_driver(cluster, tmp_path, url)
     runs = tmp_path / "out" / "runs"
 
-    def in_flight():  # every CPU busy with a run that sent a checkpoint, far from its end
+    def in_flight():  # runs on the worker node whose checkpoints the driver holds, far from done
+        here = {p.name.removesuffix(resume.SUFFIX) for p in worker.temp_files(f"*{resume.SUFFIX}")}
         held = checkpoints(runs)
-        early = {s: c for s, c in held.items() if c <= 300}
-        return early if len(held) == 3 and len(early) == 3 and worker.busy_workers() else None
+        return {s: c for s, c in held.items() if s in here and c <= CYCLES - 400}
 
-    held = wait_for(in_flight, "3 runs in flight with checkpoints", proc)
+    held = wait_for(in_flight, "a run on the worker node whose checkpoint the driver holds", proc)
     worker.kill_raylet()
     out, err = finish(proc)
     assert not worker.alive()  # the node is gone, with its workers
-
     print(err)  # the driver's lines on lost and continued runs
-    retried = LOST.findall(err)
-    assert len(retried) >= 2, err  # both runs of the worker node
-    continued = [int(c) for c in CONTINUES.findall(err)]  # each from its checkpoint
-    assert len(continued) == len(retried) and min(continued) >= min(held.values()) > 0, err
+
+    assert 1 <= len(LOST.findall(err)) <= 2, err  # the worker node's runs (2 CPUs), once each
+    continued = {(h, int(seed)): int(c) for seed, h, c in CONTINUES.findall(err)}
+    for stem, cycle in held.items():  # each from its checkpoint, not from cycle 0
+        config_hash, seed = stem.split("_")
+        assert continued[(config_hash[:12], int(seed))] >= cycle > 0, err
     assert_same_as_reference(tmp_path / "out", reference)
     assert_each_run_logged_once(url, tmp_path / "out")
 
@@ -212,6 +215,7 @@ def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_p
     n_stored, held = wait_for(some_stored_some_held, "runs stored and checkpoints held", proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=60)
+    assert session(proc.pid) == []  # the driver left no process of its own behind
     first_parent, _ = tracked(url, tmp_path / "out")
     assert first_parent.info.status == "RUNNING"  # killed: nobody closed it
 
@@ -228,7 +232,7 @@ def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_p
     assert doc["sweep"]["ran"] + doc["sweep"]["skipped"] == JOBS
     assert "reused" in out
     print(err)
-    continued = [int(c) for c in CONTINUES.findall(err)]
+    continued = [int(c) for _, _, c in CONTINUES.findall(err)]
     assert continued and min(continued) > 0, err  # half-done runs went on from a checkpoint
     assert_same_as_reference(tmp_path / "out", reference)
     parent = assert_each_run_logged_once(url, tmp_path / "out")
