@@ -22,6 +22,7 @@ environment (:attr:`RayCluster.env`); nothing is written to ``~/.ray``.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import secrets
@@ -63,6 +64,37 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return ""
+
+
+def _listen_address(hex_addr: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address:
+    """An address of /proc/net/tcp{,6} (32-bit words in host byte order)."""
+    raw = bytes.fromhex(hex_addr)
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+    if len(words) == 4:
+        return ipaddress.IPv4Address(words)
+    v6 = ipaddress.IPv6Address(words)
+    return v6.ipv4_mapped or v6
+
+
+def listening(pids: list[int]) -> set[tuple[str, int]]:
+    """(address, port) of every TCP socket in LISTEN state that one of ``pids`` holds."""
+    inodes = set()
+    for pid in pids:
+        for fd in Path(f"/proc/{pid}/fd").glob("*"):
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[len("socket:[") : -1])
+    out = set()
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in inodes:  # 0A: LISTEN
+                addr, port = cols[1].split(":")
+                out.add((str(_listen_address(addr)), int(port, 16)))
+    return out
 
 
 class RayNode:
@@ -125,6 +157,10 @@ class RayNode:
             if _cmdline(p).startswith("ray::") and "IDLE" not in _cmdline(p)
             and "Agent" not in _cmdline(p)
         ]  # fmt: skip
+
+    def listening(self) -> set[tuple[str, int]]:
+        """Where the node's processes accept connections."""
+        return listening(self.processes())
 
     def temp_files(self, pattern: str) -> list[Path]:
         """Files matching ``pattern`` in the temporary folders of this node's tasks."""

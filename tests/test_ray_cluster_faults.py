@@ -57,6 +57,9 @@ def worker(cluster):
         if node is not None:
             node.stop()
         node = cluster.add_worker(num_cpus=2)
+    for n in cluster.nodes:  # every node, head included, listens on 127.0.0.1 only
+        if n.alive():
+            assert n.listening() and {a for a, _ in n.listening()} == {"127.0.0.1"}, n.name
     return node
 
 
