@@ -23,7 +23,7 @@ import pytest
 from raycluster import RayCluster, session
 
 from reproduce import resume
-from reproduce.parallel import load_result
+from reproduce.store import load_result
 
 pytest.importorskip("ray")
 pytestmark = pytest.mark.slow
