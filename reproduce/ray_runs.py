@@ -155,7 +155,8 @@ def map_runs_on_ray(
     ``ray``; store each finished run under ``runs_dir`` and call ``on_done()``. A run whose
     task is lost is submitted again up to ``max_retries`` times, from its latest checkpoint.
     The first failure is raised; the tasks still running are then cancelled (their latest
-    checkpoints stay in ``runs_dir`` for ``--resume``)."""
+    checkpoints stay in ``runs_dir`` for ``--resume``). About two tasks per CPU of the
+    cluster are submitted at a time, the others as runs end."""
     remote = ray.remote(num_cpus=1, max_retries=0, num_returns="streaming")(task)
     lost = {getattr(ray.exceptions, name): what for name, what in LOST.items()}
     ckpts = [resume_.checkpoint_path(runs_dir, c, s) for c, s in jobs]
@@ -175,8 +176,17 @@ def map_runs_on_ray(
         attempts[i] += 1
         pending[remote.remote(config.to_dict(), seed, data, checkpoint_every)] = i
 
-    for i in range(len(jobs)):
-        submit(i)
+    waiting = list(range(len(jobs)))  # jobs to submit, retries first
+
+    def fill() -> None:
+        """Keep about two tasks per CPU of the cluster submitted: a resumed run's checkpoint
+        travels with its task, so submitting a whole resumed sweep at once would hold every
+        checkpoint in Ray's object store together."""
+        window = max(2, int(2 * ray.cluster_resources().get("CPU", 1)))
+        while waiting and len(pending) < window:
+            submit(waiting.pop(0))
+
+    fill()
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -195,7 +205,8 @@ def map_runs_on_ray(
                         f"{label(i)}: {what} lost ({type(exc).__name__}); "
                         f"retry {attempts[i]} of {max_retries}"
                     )
-                    submit(i)
+                    waiting.insert(0, i)
+                    fill()
                     continue
                 if kind == "started" and payload["cycle"] > 0:
                     node = payload["node"][:12]
@@ -208,6 +219,7 @@ def map_runs_on_ray(
                     store_files(payload, runs_dir)
                     ckpts[i].unlink(missing_ok=True)  # the result supersedes the checkpoint
                     on_done()
+                    fill()
     except BaseException:
         for stream in pending:  # runs not finished; finished ones stay stored
             ray.cancel(stream, force=True)

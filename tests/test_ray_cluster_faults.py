@@ -109,6 +109,15 @@ def wait_for(condition, what: str, proc: subprocess.Popen, timeout: float = 120.
         time.sleep(0.05)
 
 
+def wait_gone(processes, what: str, timeout: float = 60.0) -> None:
+    """Wait until ``processes()`` is empty (a child such as ``git`` may outlive a SIGKILLed
+    driver by a moment)."""
+    deadline = time.monotonic() + timeout
+    while left := processes():
+        assert time.monotonic() < deadline, f"{what} still run: {left}"
+        time.sleep(0.2)
+
+
 def checkpoints(runs: Path) -> dict[str, int]:
     """Run stem -> cycle of each checkpoint the driver holds in ``runs``."""
     out = {}
@@ -218,16 +227,13 @@ def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_p
     n_stored, held = wait_for(some_stored_some_held, "runs stored and checkpoints held", proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=60)
-    assert session(proc.pid) == []  # the driver left no process of its own behind
+    wait_gone(lambda: session(proc.pid), "processes of the killed driver")
+
     first_parent, _ = tracked(url, tmp_path / "out")
     assert first_parent.info.status == "RUNNING"  # killed: nobody closed it
 
-    # the killed driver's tasks do not go on computing for nobody
-    nodes = [n for n in cluster.nodes if n.alive()]
-    deadline = time.monotonic() + 60
-    while any(n.busy_workers() for n in nodes):
-        assert time.monotonic() < deadline, "tasks of the killed driver still run"
-        time.sleep(0.2)
+    nodes = [n for n in cluster.nodes if n.alive()]  # nothing computes on for nobody:
+    wait_gone(lambda: [p for n in nodes for p in n.busy_workers()], "tasks of the killed driver")
 
     out, err = finish(start_driver(cluster, tmp_path, url, ["--resume"]))
     doc = json.loads((tmp_path / "out" / "table1.json").read_text())

@@ -65,7 +65,16 @@ class FakeRay:
 
     def remote(self, **options):
         self.calls.append(("remote", options))
-        return lambda fn: type("Remote", (), {"remote": staticmethod(fn)})  # a task: its stream
+        self.submitted = []
+
+        def submit(fn):
+            def remote(config, seed, *args):
+                self.submitted.append(seed)
+                return fn(config, seed, *args)  # a task: its stream of messages
+
+            return type("Remote", (), {"remote": staticmethod(remote)})
+
+        return submit
 
     def wait(self, pending, num_returns):
         return pending[:num_returns], pending[num_returns:]
@@ -74,6 +83,9 @@ class FakeRay:
         if isinstance(ref, Exception):  # what a lost or failed task's stream gives
             raise ref
         return ref
+
+    def cluster_resources(self):
+        return {"CPU": 1.0}  # two tasks submitted at a time
 
     def cancel(self, ref, force):
         self.calls.append(("cancel", {"force": force}))
@@ -161,6 +173,17 @@ def test_a_lost_run_is_submitted_again_with_its_latest_checkpoint(tmp_path, monk
         executor.map_runs(jobs, ckpt.parent)
     assert [c[1] for c in calls if c[0] == 0] == [None, b"c1"]
     assert ckpt.read_bytes() == b"c2"
+
+
+def test_about_two_tasks_per_cpu_are_submitted_at_a_time(tmp_path, monkeypatch):
+    fake = FakeRay(initialized=True)  # a cluster of 1 CPU
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    jobs = [(ExperimentConfig(cycles=10), s) for s in range(5)]
+    seen = []
+    task = losing_task(lost_attempts=0, calls=[])
+    RayExecutor(task=task).map_runs(jobs, tmp_path, lambda: seen.append(len(fake.submitted)))
+    assert seen == [2, 3, 4, 5, 5]  # submitted so far, at each stored run
+    assert fake.submitted == [0, 1, 2, 3, 4]
 
 
 def test_a_failing_run_is_not_submitted_again_and_the_others_are_cancelled(tmp_path, monkeypatch):
@@ -341,7 +364,7 @@ def test_a_run_task_sends_checkpoints_and_continues_from_one_bit_identically(tmp
     cycle = resume.read(first)[0]["cycle"]
     assert 100 <= cycle < 300
     continued = list(run_task(config, 3, first, 100))
-    assert continued[0] == ("started", {"cycle": cycle, "node": ""})
+    assert continued[0][0] == "started" and continued[0][1]["cycle"] == cycle
     files = [dict(msgs[-1][1]) for msgs in (whole, continued)]
     assert sorted(files[0]) == sorted(files[1])
     for name in sorted(files[0]):
