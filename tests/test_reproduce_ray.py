@@ -4,19 +4,22 @@ sweep through ``--ray-address`` against a real ``mlflow server``."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from reproduce import sweep, table1
+from reproduce import resume, sweep, table1
 from reproduce.config import ExperimentConfig
 from reproduce.executors import RayExecutor, run_task
 from reproduce.parallel import load_result, run_many
+from reproduce.ray_runs import LOST
 from reproduce.tracking import Tracker
 from sim import WanderConfig
 
@@ -58,15 +61,34 @@ class FakeRay:
     def shutdown(self):
         self.calls.append(("shutdown", {}))
 
+    exceptions = SimpleNamespace(**{name: type(name, (Exception,), {}) for name in LOST})
+
     def remote(self, **options):
         self.calls.append(("remote", options))
-        return lambda fn: type("Remote", (), {"remote": staticmethod(fn)})
+        self.submitted = []
+
+        def submit(fn):
+            def remote(config, seed, *args):
+                self.submitted.append(seed)
+                return fn(config, seed, *args)  # a task: its stream of messages
+
+            return type("Remote", (), {"remote": staticmethod(remote)})
+
+        return submit
 
     def wait(self, pending, num_returns):
         return pending[:num_returns], pending[num_returns:]
 
     def get(self, ref):
+        if isinstance(ref, Exception):  # what a lost or failed task's stream gives
+            raise ref
         return ref
+
+    def cluster_resources(self):
+        return {"CPU": 1.0}  # two tasks submitted at a time
+
+    def cancel(self, ref, force):
+        self.calls.append(("cancel", {"force": force}))
 
 
 @pytest.mark.parametrize(
@@ -85,15 +107,16 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     monkeypatch.setitem(sys.modules, "ray", fake)
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
 
-    def task(config, seed):
-        return {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
+    def task(config, seed, checkpoint, checkpoint_every):
+        yield "result", {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
 
     done = []
     executor = RayExecutor(address=address, workers=3, max_retries=5, task=task)
     jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
     executor.map_runs(jobs, tmp_path, lambda: done.append(1))
     owned = [("shutdown", {})] if not initialized else []
-    assert fake.calls == [*expected, ("remote", {"num_cpus": 1, "max_retries": 5}), *owned]
+    remote = {"num_cpus": 1, "max_retries": 0, "num_returns": "streaming"}  # retries: ours
+    assert fake.calls == [*expected, ("remote", remote), *owned]
     assert len(done) == 2  # one progress step per stored run
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "h_0.json",
@@ -103,6 +126,82 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     ]
     monkeypatch.setenv("RAY_ADDRESS", "from-env:6379")
     assert RayExecutor().address == "from-env:6379"
+
+
+def losing_task(lost_attempts: int, calls: list):
+    """A fake Ray task body: seed 0's first ``lost_attempts`` attempts each send a checkpoint
+    (b"c1", b"c2", ...) and then lose their node; every other attempt sends its result."""
+
+    def task(config, seed, checkpoint, checkpoint_every):
+        calls.append((seed, checkpoint, checkpoint_every))
+        yield "started", {"cycle": 0 if checkpoint is None else 100, "node": "n1"}
+        n = sum(1 for c in calls if c[0] == seed)
+        if seed == 0 and n <= lost_attempts:
+            yield "checkpoint", f"c{n}".encode()
+            yield FakeRay.exceptions.NodeDiedError("node n1 died")
+        stem = f"{ExperimentConfig.from_dict(config).config_hash()}_{seed}"
+        yield "result", {f"{stem}.json": b"{}", f"{stem}.npz": b"records"}
+
+    return task
+
+
+def test_a_lost_run_is_submitted_again_with_its_latest_checkpoint(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", FakeRay(initialized=True))
+    config = ExperimentConfig(cycles=10)
+    jobs = [(config, 0), (config, 1)]
+    calls, done = [], []
+    task = losing_task(lost_attempts=2, calls=calls)
+    executor = RayExecutor(max_retries=2, task=task, checkpoint_every=100)
+    executor.map_runs(jobs, tmp_path, lambda: done.append(1))
+    assert [c for c in calls if c[0] == 0] == [(0, None, 100), (0, b"c1", 100), (0, b"c2", 100)]
+    assert [c for c in calls if c[0] == 1] == [(1, None, 100)]
+    assert len(done) == 2
+    stems = [f"{config.config_hash()}_{s}" for s in (0, 1)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f"{stem}.{ext}" for stem in stems for ext in ("json", "npz")
+    )  # stored once each, the checkpoint removed with the result
+    err = capsys.readouterr().err
+    assert err.count("node lost (NodeDiedError); retry") == 2
+    assert err.count("continues from cycle 100") == 2
+
+    # one loss more than max_retries: the loss is raised, the latest checkpoint kept
+    calls.clear()
+    ckpt = resume.checkpoint_path(tmp_path / "again", config, 0)
+    ckpt.parent.mkdir()
+    executor = RayExecutor(max_retries=1, task=task, checkpoint_every=100)
+    with pytest.raises(FakeRay.exceptions.NodeDiedError):
+        executor.map_runs(jobs, ckpt.parent)
+    assert [c[1] for c in calls if c[0] == 0] == [None, b"c1"]
+    assert ckpt.read_bytes() == b"c2"
+
+
+def test_about_two_tasks_per_cpu_are_submitted_at_a_time(tmp_path, monkeypatch):
+    fake = FakeRay(initialized=True)  # a cluster of 1 CPU
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    jobs = [(ExperimentConfig(cycles=10), s) for s in range(5)]
+    seen = []
+    task = losing_task(lost_attempts=0, calls=[])
+    RayExecutor(task=task).map_runs(jobs, tmp_path, lambda: seen.append(len(fake.submitted)))
+    assert seen == [2, 3, 4, 5, 5]  # submitted so far, at each stored run
+    assert fake.submitted == [0, 1, 2, 3, 4]
+
+
+def test_a_failing_run_is_not_submitted_again_and_the_others_are_cancelled(tmp_path, monkeypatch):
+    fake = FakeRay(initialized=True)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    calls = []
+
+    def task(config, seed, checkpoint, checkpoint_every):
+        calls.append(seed)
+        yield "started", {"cycle": 0, "node": "n1"}
+        yield ValueError(f"seed {seed}: bad map")  # the run's own exception
+
+    jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
+    with pytest.raises(ValueError, match="seed 0: bad map"):
+        RayExecutor(task=task).map_runs(jobs, tmp_path)
+    assert calls == [0]  # not submitted again (seed 1's fake stream never started)
+    assert fake.calls[-1] == ("cancel", {"force": True})  # seed 1's, still pending
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
@@ -144,13 +243,13 @@ def dies_on_first_attempt(folder: Path, seed_to_kill: int):
     """A Ray task body that kills its worker process (``os._exit``) on the first attempt of
     ``seed_to_kill``; each attempt appends a line to ``folder/attempts_<seed>``."""
 
-    def task(config, seed):
+    def task(config, seed, checkpoint, checkpoint_every):
         attempts = folder / f"attempts_{seed}"
         with attempts.open("a") as fh:
             fh.write(f"{os.getpid()}\n")
         if seed == seed_to_kill and len(attempts.read_text().splitlines()) == 1:
             os._exit(1)  # the worker dies: no exception, no result
-        return run_task(config, seed)
+        yield from run_task(config, seed, checkpoint, checkpoint_every)
 
     return task
 
@@ -250,3 +349,30 @@ def test_sweep_on_ray_against_a_real_mlflow_server(ray_address, server, tmp_path
     )
     assert again["sweep"] == {"ran": 0, "skipped": 4}
     assert again["points"] == doc["points"]
+
+
+def test_a_run_task_sends_checkpoints_and_continues_from_one_bit_identically(tmp_path):
+    """The task body alone (no Ray): the messages it sends, and a run continued from the
+    bytes of its first checkpoint ends with the same stored files as the run that never
+    stopped (the JSON's wall time aside)."""
+    config = ExperimentConfig(cycles=300).to_dict()
+    whole = list(run_task(config, 3, None, 100))
+    kinds = [kind for kind, _ in whole]
+    assert kinds[0] == "started" and whole[0][1]["cycle"] == 0
+    assert kinds[-1] == "result" and set(kinds[1:-1]) == {"checkpoint"} and len(kinds) >= 3
+    first = whole[1][1]
+    cycle = resume.read(first)[0]["cycle"]
+    assert 100 <= cycle < 300
+    continued = list(run_task(config, 3, first, 100))
+    assert continued[0][0] == "started" and continued[0][1]["cycle"] == cycle
+    files = [dict(msgs[-1][1]) for msgs in (whole, continued)]
+    assert sorted(files[0]) == sorted(files[1])
+    for name in sorted(files[0]):
+        if name.endswith(".json"):
+            a, b = (json.loads(f.pop(name)) for f in files)
+            assert a.pop("wall_s") > 0 and b.pop("wall_s") > 0 and a == b
+        elif name.endswith(".npz"):
+            a, b = (np.load(io.BytesIO(f.pop(name))) for f in files)
+            assert a.files == b.files
+            assert all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert files[0] == files[1]  # network checkpoint and growth events: byte for byte
