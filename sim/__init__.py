@@ -31,7 +31,6 @@ from .rewards import (
     Run3Reward,
     make_reward,
 )
-from .rewards import __all__ as reward_names
 from .robot import DriveLimits
 from .vector import PeoplebotWanderVectorEnv
 from .worlds import Box, Segment, World, office_world
@@ -46,8 +45,8 @@ if ENV_ID not in registry:
     )
 
 __all__ = [
-    *reward_names,
     "ENV_ID",
+    "REWARDS",
     "TRAINING_WORLDS",
     "VALIDATION_WORLDS",
     "Box",
@@ -58,12 +57,20 @@ __all__ = [
     "OfficeSpec",
     "PeoplebotWanderEnv",
     "PeoplebotWanderVectorEnv",
+    "RewardConfig",
+    "RewardFunction",
+    "RewardInput",
+    "RewardOutput",
+    "Run1Reward",
+    "Run2Reward",
+    "Run3Reward",
     "SensorFault",
     "Segment",
     "WanderConfig",
     "World",
     "generate_office",
     "load_map",
+    "make_reward",
     "office_world",
     "parse_map",
     "require_training_world",
