@@ -17,10 +17,10 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import free_port
 
 from reproduce import fig5, fig6, sweep, table1, video
 from reproduce.config import ExperimentConfig
+from reproduce.mlflow_server import free_port
 from reproduce.tracking import PROBE_TIMEOUT_S
 
 REPO = Path(__file__).resolve().parents[1]
