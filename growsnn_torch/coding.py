@@ -81,13 +81,17 @@ class PairedRateEncoder:
         the controller's per-cycle path. The same IEEE single-precision operations on the
         same float32 constants as :meth:`encode` on a float32 tensor, so the currents are
         bit-identical (tests/test_coding.py; checked for every float32 in [0, 5.5]). Each
-        operation writes into ``out``'s halves."""
-        if values.shape != (self.num_sensors,):
+        operation writes into ``out``'s halves.
+
+        A batch of runs: ``values`` ``[N, num_sensors]`` into ``out`` ``[N, 2 num_sensors]``,
+        row by row the same bits (the operations are elementwise)."""
+        if values.ndim not in (1, 2) or values.shape[-1] != self.num_sensors:
             raise ValueError(
-                f"sensor values have shape {values.shape}; expected ({self.num_sensors},)"
+                f"sensor values have shape {values.shape}; expected ({self.num_sensors},) "
+                f"or (N, {self.num_sensors})"
             )
         low, span, near, near_span, zero, one = self._constants
-        grows, shrinks = out[0::2], out[1::2]
+        grows, shrinks = out[..., 0::2], out[..., 1::2]
         np.subtract(values, low, out=grows)
         grows /= span
         grows.clip(zero, one, out=grows)
@@ -160,11 +164,18 @@ class DifferenceRateDecoder:
         per-cycle path. Same float32 operations, so bit-identical for 0/1 spikes (the rate
         update ``rate·decay + (1 − decay)·spike`` has an exact product, with or without a
         fused multiply-add in torch). Returns a new float32 array."""
-        decay, complement, gain, low, high = self._constants
         rate = self._rate.numpy()  # (a view made per call: a cached one would not survive a copy)
-        rate *= decay
-        rate += complement * output_spikes
-        diff = rate[self._fwd_np] - rate[self._back_np]
+        return self.decode_rates(output_spikes, rate)
+
+    def decode_rates(self, output_spikes: np.ndarray, rates: np.ndarray) -> np.ndarray:
+        """:meth:`decode_array` on rates held by the caller, updated in place: ``rates``
+        float32 ``[n]`` or, for a batch of runs, ``[N, n]`` with ``output_spikes`` of the
+        same shape (returns ``[N, pairs]``). Elementwise, so row by row the same bits as
+        :meth:`decode_array`."""
+        decay, complement, gain, low, high = self._constants
+        rates *= decay
+        rates += complement * output_spikes
+        diff = rates[..., self._fwd_np] - rates[..., self._back_np]
         diff *= gain
         return diff.clip(low, high, out=diff)
 

@@ -333,7 +333,7 @@ def run_cycles(
     network = controller.network
     events = network.events if network is not None else None
     seen_events = -1
-    size_row = (0, 0, 0, 0, 0)
+    row = (0, 0, 0, 0, 0)
     cycles = len(records)
     obs, reward, start = state.obs, state.reward, state.cycle
     ckpt_every = saver.every if saver is not None and saver.every > 0 else 0
@@ -357,10 +357,10 @@ def run_cycles(
             if (t + 1) % every == 0:
                 if events is not None and events.total != seen_events:
                     seen_events = events.total
-                    size_row = _size_row(network)
+                    row = size_row(network)
                 k = t // every
                 sizes[0][k] = t + 1
-                for col, value in zip(sizes[1:], size_row, strict=True):
+                for col, value in zip(sizes[1:], row, strict=True):
                     col[k] = value
             if stop or next_ckpt <= t + 1 < cycles:
                 assert saver is not None
@@ -383,7 +383,8 @@ def run_cycles(
         start = end
 
 
-def _size_row(network: Network) -> tuple[int, int, int, int, int]:
+def size_row(network: Network) -> tuple[int, int, int, int, int]:
+    """The network-size columns of :data:`SIZE_COLUMNS` after ``size_cycle``."""
     s = network.summary()
     return (
         s.neurons,
@@ -490,6 +491,7 @@ __all__ = [
     "run_one",
     "seed_everything",
     "seed_independent",
+    "size_row",
     "table1_row",
     "table1_values",
 ]

@@ -88,6 +88,27 @@ def test_numpy_coding_paths_give_the_same_bits_as_the_torch_ones() -> None:
     assert a.rates.numpy().tobytes() == b.rates.numpy().tobytes()
 
 
+def test_a_batch_of_runs_codes_row_by_row_as_each_run_alone() -> None:
+    """encode_array on ``[N, sensors]`` and decode_rates on ``[N, outputs]`` rates give each
+    row the bits of that run's own encode_array / decode_array (a batch of 7 runs)."""
+    rng = np.random.default_rng(1)
+    enc = PairedRateEncoder(6, low=0.1, saturation=5.0, near_range=1.0)
+    values = rng.uniform(-0.5, 6.0, (7, 6)).astype(np.float32)
+    batch = enc.encode_array(values, np.empty((7, 12), np.float32))
+    for row, got in zip(values, batch, strict=True):
+        assert got.tobytes() == enc.encode_array(row, np.empty(12, np.float32)).tobytes()
+    alone = [DifferenceRateDecoder() for _ in range(7)]
+    shared = DifferenceRateDecoder()
+    rates = np.zeros((7, 4), np.float32)
+    for spikes in rng.integers(0, 2, (500, 7, 4)).astype(np.float32):
+        got = shared.decode_rates(spikes, rates)
+        want = np.stack([d.decode_array(s) for d, s in zip(alone, spikes, strict=True)])
+        assert got.shape == (7, 2) and got.tobytes() == want.tobytes()
+    assert rates.tobytes() == np.stack([d.rates.numpy() for d in alone]).tobytes()
+    with pytest.raises(ValueError, match=r"shape \(7, 5\); expected \(6,\) or \(N, 6\)"):
+        enc.encode_array(np.zeros((7, 5), np.float32), np.empty((7, 12), np.float32))
+
+
 def test_coders_are_frozen_so_their_precomputed_constants_cannot_go_stale() -> None:
     """encode_array / decode_array use float32 constants made at construction; changing a
     field afterwards would leave them stale, so the fields refuse it (a new coder, e.g. with

@@ -1,0 +1,92 @@
+"""reproduce.batch: runs of one config stepped together give each run exactly what it gives
+alone — records, Table 1 values, final network bytes and event log — whatever the batch and
+the run's position in it, in both physics modes, growth included."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from growsnn_torch.checkpoint import to_bytes
+from reproduce.batch import batchable, run_batch, split
+from reproduce.config import ExperimentConfig
+from reproduce.runner import RunResult, run_one
+
+CYCLES = 700
+#: Growth within a few hundred cycles: low reward-potential thresholds, frequent class axons.
+FAST_GROWTH = (
+    "network.theta_R_positive=2.0",
+    "network.theta_R_negative=2.0",
+    "network.class_axon_rate=0.05",
+)
+SEEDS = range(7)
+#: Batches of 1, 3 and 7, so that runs sit at different positions in each.
+BATCHES = ([4], [5, 2, 0], [6, 3, 1, 0, 5, 2, 4])
+
+
+def tiny(physics: str, controller: str = "growsnn") -> ExperimentConfig:
+    config = ExperimentConfig(cycles=CYCLES, controller=controller)
+    return config.with_overrides([f"physics={physics}", *FAST_GROWTH])
+
+
+def assert_same_result(got: RunResult, want: RunResult) -> None:
+    assert (got.config, got.seed) == (want.config, want.seed)
+    a, b = got.records.to_arrays(), want.records.to_arrays()
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key].dtype == b[key].dtype, key
+        assert a[key].tobytes() == b[key].tobytes(), key
+    assert got.table1 == want.table1
+    assert got.events == want.events
+    if want.network is None:
+        assert got.network is None
+    else:
+        assert to_bytes(got.network) == to_bytes(want.network)
+
+
+@pytest.fixture(scope="module", params=["kinematic", "dynamic"])
+def alone(request):
+    config = tiny(request.param)
+    return config, {s: run_one(config, s) for s in SEEDS}
+
+
+def test_a_run_is_the_same_alone_and_in_batches_of_1_3_and_7(alone) -> None:
+    config, runs = alone
+    grown = [r for r in runs.values() if r.table1["extra"]["hidden_neurons"]]
+    assert len(grown) >= 3, "the tiny config should grow hidden neurons in most runs"
+    assert len({r.table1["total_reward"] for r in runs.values()}) == len(runs)
+    for seeds in BATCHES:
+        results = run_batch(config, seeds)
+        assert [r.seed for r in results] == seeds
+        for result in results:
+            assert_same_result(result, runs[result.seed])
+        for column in results[-1].records.cycle.values():
+            assert column.shape == (CYCLES,)
+    # a batch's networks are their own: one steps on alone, the others stay as they were
+    first, second = results[0].network, results[1].network
+    before = to_bytes(second)
+    first.step(torch.full((config.network.n_inputs,), 0.5), 0.5)
+    assert first.cycle == CYCLES + 1 and to_bytes(second) == before
+
+
+def test_other_controllers_run_one_at_a_time_with_the_same_results() -> None:
+    config = tiny("kinematic", "random").replace(cycles=200)
+    assert not batchable(config) and batchable(tiny("kinematic", "handwired"))
+    for result, seed in zip(run_batch(config, [2, 1]), [2, 1], strict=True):
+        assert_same_result(result, run_one(config, seed))
+
+
+def test_split_keeps_the_order_and_balances_the_batches() -> None:
+    assert split(list(range(7)), 3) == [[0, 1, 2], [3, 4], [5, 6]]
+    assert split([5, 9], 4) == [[5], [9]]
+    assert split([], 2) == []
+    with pytest.raises(ValueError, match="batches=0"):
+        split([1], 0)
+
+
+def test_run_batch_refuses_an_empty_or_repeated_seed_list() -> None:
+    config = tiny("kinematic")
+    with pytest.raises(ValueError, match=r"seeds=\[\]"):
+        run_batch(config, [])
+    with pytest.raises(ValueError, match=r"seeds=\[1, 1\]: expected each seed once"):
+        run_batch(config, [1, 1])
