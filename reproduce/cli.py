@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 from .config import OFFICE, ConfigError, ExperimentConfig, check_world
-from .executors import EXECUTORS, RAY_INSTALL_HINT, Executor, make_executor, ray_available
+from .executors import (
+    BATCH_MODES,
+    EXECUTORS,
+    RAY_INSTALL_HINT,
+    Executor,
+    make_executor,
+    ray_available,
+)
 from .resume import DEFAULT_EVERY as DEFAULT_CHECKPOINT_EVERY
 from .store import Job, bad_checkpoints, write_json
 
@@ -78,6 +85,12 @@ class CommonArgs:
         type=non_negative_int,
     )
     resume: bool = flag(False, "continue unfinished runs from their checkpoints in OUT/runs")
+    batch: str = flag(
+        "auto",
+        "auto: each worker steps its share of the runs of one config together (same results; "
+        "no checkpoints inside a batch, and --resume runs one at a time); off: one at a time",
+        choices=BATCH_MODES,
+    )
 
 
 A = TypeVar("A", bound=CommonArgs)
@@ -140,13 +153,14 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
 
 def executor(args: CommonArgs) -> Executor:
     """The executor the flags ask for (``--executor``, ``--workers``, ``--ray-address``,
-    ``--checkpoint-every``, ``--resume``)."""
+    ``--checkpoint-every``, ``--resume``, ``--batch``)."""
     return make_executor(
         args.executor,
         workers=args.workers,
         ray_address=args.ray_address,
         checkpoint_every=args.checkpoint_every,
         resume=args.resume,
+        batch=args.batch == "auto",
     )
 
 

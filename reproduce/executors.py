@@ -9,7 +9,9 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
     from reproduce.executors import RayExecutor
     sweep = run_many(jobs, "out", executor=RayExecutor(address="ray://head:10001"))
 
-* :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`.
+* :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`; with ``batch``, each
+  worker steps its share of the runs of one network config together
+  (:func:`reproduce.batch.run_batch`, the same results).
 * :class:`RayExecutor` — each run is a Ray task of one CPU. The task stores the run in a
   temporary folder *on the worker*, and returns the stored files' bytes; the driver writes
   them into ``runs_dir`` (JSON last). So the workers need not share the driver's file
@@ -42,11 +44,17 @@ import torch
 from growsnn_torch.checkpoint import atomic_write
 
 from . import resume as resume_
+from .batch import batchable, run_batch, split
 from .config import ExperimentConfig
 from .runner import run_one
 from .store import Job, save_result
 
 EXECUTORS = ("local", "ray")
+#: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
+#: run at a time.
+BATCH_MODES = ("auto", "off")
+#: One worker's task: a config and the seeds of its runs (more than one: one batch).
+Task = tuple[ExperimentConfig, list[int]]
 RAY_INSTALL_HINT = "pip install -e .[ray]"
 #: What a Ray task returns: file name -> bytes of one stored run (as save_result wrote them).
 RunFiles = dict[str, bytes]
@@ -93,6 +101,40 @@ def _work(
     return str(path)
 
 
+def _work_batch(config: ExperimentConfig, seeds: list[int], runs_dir: str) -> list[str]:
+    """Runs ``seeds`` of ``config`` as one batch (:func:`reproduce.batch.run_batch`, no
+    checkpoints), each stored as :func:`_work` stores a run."""
+    paths = []
+    for result in run_batch(config, seeds):
+        paths.append(str(save_result(result, runs_dir)))
+        resume_.checkpoint_path(runs_dir, config, result.seed).unlink(missing_ok=True)
+    return paths
+
+
+def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool = False) -> int:
+    """Run and store one task; returns how many runs it stored."""
+    config, seeds = task
+    if len(seeds) > 1:
+        return len(_work_batch(config, seeds, runs_dir))
+    _work(config, seeds[0], runs_dir, *extra, in_pool)
+    return 1
+
+
+def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
+    """The jobs as worker tasks: with ``batch``, the runs of each batchable config in
+    ``workers`` batches (reproduce/batch.py), the largest first; otherwise one run each."""
+    if not batch:
+        return [(config, [seed]) for config, seed in todo]
+    groups: dict[str, Task] = {}
+    for config, seed in todo:
+        groups.setdefault(config.config_hash(), (config, []))[1].append(seed)
+    tasks: list[Task] = []
+    for config, seeds in groups.values():
+        chunks = split(seeds, workers) if batchable(config) else [[s] for s in seeds]
+        tasks += [(config, chunk) for chunk in chunks]
+    return sorted(tasks, key=lambda t: -len(t[1]))
+
+
 def _raise_on_sigterm(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 
@@ -104,6 +146,7 @@ def run_pool(
     on_done: Callable[[], None] = lambda: None,
     checkpoint_every: int = 0,
     resume: bool = False,
+    batch: bool = False,
 ) -> None:
     """Run and store every job on a spawn process pool of ``workers`` processes (default: all
     cores); with 1 in this process (with one torch thread meanwhile, like the workers).
@@ -111,17 +154,23 @@ def run_pool(
     started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
     LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
 
+    With ``batch`` (and not ``resume``), the runs of one network config are split into one
+    batch per worker (:func:`tasks_of`), each stepped together and stored run by run when the
+    batch ends, with the same results; a batch writes no checkpoint (an interrupted one runs
+    again from its start), so ``resume`` runs one run at a time.
+
     SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
     any failure the running workers get SIGTERM, write their checkpoints and exit."""
     workers = max(1, min(workers or default_workers(), len(todo) or 1))
     extra = (checkpoint_every, resume)
+    tasks = tasks_of(todo, workers, batch and not resume)
     if workers == 1:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
         try:
-            for config, seed in todo:
-                _work(config, seed, str(runs_dir), *extra)
-                on_done()
+            for task in tasks:
+                for _ in range(_run_task(task, str(runs_dir), extra)):
+                    on_done()
         except resume_.RunInterrupted as stop:
             print(f"{stop}; continue with --resume", file=sys.stderr)
             if stop.signum == signal.SIGINT:
@@ -136,13 +185,13 @@ def run_pool(
     init = (os.getpid(),)
     try:
         with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=init) as pool:
-            futures = {pool.submit(_work, c, s, str(runs_dir), *extra, True) for c, s in todo}
+            futures = {pool.submit(_run_task, t, str(runs_dir), extra, True) for t in tasks}
             try:
                 while futures:
                     done, futures = wait(futures, return_when=FIRST_COMPLETED)
                     for f in done:
-                        f.result()  # re-raises a worker's exception
-                        on_done()
+                        for _ in range(f.result()):  # (re-raises a worker's exception)
+                            on_done()
             except BaseException:
                 for f in futures:  # runs not started yet; finished ones stay stored
                     f.cancel()
@@ -176,9 +225,16 @@ class LocalExecutor(Executor):
     name = "local"
 
     def __init__(
-        self, workers: int | None = None, checkpoint_every: int = 0, resume: bool = False
+        self,
+        workers: int | None = None,
+        checkpoint_every: int = 0,
+        resume: bool = False,
+        batch: bool = False,
     ) -> None:
         self.workers = workers
+        self.batch = batch
+        """Step the runs of one network config together, one batch per worker (see
+        :func:`run_pool`)."""
         self.checkpoint_every = checkpoint_every
         """Cycles between run checkpoints (0: only on SIGINT/SIGTERM); see reproduce/resume.py."""
         self.resume = resume
@@ -187,7 +243,9 @@ class LocalExecutor(Executor):
     def map_runs(
         self, jobs: Sequence[Job], runs_dir: Path, on_done: Callable[[], None] = lambda: None
     ) -> None:
-        run_pool(jobs, runs_dir, self.workers, on_done, self.checkpoint_every, self.resume)
+        run_pool(
+            jobs, runs_dir, self.workers, on_done, self.checkpoint_every, self.resume, self.batch
+        )
 
 
 # ---------------------------------------------------------------------- Ray
@@ -296,27 +354,32 @@ def make_executor(
     ray_address: str | None = None,
     checkpoint_every: int = 0,
     resume: bool = False,
+    batch: bool = False,
 ) -> Executor:
     """The executor called ``name`` (:data:`EXECUTORS`). ``checkpoint_every`` / ``resume``
-    (run checkpoints, reproduce/resume.py) apply to the local one."""
+    (run checkpoints, reproduce/resume.py) and ``batch`` (:func:`run_pool`) apply to the
+    local one."""
     if name == "local":
-        return LocalExecutor(workers, checkpoint_every, resume)
+        return LocalExecutor(workers, checkpoint_every, resume, batch)
     if name == "ray":
         return RayExecutor(address=ray_address, workers=workers)
     raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")
 
 
 __all__ = [
+    "BATCH_MODES",
     "EXECUTORS",
     "RAY_INSTALL_HINT",
     "Executor",
     "LocalExecutor",
     "RayExecutor",
     "RunFiles",
+    "Task",
     "default_workers",
     "make_executor",
     "ray_available",
     "run_pool",
     "run_task",
     "store_files",
+    "tasks_of",
 ]

@@ -4,14 +4,23 @@ the run's position in it, in both physics modes, growth included."""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
 
 from growsnn_torch.checkpoint import to_bytes
 from reproduce.batch import batchable, run_batch, split
 from reproduce.config import ExperimentConfig
+from reproduce.executors import tasks_of
 from reproduce.runner import RunResult, run_one
 
+REPO = Path(__file__).resolve().parents[1]
 CYCLES = 700
 #: Growth within a few hundred cycles: low reward-potential thresholds, frequent class axons.
 FAST_GROWTH = (
@@ -90,3 +99,43 @@ def test_run_batch_refuses_an_empty_or_repeated_seed_list() -> None:
         run_batch(config, [])
     with pytest.raises(ValueError, match=r"seeds=\[1, 1\]: expected each seed once"):
         run_batch(config, [1, 1])
+
+
+def test_tasks_split_each_network_config_into_one_batch_per_worker() -> None:
+    grown, random_ = tiny("kinematic"), tiny("kinematic", "random")
+    jobs = [(grown, s) for s in range(5)] + [(random_, 0), (random_, 1)]
+    assert tasks_of(jobs, 2, batch=True) == [
+        (grown, [0, 1, 2]),
+        (grown, [3, 4]),
+        (random_, [0]),
+        (random_, [1]),
+    ]
+    assert tasks_of(jobs, 2, batch=False) == [(c, [s]) for c, s in jobs]
+
+
+def _table1(cwd: Path, out: str, extra: list[str]) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "reproduce" / "table1.py"), "--runs", "3", "--cycles", "300",
+         "--baseline-runs", "1", "--no-mlflow", "--no-progress", "--out", out, *extra],
+        cwd=cwd, env={**env, "MPLBACKEND": "Agg"}, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return json.loads((cwd / out / "table1.json").read_text())
+
+
+def test_table1_gives_the_same_document_batched_and_one_run_at_a_time(tmp_path) -> None:
+    """table1.py --batch auto on 2 workers (a batch of 2, a lone run, the baselines) and
+    --batch off on 1: the same table1.json, every run's records the same bytes."""
+    batched = _table1(tmp_path, "batched", ["--workers", "2", "--batch", "auto"])
+    alone = _table1(tmp_path, "alone", ["--workers", "1", "--batch", "off"])
+    assert batched == alone
+    runs = sorted((tmp_path / "alone" / "runs").glob("*.npz"))
+    assert len(runs) == 6
+    for path in runs:
+        a, b = np.load(path), np.load(tmp_path / "batched" / "runs" / path.name)
+        assert a.files == b.files and all(a[k].tobytes() == b[k].tobytes() for k in a.files)
+    # (the runs of one batch end together: seeds 0 and 1 share their wall time, seed 2 ran alone)
+    docs = [json.loads(p.read_text()) for p in (tmp_path / "batched" / "runs").glob("*.json")]
+    wall = {d["seed"]: d["wall_s"] for d in docs if d["config"]["controller"] == "growsnn"}
+    assert wall[0] == wall[1] != wall[2]
