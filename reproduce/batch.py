@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -81,25 +82,19 @@ def run_batch(config: ExperimentConfig, seeds: Sequence[int]) -> list[RunResult]
     if not batchable(config):
         return [run_one(config, s) for s in seeds]
     seed_everything(seeds[0])
-    env = PeoplebotWanderVectorEnv.of(config.env, len(seeds))
+    t0 = time.perf_counter()
+    batch = start_batch(config, seeds)
     try:
-        warm_up(config.network)  # torch's one-off costs, before the loop
-        controllers = [make_controller(config, s) for s in seeds]
-        assert all(isinstance(c, SpikingController) for c in controllers)
-        t0 = time.perf_counter()
-        obs, info = env.reset(seed=seeds)
-        batch = _BatchRecords(len(seeds), config.cycles, config.record_every)
-        batch.start_pose[:] = info["pose"]
-        population = Population([c.network for c in controllers])  # type: ignore[union-attr]
-        step_batch(env, controllers, population, obs, batch)  # type: ignore[arg-type]
-        wall_s = time.perf_counter() - t0
+        step_batch(batch)
     finally:
-        env.close()
+        batch.env.close()
+    wall_s = time.perf_counter() - t0
+    population = batch.population
     results = []
     for i, seed in enumerate(seeds):
         # a network of its own (tables no longer views of the batch's storage), the same bytes
         network = net_ckpt.from_bytes(net_ckpt.to_bytes(population.network(i)))
-        records = batch.run(i)
+        records = batch.records.run(i)
         results.append(
             RunResult(
                 config=config,
@@ -114,7 +109,7 @@ def run_batch(config: ExperimentConfig, seeds: Sequence[int]) -> list[RunResult]
     return results
 
 
-class _BatchRecords:
+class BatchRecords:
     """Every run's records as ``[N, cycles]`` arrays, so that one cycle of all runs is one
     write per column; :meth:`run` gives run i's :class:`RunRecords` as row views."""
 
@@ -137,27 +132,57 @@ class _BatchRecords:
         return records
 
 
-def step_batch(
-    env: PeoplebotWanderVectorEnv,
-    controllers: Sequence[SpikingController],
-    population: Population,
-    obs: np.ndarray,
-    batch: _BatchRecords,
-) -> None:
+@dataclass
+class Batch:
+    """Runs of one config ready to step together (:func:`start_batch`)."""
+
+    env: PeoplebotWanderVectorEnv
+    """Robot i is run i's."""
+    controllers: list[SpikingController]
+    """Run i's coding and network (its network is run i of :attr:`population`)."""
+    population: Population
+    obs: np.ndarray
+    """``[N, sonars]``: the observations of the first cycle (after ``reset``)."""
+    records: BatchRecords
+
+
+def start_batch(config: ExperimentConfig, seeds: Sequence[int]) -> Batch:
+    """The env reset with ``seeds`` (robot i with seeds[i], as ``run_one`` resets its env),
+    the controllers made as ``run_one`` makes them, their networks in one population."""
+    if not batchable(config):
+        raise ValueError(
+            f"controller={config.controller!r}: expected one of {BATCHED_CONTROLLERS} in a batch"
+        )
+    env = PeoplebotWanderVectorEnv.of(config.env, len(seeds))
+    try:
+        warm_up(config.network)  # torch's one-off costs, before the loop
+        controllers = [make_controller(config, s) for s in seeds]
+        obs, info = env.reset(seed=list(seeds))
+    except BaseException:
+        env.close()
+        raise
+    records = BatchRecords(len(seeds), config.cycles, config.record_every)
+    records.start_pose[:] = info["pose"]
+    population = Population([c.network for c in controllers])  # type: ignore[union-attr]
+    return Batch(env, controllers, population, obs, records)  # type: ignore[arg-type]
+
+
+def step_batch(batch: Batch) -> None:
     """The closed loop of :func:`reproduce.runner.run_cycles` for every run at once, from
-    cycle 0: robot i driven by ``controllers[i]``'s coding and run i of ``population``,
-    every cycle written into ``batch`` (bench code calls this to time the loop alone)."""
+    cycle 0 to the end of the records: robot i driven by run i's coding and network, every
+    cycle written into ``batch.records`` (bench code calls this to time the loop alone)."""
+    env, controllers, population, obs = batch.env, batch.controllers, batch.population, batch.obs
     n = len(controllers)
     encoder, decoder = controllers[0].encoder, controllers[0].decoder
     current = torch.zeros((n, encoder.num_inputs), dtype=torch.float32)
     current_np = current.numpy()  # (the same memory)
     rates = np.stack([c.decoder.rates.numpy() for c in controllers])
     reward = np.zeros(n)
-    c, sonar = batch.cycle, batch.sonar
+    c, sonar = batch.records.cycle, batch.records.sonar
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
     bf, br, px, py, pyaw = c["bumper_front"], c["bumper_rear"], c["x"], c["y"], c["yaw"]
     al, ar = c["action_left"], c["action_right"]
-    every, sizes = batch.every, batch.size
+    every, sizes = batch.records.every, batch.records.size
     networks = population.members
     seen = [-1] * n
     rows = [(0, 0, 0, 0, 0)] * n
@@ -187,4 +212,13 @@ def step_batch(
         ctl.decoder.rates.copy_(torch.from_numpy(rates[i]))
 
 
-__all__ = ["BATCHED_CONTROLLERS", "batchable", "run_batch", "split", "step_batch"]
+__all__ = [
+    "BATCHED_CONTROLLERS",
+    "Batch",
+    "BatchRecords",
+    "batchable",
+    "run_batch",
+    "split",
+    "start_batch",
+    "step_batch",
+]

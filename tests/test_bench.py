@@ -147,3 +147,25 @@ def test_op_count_counts_every_kernel_call_of_a_network_cycle():
         assert first == count_torch_ops(lambda net=net, current=current: net.step(current, 0.1))
         counts[decay] = first
     assert 40 < counts[0.0] < counts[0.95]
+
+
+def test_bench_batch_loop_quick_prints_every_loop(tmp_path):
+    """bench/batch_loop.py --quick: one line per loop, alone and batched, in both modes."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "batch_loop.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        cwd=str(ROOT),
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    rows = {}
+    for line in proc.stdout.splitlines()[2:]:
+        words = line.split()
+        k = 2 if words[0] == "alone" else 3
+        rows[" ".join(words[:k])] = [float(v) for v in words[k:]]
+    assert list(rows) == ["alone dyn", "batch dyn 1", "batch dyn 3", "alone kin", "batch kin 1",
+                          "batch kin 3"]  # fmt: skip
+    for name, values in rows.items():
+        assert len(values) == (3 if name.startswith("alone") else 10), name
+        assert all(math.isfinite(v) and v > 0 for v in values), name

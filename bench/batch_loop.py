@@ -1,0 +1,173 @@
+"""The whole closed loop, runs stepped one at a time against runs stepped together.
+
+    python bench/batch_loop.py [--cycles C] [--repeats R] [--quick]
+
+Prints robot-cycles per second (run-cycles per wall second) of
+
+- ``alone``: one run at a time, the loop of ``reproduce.runner.run_cycles`` with one
+  ``PeoplebotWanderEnv`` and one controller (what every run did before batches), in each
+  physics mode;
+- ``batch N``: N runs of the same config stepped together (``reproduce.batch.step_batch``:
+  one ``PeoplebotWanderVectorEnv``, one ``Population``, coding on ``[N, ...]`` arrays), in
+  each physics mode, at N = 1, 10, 25 and 50;
+
+each as a ratio to ``alone`` dynamic (today's default run) and to ``alone`` in the same mode.
+Every measurement is C cycles of the default Table 1 config (growsnn, growth and learning
+live, fresh networks), seeds 0..N-1, env built and warm-up done before the clock starts;
+the measurements are interleaved and repeated R times, and the median is shown (the machine
+may be shared: compare the ratios, not the absolute figures). Per batch: the network's share
+(``Population.step``, µs per run-cycle), the physics' (``env.step``, µs per robot-cycle), the
+latency of one population cycle (p50 / p99.9 / max over all repeats, ms), the latency of one
+whole loop cycle (p99.9, ms: coding, network, physics and records), and the process's
+resident memory after the batch (MB; one process for everything, so it includes whatever the
+earlier measurements left). Single-threaded torch, as in a worker. Nothing here asserts a
+speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # reproduce/ when not installed
+
+from growsnn_torch import warm_up  # noqa: E402
+from reproduce import resume  # noqa: E402
+from reproduce.batch import start_batch, step_batch  # noqa: E402
+from reproduce.config import ExperimentConfig  # noqa: E402
+from reproduce.runner import RunRecords, make_controller, run_cycles  # noqa: E402
+from sim import PeoplebotWanderEnv  # noqa: E402
+
+SIZES = (1, 10, 25, 50)
+MODES = ("dynamic", "kinematic")
+
+
+def config_of(physics: str, cycles: int) -> ExperimentConfig:
+    return ExperimentConfig(cycles=cycles).with_overrides([f"physics={physics}"])
+
+
+def rss_mb() -> float:
+    """Resident memory of this process now (MB)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def alone(physics: str, cycles: int) -> float:
+    """Robot-cycles per second of one run stepped alone (seed 0)."""
+    config = config_of(physics, cycles)
+    env = PeoplebotWanderEnv(config.env)
+    try:
+        warm_up(config.network)
+        controller = make_controller(config, 0)
+        obs, _ = env.reset(seed=0)
+        state = resume.LoopState(env, controller, 0, obs, 0.0, {}, 0.0)
+        records = RunRecords.empty(cycles, config.record_every)
+        t0 = time.perf_counter()
+        run_cycles(env, controller, state, records, config.record_every, cycles, [])
+        wall = time.perf_counter() - t0
+    finally:
+        env.close()
+    return cycles / wall
+
+
+def _timed(
+    fn: Callable[..., Any], into: list[float], starts: list[float] | None = None
+) -> Callable[..., Any]:
+    def call(*args: Any) -> Any:
+        t = time.perf_counter()
+        out = fn(*args)
+        into.append(time.perf_counter() - t)
+        if starts is not None:
+            starts.append(t)
+        return out
+
+    return call
+
+
+def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
+    """One batch of ``n`` runs: robot-cycles per second, the population's and the env's
+    per-cycle times (s), the RSS after it."""
+    batch = start_batch(config_of(physics, cycles), range(n))
+    network: list[float] = []
+    starts: list[float] = []
+    physics_: list[float] = []
+    # (instance attributes: step_batch looks the methods up on the objects)
+    batch.population.step = _timed(batch.population.step, network, starts)  # type: ignore[method-assign]
+    batch.env.step = _timed(batch.env.step, physics_)  # type: ignore[method-assign]
+    try:
+        t0 = time.perf_counter()
+        step_batch(batch)
+        wall = time.perf_counter() - t0
+        memory = rss_mb()
+    finally:
+        batch.env.close()
+    loop = np.diff(starts)  # one whole cycle: coding, network, physics, records
+    return {
+        "rate": n * cycles / wall,
+        "network": network,
+        "physics": physics_,
+        "loop": loop,
+        "rss": memory,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cycles", type=int, default=300, help="cycles per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 30 cycles, N = 1, 3")
+    args = parser.parse_args(argv)
+    sizes, cycles, repeats = SIZES, args.cycles, args.repeats
+    if args.quick:
+        sizes, cycles, repeats = (1, 3), 30, 1
+    torch.set_num_threads(1)
+    solo: dict[str, list[float]] = {m: [] for m in MODES}
+    runs: dict[tuple[str, int], list[dict[str, Any]]] = {(m, n): [] for m in MODES for n in sizes}
+    for _ in range(repeats):
+        for mode in MODES:
+            solo[mode].append(alone(mode, cycles))
+            for n in sizes:
+                runs[mode, n].append(batched(mode, n, cycles))
+    base = {m: statistics.median(v) for m, v in solo.items()}
+    print(f"{cycles} cycles per measurement, median of {repeats}; ratios to alone dynamic / "
+          f"alone in the same mode")  # fmt: skip
+    head = ("loop", "robot-cycles/s", "x dyn", "x mode", "net us/run", "phys us/robot",
+            "pop p50 ms", "pop p99.9 ms", "pop max ms", "loop p99.9 ms", "RSS MB")  # fmt: skip
+    print("  ".join(f"{h:>13}" for h in head))
+    for mode in MODES:
+        row = (f"alone {mode[:3]}", base[mode], base[mode] / base["dynamic"], 1.0)
+        print("  ".join(f"{v:>13.4g}" if not isinstance(v, str) else f"{v:>13}" for v in row))
+        for n in sizes:
+            done = runs[mode, n]
+            rate = statistics.median(d["rate"] for d in done)
+            net = np.concatenate([d["network"] for d in done])
+            phys = np.concatenate([d["physics"] for d in done])
+            loop = np.concatenate([d["loop"] for d in done])
+            row = (
+                f"batch {mode[:3]} {n}",
+                rate,
+                rate / base["dynamic"],
+                rate / base[mode],
+                1e6 * float(np.median(net)) / n,
+                1e6 * float(np.median(phys)) / n,
+                1e3 * float(np.median(net)),
+                1e3 * float(np.quantile(net, 0.999)),
+                1e3 * float(net.max()),
+                1e3 * float(np.quantile(loop, 0.999)),
+                max(d["rss"] for d in done),
+            )
+            print("  ".join(f"{v:>13.4g}" if not isinstance(v, str) else f"{v:>13}" for v in row))
+
+
+if __name__ == "__main__":
+    main()
