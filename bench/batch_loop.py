@@ -18,16 +18,16 @@ the measurements are interleaved and repeated R times, and the median is shown (
 may be shared: compare the ratios, not the absolute figures). Per batch: the network's share
 (``Population.step``, µs per run-cycle), the physics' (``env.step``, µs per robot-cycle), the
 latency of one population cycle (p50 / p99.9 / max over all repeats, ms), the latency of one
-whole loop cycle (p99.9, ms: coding, network, physics and records), and the process's
-resident memory after the batch (MB; one process for everything, so it includes whatever the
-earlier measurements left). Single-threaded torch, as in a worker. Nothing here asserts a
-speed.
+whole loop cycle (p99.9, ms: coding, network, physics and records), and the resident memory
+of a fresh process (as a worker is) after 50 cycles of that batch (MB). Single-threaded
+torch, as in a worker. Nothing here asserts a speed.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -108,7 +108,6 @@ def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
         t0 = time.perf_counter()
         step_batch(batch)
         wall = time.perf_counter() - t0
-        memory = rss_mb()
     finally:
         batch.env.close()
     loop = np.diff(starts)  # one whole cycle: coding, network, physics, records
@@ -117,8 +116,16 @@ def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
         "network": network,
         "physics": physics_,
         "loop": loop,
-        "rss": memory,
     }
+
+
+def worker_rss(physics: str, n: int, cycles: int) -> float:
+    """RSS (MB) of a fresh process (as a worker is) after ``cycles`` cycles of a batch of ``n``."""
+    out = subprocess.run(
+        [sys.executable, __file__, "--rss-of", physics, str(n), "--cycles", str(cycles)],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    return float(out.split()[-1])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -126,11 +133,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cycles", type=int, default=300, help="cycles per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 30 cycles, N = 1, 3")
+    parser.add_argument("--rss-of", nargs=2, metavar=("PHYSICS", "N"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    if args.rss_of:  # (the child of worker_rss)
+        mode, n = args.rss_of[0], int(args.rss_of[1])
+        batch = start_batch(config_of(mode, args.cycles), range(n))
+        step_batch(batch)
+        print(rss_mb())
+        return
     sizes, cycles, repeats = SIZES, args.cycles, args.repeats
     if args.quick:
         sizes, cycles, repeats = (1, 3), 30, 1
-    torch.set_num_threads(1)
     solo: dict[str, list[float]] = {m: [] for m in MODES}
     runs: dict[tuple[str, int], list[dict[str, Any]]] = {(m, n): [] for m in MODES for n in sizes}
     for _ in range(repeats):
@@ -138,11 +152,12 @@ def main(argv: list[str] | None = None) -> None:
             solo[mode].append(alone(mode, cycles))
             for n in sizes:
                 runs[mode, n].append(batched(mode, n, cycles))
+    memory = {(m, n): worker_rss(m, n, min(cycles, 50)) for m in MODES for n in sizes}
     base = {m: statistics.median(v) for m, v in solo.items()}
     print(f"{cycles} cycles per measurement, median of {repeats}; ratios to alone dynamic / "
           f"alone in the same mode")  # fmt: skip
     head = ("loop", "robot-cycles/s", "x dyn", "x mode", "net us/run", "phys us/robot",
-            "pop p50 ms", "pop p99.9 ms", "pop max ms", "loop p99.9 ms", "RSS MB")  # fmt: skip
+            "pop p50 ms", "pop p99.9 ms", "pop max ms", "loop p99.9 ms", "worker MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
     for mode in MODES:
         row = (f"alone {mode[:3]}", base[mode], base[mode] / base["dynamic"], 1.0)
@@ -164,7 +179,7 @@ def main(argv: list[str] | None = None) -> None:
                 1e3 * float(np.quantile(net, 0.999)),
                 1e3 * float(net.max()),
                 1e3 * float(np.quantile(loop, 0.999)),
-                max(d["rss"] for d in done),
+                memory[mode, n],
             )
             print("  ".join(f"{v:>13.4g}" if not isinstance(v, str) else f"{v:>13}" for v in row))
 

@@ -51,6 +51,18 @@ from .runner import (
 BATCHED_CONTROLLERS = ("growsnn", "handwired", "handwired_learning")
 
 
+#: The most runs of a dynamic-physics config in one batch: each robot of a dynamic world is a
+#: pybullet client of its own that holds the whole world (~36 MB for the office), so a batch
+#: of 8 keeps a worker near 500 MB; kinematic robots share one static world (a batch of 50
+#: adds ~60 MB).
+MAX_DYNAMIC_BATCH = 8
+
+
+def max_batch(config: ExperimentConfig) -> int | None:
+    """The most runs of ``config`` that one batch should hold (None: no limit)."""
+    return MAX_DYNAMIC_BATCH if config.env.physics == "dynamic" else None
+
+
 def batchable(config: ExperimentConfig) -> bool:
     """Whether :func:`run_batch` steps runs of ``config`` together."""
     return config.controller in BATCHED_CONTROLLERS
@@ -214,9 +226,11 @@ def step_batch(batch: Batch) -> None:
 
 __all__ = [
     "BATCHED_CONTROLLERS",
+    "MAX_DYNAMIC_BATCH",
     "Batch",
     "BatchRecords",
     "batchable",
+    "max_batch",
     "run_batch",
     "split",
     "start_batch",

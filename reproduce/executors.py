@@ -44,7 +44,7 @@ import torch
 from growsnn_torch.checkpoint import atomic_write
 
 from . import resume as resume_
-from .batch import batchable, run_batch, split
+from .batch import batchable, max_batch, run_batch, split
 from .config import ExperimentConfig
 from .runner import run_one
 from .store import Job, save_result
@@ -122,7 +122,8 @@ def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool 
 
 def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
     """The jobs as worker tasks: with ``batch``, the runs of each batchable config in
-    ``workers`` batches (reproduce/batch.py), the largest first; otherwise one run each."""
+    ``workers`` batches (reproduce/batch.py; more when a batch would exceed the config's
+    :func:`~reproduce.batch.max_batch`), the largest first; otherwise one run each."""
     if not batch:
         return [(config, [seed]) for config, seed in todo]
     groups: dict[str, Task] = {}
@@ -130,7 +131,9 @@ def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
         groups.setdefault(config.config_hash(), (config, []))[1].append(seed)
     tasks: list[Task] = []
     for config, seeds in groups.values():
-        chunks = split(seeds, workers) if batchable(config) else [[s] for s in seeds]
+        limit = max_batch(config) or len(seeds)
+        batches = max(workers, -(-len(seeds) // limit))
+        chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
         tasks += [(config, chunk) for chunk in chunks]
     return sorted(tasks, key=lambda t: -len(t[1]))
 

@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from growsnn_torch.checkpoint import to_bytes
-from reproduce.batch import batchable, run_batch, split
+from reproduce.batch import MAX_DYNAMIC_BATCH, batchable, max_batch, run_batch, split
 from reproduce.config import ExperimentConfig
 from reproduce.executors import tasks_of
 from reproduce.runner import RunResult, run_one
@@ -111,6 +111,16 @@ def test_tasks_split_each_network_config_into_one_batch_per_worker() -> None:
         (random_, [1]),
     ]
     assert tasks_of(jobs, 2, batch=False) == [(c, [s]) for c, s in jobs]
+    # a dynamic world is a pybullet client per robot: batches of at most MAX_DYNAMIC_BATCH
+    dynamic = tiny("dynamic")
+    many = tasks_of([(dynamic, s) for s in range(2 * MAX_DYNAMIC_BATCH + 1)], 2, batch=True)
+    sizes = [len(seeds) for _, seeds in many]
+    assert (
+        len(sizes) == 3
+        and max(sizes) <= MAX_DYNAMIC_BATCH
+        and sum(sizes) == 2 * MAX_DYNAMIC_BATCH + 1
+    )
+    assert max_batch(grown) is None
 
 
 def _table1(cwd: Path, out: str, extra: list[str]) -> dict:
