@@ -38,18 +38,6 @@ from collections import deque
 from dataclasses import dataclass, fields
 from typing import Any
 
-__all__ = [
-    "REWARDS",
-    "RewardConfig",
-    "RewardFunction",
-    "RewardInput",
-    "RewardOutput",
-    "Run1Reward",
-    "Run2Reward",
-    "Run3Reward",
-    "make_reward",
-]
-
 
 @dataclass(frozen=True)
 class RewardInput:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from raycluster import RayCluster, session
+from scriptkit import finish, start_script
 
 from reproduce import resume
 from reproduce.store import load_result
@@ -77,24 +78,9 @@ def reference(tmp_path_factory):
 
 def start_driver(cluster: RayCluster, cwd: Path, url: str, extra: list[str] = ()):
     """``table1.py --executor ray`` joining ``cluster``, tracked on the server at ``url``."""
-    cmd = [sys.executable, str(REPO / "reproduce" / "table1.py"), *ARGS, *extra]
-    cmd += ["--executor", "ray", "--ray-address", cluster.address, "--out", str(cwd / "out")]
-    env = {**cluster.env, "MPLBACKEND": "Agg", "MLFLOW_TRACKING_URI": url}
-    return subprocess.Popen(
-        cmd,
-        cwd=cwd,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
-def finish(proc: subprocess.Popen) -> tuple[str, str]:
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    return out, err
+    args = [*ARGS, *extra, "--executor", "ray", "--ray-address", cluster.address]
+    env = {**cluster.env, "MLFLOW_TRACKING_URI": url}
+    return start_script("table1", [*args, "--out", str(cwd / "out")], cwd, env)
 
 
 def wait_for(condition, what: str, proc: subprocess.Popen, timeout: float = 120.0):

@@ -12,11 +12,11 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from scriptkit import start_script
 
 from reproduce import fig5, fig6, sweep, table1, video
 from reproduce.config import ExperimentConfig
@@ -29,18 +29,9 @@ TINY = ["--cycles", "100", "--no-progress"]
 
 def start(name: str, args: list[str], cwd: Path, uri: str | None = None) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
-    env["MPLBACKEND"] = "Agg"
     if uri is not None:
         env["MLFLOW_TRACKING_URI"] = uri
-    return subprocess.Popen(
-        [sys.executable, str(REPO / "reproduce" / f"{name}.py"), *args],
-        cwd=cwd,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # its own process group: signals reach it as from a terminal
-    )
+    return start_script(name, args, cwd, env)
 
 
 def run(name: str, args: list[str], cwd: Path, uri: str | None = None):

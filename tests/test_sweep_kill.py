@@ -9,9 +9,10 @@ import os
 import random
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
+
+from scriptkit import finish, start_script
 
 from reproduce import resume
 
@@ -22,23 +23,8 @@ JOBS = 5  # 2 growsnn runs + 1 random + 1 braitenberg + 1 handwired
 
 
 def start(cwd: Path, extra: list[str] = ()) -> subprocess.Popen:
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{cwd / 'mlflow.db'}"
-    return subprocess.Popen(
-        [sys.executable, str(REPO / "reproduce" / "table1.py"), *ARGS, *extra],
-        cwd=cwd,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
-def finish(proc: subprocess.Popen) -> str:
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    return out
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{cwd / 'mlflow.db'}"}
+    return start_script("table1", [*ARGS, *extra], cwd, env)
 
 
 def wait_gone(pids: list[int], timeout: float = 30.0) -> None:
@@ -82,7 +68,7 @@ def test_a_sigkilled_sweep_restarted_finishes_every_run_once(tmp_path):
     proc.communicate(timeout=60)
     wait_gone(workers)  # the workers end with their parent (after a checkpoint)
 
-    out = finish(start(dir_, ["--resume"]))
+    out, _ = finish(start(dir_, ["--resume"]))
     runs = dir_ / "out" / "runs"
     assert len(list(runs.glob("*.json"))) == JOBS  # none lost, none twice
     assert not list(runs.glob("*.tmp")) and not list(runs.glob(f"*{resume.SUFFIX}"))
