@@ -1,0 +1,300 @@
+"""A reproducible search for the robot experiment's constants, on training worlds and seeds only.
+
+    python reproduce/search.py --trials 40 --out out/search
+    python reproduce/search.py --trials 60 --out out/search        # the same study, 20 more
+    python reproduce/search.py --trials 3 --cycles 2000 --worlds 1 --seeds 2 --out tmp
+
+Each trial draws the keys of :data:`SPACE` (Optuna's TPE sampler; the first
+:data:`STARTUP_TRIALS` trials draw at random) and runs the growing controller with them on
+the training runs: every seed SEED..SEED+SEEDS-1 in the built-in office and in the generated
+training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md). Its score is
+
+    score = mean over runs of the average reward − CRASH_COST × mean crashes per run,
+
+so that with the default cost 0.01 a run's 10 crashes weigh as much as 0.1 of average
+reward (today's office runs earn ~0.2). The search never sees what the results are judged
+on: seeds 0..99 (Table 1 and its fresh seeds) and validation worlds are refused
+(:data:`HELD_OUT_SEEDS`, :func:`sim.require_training_world`).
+
+Reproducible and resumable: the study lives in OUT/search.db (Optuna's SQLite storage), the
+sampler is seeded per trial (seed = SEED × 1000 + the number of finished trials) and sees
+only the finished trials before it, so a study run again, interrupted or not, proposes the same
+trials; a trial cut short is evaluated again first, with its runs that had finished reused
+from OUT/runs (found by configuration hash, like every script). Each trial is a parent run in
+MLflow (experiment "search") with its sampled keys as params ``trial.<key>`` and its score,
+its runs nested under it, so that trials compare side by side in the UI. Writes
+OUT/search.json (every trial: keys, score, metrics; the best trial) and OUT/search.md (the
+trials by score) after each trial. See docs/reproduce.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from reproduce import cli
+from reproduce.config import OFFICE, ConfigError, ExperimentConfig
+from reproduce.experiment import Plan, Report, run_script
+from reproduce.parallel import Sweep
+from reproduce.runner import RunResult
+from reproduce.store import write_json, write_text
+
+#: Seeds the results are reported on, never used to choose anything: Table 1's 0..49 and
+#: the fresh seeds 50..99.
+HELD_OUT_SEEDS = range(0, 100)
+
+#: Trials that draw at random before TPE models the scores.
+STARTUP_TRIALS = 10
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One searched key: a float range (``log``: sampled on a log scale), an int range, or
+    a choice among ``choices``."""
+
+    low: float = 0.0
+    high: float = 1.0
+    log: bool = False
+    integer: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def distribution(self) -> Any:
+        from optuna.distributions import (
+            CategoricalDistribution,
+            FloatDistribution,
+            IntDistribution,
+        )
+
+        if self.choices:
+            return CategoricalDistribution(self.choices)
+        if self.integer:
+            return IntDistribution(int(self.low), int(self.high), log=self.log)
+        return FloatDistribution(self.low, self.high, log=self.log)
+
+
+#: What the search varies: the learning and growth constants of Sects. 4-5 that the paper
+#: leaves open, and the deviations that are switches (docs/model.md). Ranges bracket the
+#: defaults by about an order of magnitude where the paper gives no scale.
+SPACE: dict[str, Dimension] = {
+    "network.eta_a": Dimension(0.005, 0.2, log=True),
+    "network.eta_d": Dimension(0.005, 0.2, log=True),
+    "network.prune_threshold": Dimension(0.02, 0.2),
+    "network.activity_pivot": Dimension(0.03, 0.3, log=True),
+    "network.phi_i_silent": Dimension(-1.0, -0.05),
+    "network.theta_R_positive": Dimension(2.0, 60.0, log=True),
+    "network.theta_R_negative": Dimension(1.0, 60.0, log=True),
+    "network.reward_potential_decay": Dimension(0.9, 0.999),
+    "network.young_cycles": Dimension(20, 2000, log=True, integer=True),
+    "network.dendrite_active_threshold": Dimension(0.05, 0.6),
+    "network.class_axon_rate": Dimension(0.0002, 0.02, log=True),
+    "network.class_axons_where_punished": Dimension(choices=(True, False)),
+    "network.reward_baseline_decay": Dimension(choices=(0.0, 0.99, 0.999)),
+    "network.punishment_trace_gain": Dimension(0.5, 4.0),
+}
+
+
+@dataclass(frozen=True)
+class Args(cli.CommonArgs):
+    """Flags of this script (plus the common flags; ``--world``/``--map`` do not apply)."""
+
+    trials: int = cli.flag(40, "finished trials the study should hold", cli.positive_int)
+    seed: int = cli.flag(
+        1000, "first seed of the training runs, and the sampler's seed", cli.non_negative_int
+    )
+    seeds: int = cli.flag(4, "seeds per training world", cli.positive_int)
+    worlds: int = cli.flag(
+        2, "generated training worlds gen:0.. besides the office", cli.non_negative_int
+    )
+    crash_cost: float = cli.flag(0.01, "score lost per crash per run", float)
+    study: str = cli.flag("robot", "name of the Optuna study in OUT/search.db", cli.name_text)
+
+
+def training_worlds(count: int) -> list[str]:
+    """The office, then ``gen:0`` .. ``gen:count-1``: all training worlds (docs/sim.md)."""
+    return [OFFICE, *(f"gen:{w}" for w in range(count))]
+
+
+def check_training_runs(seeds: Sequence[int], worlds: Sequence[str]) -> None:
+    """Refuse (``ConfigError``) a held-out seed or a validation world."""
+    from sim import require_training_world
+
+    held = sorted(set(seeds) & set(HELD_OUT_SEEDS))
+    if held:
+        raise ConfigError(
+            f"seed {held[0]} is held out (seeds {HELD_OUT_SEEDS.start}.."
+            f"{HELD_OUT_SEEDS.stop - 1} judge the results); use --seed >= {HELD_OUT_SEEDS.stop}"
+        )
+    for world in worlds:
+        try:
+            require_training_world(world)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+
+def trial_config(base: ExperimentConfig, values: Mapping[str, Any]) -> ExperimentConfig:
+    """``base`` with a trial's keys set."""
+    return base.with_overrides([f"{k}={json.dumps(v)}" for k, v in sorted(values.items())])
+
+
+def score(results: Sequence[RunResult], crash_cost: float) -> dict[str, float]:
+    """The trial's score (see the module doc) and what it is made of, over all its runs."""
+    n = len(results)
+
+    def mean(values: Sequence[float]) -> float:
+        return sum(values) / n
+
+    reward = mean([r.table1["average_reward"] for r in results])
+    crashes = mean([r.table1["crashes"] for r in results])
+    extra = [r.table1["extra"] for r in results]
+    return {
+        "score": reward - crash_cost * crashes,
+        "average_reward": reward,
+        "crashes": crashes,
+        "hidden_neurons": mean([e["hidden_neurons"] for e in extra]),
+        "learned_inhibition_fraction": mean([e["inhibitory_axons_learned"] > 0 for e in extra]),
+        "reward_improved_fraction": mean([e["reward_improved"] for e in extra]),
+        "crash_rate_fell_fraction": mean([e["crashes_fell"] for e in extra]),
+    }
+
+
+def sampler(seed: int, index: int) -> Any:
+    """The sampler of the ``index``-th trial (counting finished trials): its draws depend
+    only on the seed, the index and the finished trials, so a resumed study proposes what an
+    uninterrupted one would."""
+    import optuna
+
+    return optuna.samplers.TPESampler(seed=seed * 1000 + index, n_startup_trials=STARTUP_TRIALS)
+
+
+def open_study(path: Path, name: str) -> Any:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = optuna.storages.RDBStorage(f"sqlite:///{path}")
+    return optuna.create_study(
+        study_name=name, storage=storage, direction="maximize", load_if_exists=True
+    )
+
+
+def finished(study: Any) -> list[Any]:
+    """The study's finished trials, in the order they were asked for."""
+    import optuna
+
+    states = (optuna.trial.TrialState.COMPLETE,)
+    return sorted(study.get_trials(deepcopy=False, states=states), key=lambda t: t.number)
+
+
+def next_trial(study: Any, seed: int) -> tuple[int, Any]:
+    """The next trial and its index (how many trials finished before it). A trial an
+    interruption cut short is marked failed and asked for again with its keys."""
+    import optuna
+
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+        study.enqueue_trial(t.params)
+    index = len(finished(study))
+    study.sampler = sampler(seed, index)
+    return index, study.ask({k: d.distribution() for k, d in SPACE.items()})
+
+
+def trial_rows(study: Any) -> list[dict[str, Any]]:
+    return [
+        {"trial": i, "score": t.value, "keys": t.params, "metrics": t.user_attrs}
+        for i, t in enumerate(finished(study))
+    ]
+
+
+def render_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    keys = list(SPACE)
+    head = ["trial", "score", "reward", "crashes", "hidden", *[k.split(".")[-1] for k in keys]]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in sorted(rows, key=lambda r: -r["score"]):
+        m = row["metrics"]
+        cells = [str(row["trial"]), f"{row['score']:.4f}", f"{m['average_reward']:.3f}"]
+        cells += [f"{m['crashes']:.1f}", f"{m['hidden_neurons']:.1f}"]
+        cells += [_cell(row["keys"].get(k)) for k in keys]
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser, args = cli.parse_args(Args, argv, "search.py", __doc__)
+    if args.map is not None or args.world is not None:
+        parser.fail("--map/--world: the search runs on its training worlds (--worlds)")
+    if not math.isfinite(args.crash_cost) or args.crash_cost < 0:
+        parser.fail(f"--crash-cost {args.crash_cost}: expected a finite number >= 0")
+    base = cli.experiment_config(parser, args)
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    worlds = training_worlds(args.worlds)
+    try:
+        check_training_runs(seeds, worlds)
+        fixed = {k for k in SPACE if any(s.split("=")[0].strip() == k for s in args.set)}
+        if fixed:
+            raise ConfigError(f"--set {sorted(fixed)[0]}: that key is searched; leave it out")
+    except ConfigError as exc:
+        parser.fail(str(exc))
+    if args.dry_run:
+        _run_trial(args, base, worlds, seeds, {}, number=0)  # prints the plan and exits
+    (args.out / "trials").mkdir(parents=True, exist_ok=True)
+    study = open_study(args.out / "search.db", args.study)
+    while len(trial_rows(study)) < args.trials:
+        index, trial = next_trial(study, args.seed)
+        metrics = _run_trial(args, base, worlds, seeds, trial.params, index)
+        for name, value in metrics.items():
+            trial.set_user_attr(name, value)
+        study.tell(trial, metrics["score"])
+        rows = trial_rows(study)
+        best = max(rows, key=lambda r: r["score"])
+        doc = {"study": args.study, "space": {k: vars(d) for k, d in SPACE.items()}}
+        doc |= {"worlds": worlds, "seeds": seeds, "cycles": args.cycles}
+        doc |= {"crash_cost": args.crash_cost, "base": base.to_dict(), "best": best}
+        write_json(args.out / "search.json", doc | {"trials": rows})
+        write_text(args.out / "search.md", render_markdown(rows))
+        print(f"trial {index}: score {metrics['score']:.4f} (best: trial {best['trial']})")
+
+
+def _run_trial(
+    args: Args,
+    base: ExperimentConfig,
+    worlds: Sequence[str],
+    seeds: Sequence[int],
+    values: Mapping[str, Any],
+    number: int,
+) -> dict[str, float]:
+    configs = {
+        w: trial_config(ExperimentConfig.from_dict(base.to_dict() | {"world": w}), values)
+        for w in worlds
+    }
+    plan = Plan.of_variants(
+        "search",
+        "constants search",
+        f"search {args.study} trial {number}",
+        configs,
+        seeds,
+        params={"study": args.study, "trial": number, "set": list(args.set)}
+        | {f"trial.{k}": v for k, v in values.items()},
+        parent_tags={"study": args.study, "trial": str(number)},
+    )
+    found: dict[str, float] = {}
+
+    def build(sweep: Sweep) -> Report:
+        found.update(score(sweep.results, args.crash_cost))
+        doc = {"trial": number, "keys": dict(values), "metrics": found}
+        return Report(found, doc, args.out / "trials" / f"trial_{number:04d}.json")
+
+    run_script(plan, args, build)
+    return found
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""reproduce/search.py: the real script at tiny size (a study that is reproducible and
+continues where it stopped), its one-line refusals of held-out seeds and validation worlds,
+and the score."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import optuna
+import pytest
+from scriptkit import REPO, finish, start_script
+
+from reproduce import search
+from reproduce.config import ConfigError, ExperimentConfig
+from reproduce.runner import RunResult
+
+TINY = ["--cycles", "150", "--worlds", "1", "--seeds", "1", "--workers", "1", "--no-mlflow"]
+TINY += ["--no-progress", "--set", "physics=kinematic"]
+
+
+def study(tmp_path: Path, name: str, trials: int) -> list[dict]:
+    out = tmp_path / name
+    env = dict(os.environ)
+    finish(
+        start_script("search", [*TINY, "--trials", str(trials), "--out", str(out)], tmp_path, env)
+    )
+    return json.loads((out / "search.json").read_text())["trials"]
+
+
+def test_a_study_is_reproducible_and_continues_where_it_stopped(tmp_path):
+    whole = study(tmp_path, "whole", 3)
+    assert [t["trial"] for t in whole] == [0, 1, 2]
+    assert len({json.dumps(t["keys"], sort_keys=True) for t in whole}) == 3  # three proposals
+    assert set(whole[0]["keys"]) == set(search.SPACE)
+    first = study(tmp_path, "parts", 2)
+    assert first == whole[:2]
+    assert study(tmp_path, "parts", 3) == whole  # the same study, one trial more
+
+
+def test_a_trial_cut_short_is_asked_for_again_with_its_keys(tmp_path):
+    db = tmp_path / "search.db"
+    s = search.open_study(db, "robot")
+    index, trial = search.next_trial(s, seed=1000)
+    assert index == 0
+    again = search.open_study(db, "robot")  # as a new process finds it
+    index2, trial2 = search.next_trial(again, seed=1000)
+    assert index2 == 0 and trial2.params == trial.params and trial2.number != trial.number
+    states = [t.state for t in again.get_trials(deepcopy=False)]
+    assert states[0] == optuna.trial.TrialState.FAIL
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--seed", "42"], "seed 42 is held out"),
+        (["--worlds", "1001"], "'gen:1000' is a validation world"),
+        (["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
+        (["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
+        (["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
+    ],
+)
+def test_held_out_seeds_validation_worlds_and_searched_keys_are_refused(tmp_path, extra, message):
+    out = tmp_path / "out"
+    cmd = [sys.executable, str(REPO / "reproduce" / "search.py"), *TINY, *extra]
+    proc = subprocess.run(
+        [*cmd, "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and message in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_check_training_runs():
+    search.check_training_runs([100, 101], ["office", "gen:0", "gen:999"])
+    with pytest.raises(ConfigError, match="seed 99 is held out"):
+        search.check_training_runs([99, 100], ["office"])
+
+
+def _result(reward: float, crashes: int, hidden: int, learned: int) -> RunResult:
+    extra = {"hidden_neurons": hidden, "inhibitory_axons_learned": learned}
+    extra |= {"reward_improved": reward > 0.1, "crashes_fell": crashes < 5}
+    table1 = {"average_reward": reward, "crashes": crashes, "extra": extra}
+    return RunResult(ExperimentConfig(cycles=10), 0, None, table1, None, [])
+
+
+def test_the_score_is_reward_less_the_crash_cost():
+    results = [_result(0.2, 10, 1, 0), _result(0.4, 2, 3, 2)]
+    got = search.score(results, crash_cost=0.01)
+    assert got["score"] == pytest.approx(0.3 - 0.06)
+    assert got["crashes"] == 6 and got["hidden_neurons"] == 2
+    assert got["learned_inhibition_fraction"] == 0.5 and got["reward_improved_fraction"] == 1.0
+    assert got["crash_rate_fell_fraction"] == 0.5
