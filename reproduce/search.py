@@ -93,6 +93,7 @@ SPACE: dict[str, Dimension] = {
     "network.class_axon_rate": Dimension(0.0002, 0.02, log=True),
     "network.class_axons_where_punished": Dimension(choices=(True, False)),
     "network.reward_baseline_decay": Dimension(choices=(0.0, 0.99, 0.999)),
+    "network.baseline_for_growth": Dimension(choices=(False, True)),
     "network.punishment_trace_gain": Dimension(0.5, 4.0),
 }
 
