@@ -15,17 +15,29 @@ generator), and nothing in a run draws from the global generators that
 :func:`~reproduce.runner.seed_everything` seeds (which is why seeding them once per batch,
 with the first seed, is enough).
 
+Checkpoints are per run, as alone (reproduce/resume.py): given a ``checkpoints`` folder, each
+run of a batch writes its own file there (``<config_hash>_<seed>.ckpt.safetensors``, the one
+file a lone run writes) at the cycles it would write it alone — every ``checkpoint_every``
+cycles, a dynamic run's at the first cycle after that without robot contact — and on SIGINT/
+SIGTERM, after which the batch stops once every run has written one (or after
+:data:`~reproduce.runner.SIGNAL_GRACE_CYCLES`) and raises
+:class:`~reproduce.resume.RunInterrupted`. With ``resume``, each run continues from its own
+file: a batch steps runs that stand at one cycle, so the runs are grouped by the cycle they
+continue from and the groups run one after another, each a batch. A file written alone
+resumes in a batch and one written in a batch resumes alone (``tests/test_batch_resume.py``).
+
 Only the network controllers are batched (:data:`BATCHED_CONTROLLERS`); a batch of another
-controller runs its seeds one after another with :func:`~reproduce.runner.run_one`. A batch
-writes no checkpoint: an interrupted batch runs again from the start (``--resume`` runs one at
-a time, reproduce/executors.py).
+controller runs its seeds one after another with :func:`~reproduce.runner.run_one`.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,16 +46,24 @@ from growsnn_torch import Population, SpikingController, warm_up
 from growsnn_torch import checkpoint as net_ckpt
 from sim import PeoplebotWanderVectorEnv
 
+from . import resume as resume_
 from .config import NUM_SONARS, ExperimentConfig
 from .runner import (
     CYCLE_COLUMNS,
+    DEFAULT_BLOCK,
+    SIGNAL_GRACE_CYCLES,
     SIZE_COLUMNS,
+    CheckpointWriter,
+    Reporter,
     RunRecords,
     RunResult,
+    exact_in_contact,
     make_controller,
+    restore_records,
     run_one,
     seed_everything,
     size_row,
+    stop_on_signals,
     table1_values,
 )
 
@@ -82,42 +102,127 @@ def split(seeds: Sequence[int], batches: int) -> list[list[int]]:
     return out
 
 
-def run_batch(config: ExperimentConfig, seeds: Sequence[int]) -> list[RunResult]:
+def run_batch(
+    config: ExperimentConfig,
+    seeds: Sequence[int],
+    reporters: Sequence[Reporter] = (),
+    block: int = DEFAULT_BLOCK,
+    *,
+    checkpoints: str | os.PathLike[str] | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+) -> list[RunResult]:
     """The runs (config, seed) for every seed of ``seeds``, stepped together; results in the
-    order of ``seeds``, each identical to ``run_one(config, seed)``. ``wall_s`` is the whole
-    batch's time (all its runs end together)."""
+    order of ``seeds``, each identical to ``run_one(config, seed)``.
+
+    ``checkpoints`` (a folder), ``checkpoint_every`` and ``resume``: each run's checkpoint
+    file there, as :func:`~reproduce.runner.run_one` keeps it (see the module docstring); the
+    files are left in place, the caller removes each once its result is stored. The
+    reporters' hooks are called for each run as ``run_one`` calls them, ``on_run_end`` as each
+    group of runs at one cycle ends. ``wall_s``: a run's time before its checkpoint plus its
+    batch's time (the runs of a batch end together)."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds=[]: expected at least one seed")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds={seeds}: expected each seed once")
+    paths = {}
+    if checkpoints is not None:
+        paths = {s: resume_.checkpoint_path(checkpoints, config, s) for s in seeds}
     if not batchable(config):
-        return [run_one(config, s) for s in seeds]
+        return [
+            run_one(config, s, reporters, block, checkpoint=paths.get(s),
+                    checkpoint_every=checkpoint_every, resume=resume)
+            for s in seeds
+        ]  # fmt: skip
+    groups: dict[int, list[int]] = {}
+    for s in seeds:
+        cycle = resume_.start_cycle(paths[s], config, s) if resume and paths else 0
+        groups.setdefault(cycle, []).append(s)
+    results: dict[int, RunResult] = {}
+    for cycle in sorted(groups, reverse=True):  # the runs nearest their end first
+        group = groups[cycle]
+        files = [paths[s] for s in group] if paths else None
+        for result in _run_group(
+            config, group, reporters, block, files, checkpoint_every, resumed=cycle > 0
+        ):
+            results[result.seed] = result
+    return [results[s] for s in seeds]
+
+
+def run_seeds(
+    config: ExperimentConfig,
+    seeds: Sequence[int],
+    reporters: Sequence[Reporter] = (),
+    *,
+    checkpoints: str | os.PathLike[str] | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+) -> list[RunResult]:
+    """One seed: :func:`~reproduce.runner.run_one` (its checkpoint in the ``checkpoints``
+    folder); more: :func:`run_batch`. The same results either way."""
+    if len(seeds) != 1:
+        return run_batch(config, seeds, reporters, checkpoints=checkpoints,
+                         checkpoint_every=checkpoint_every, resume=resume)  # fmt: skip
+    seed = int(seeds[0])
+    path = None if checkpoints is None else resume_.checkpoint_path(checkpoints, config, seed)
+    run = run_one(
+        config, seed, reporters, checkpoint=path, checkpoint_every=checkpoint_every, resume=resume
+    )
+    return [run]
+
+
+def _run_group(
+    config: ExperimentConfig,
+    seeds: list[int],
+    reporters: Sequence[Reporter],
+    block: int,
+    files: list[Path] | None,
+    checkpoint_every: int,
+    resumed: bool,
+) -> list[RunResult]:
+    """One batch of runs that stand at one cycle; with ``files``, run i keeps its checkpoint
+    in ``files[i]`` (and continues from it if ``resumed``)."""
     seed_everything(seeds[0])
     t0 = time.perf_counter()
-    batch = start_batch(config, seeds)
+    batch = start_batch(config, seeds, files if resumed else None)
     try:
-        step_batch(batch)
+        runs = [batch.records.run(i) for i in range(len(seeds))]
+        for i, seed in enumerate(seeds):
+            for r in reporters:
+                r.on_run_start(config, seed)
+                if batch.cycle:  # the cycles before the checkpoint, in one block
+                    r.on_cycle_block(runs[i], 0, batch.cycle)
+        writers = None
+        if files is not None:
+            writers = [
+                CheckpointWriter(f, config, s, checkpoint_every, runs[i], t0 - batch.wall_s[i])
+                for i, (f, s) in enumerate(zip(files, seeds, strict=True))
+            ]
+        with stop_on_signals(writers is not None) as stop:
+            step_batch(batch, reporters, block, writers, stop)
     finally:
         batch.env.close()
-    wall_s = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
     population = batch.population
     results = []
     for i, seed in enumerate(seeds):
         # a network of its own (tables no longer views of the batch's storage), the same bytes
         network = net_ckpt.from_bytes(net_ckpt.to_bytes(population.network(i)))
-        records = batch.records.run(i)
         results.append(
             RunResult(
                 config=config,
                 seed=seed,
-                records=records,
-                table1=table1_values(records, network),
+                records=runs[i],
+                table1=table1_values(runs[i], network),
                 network=network,
                 events=network.events.to_records(),
-                wall_s=wall_s,
+                wall_s=float(batch.wall_s[i]) + elapsed,
             )
         )
+    for result in results:
+        for r in reporters:
+            r.on_run_end(result)
     return results
 
 
@@ -136,92 +241,224 @@ class BatchRecords:
     def run(self, i: int) -> RunRecords:
         cycle = {k: v[i] for k, v in self.cycle.items()}
         cycle |= {f"sonar_{k}": self.sonar[i, k] for k in range(NUM_SONARS)}
-        records = RunRecords(
+        return RunRecords(
             cycle={k: cycle[k] for k in CYCLE_COLUMNS},
             size={k: self.size[j, i] for j, k in enumerate(SIZE_COLUMNS)},
-            start_pose=self.start_pose[i].copy(),
+            start_pose=self.start_pose[i],
         )
-        return records
+
+
+class Robot:
+    """Robot ``i`` of a vector env as a run checkpoint sees a single env (its
+    ``get_state`` / ``set_state``)."""
+
+    def __init__(self, env: PeoplebotWanderVectorEnv, i: int) -> None:
+        self.env, self.i = env, i
+
+    def get_state(self) -> dict[str, Any]:
+        return self.env.get_state(self.i)
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.env.set_state(self.i, state)
 
 
 @dataclass
 class Batch:
-    """Runs of one config ready to step together (:func:`start_batch`)."""
+    """Runs of one config ready to step together (:func:`start_batch`), all at one cycle."""
 
+    config: ExperimentConfig
     env: PeoplebotWanderVectorEnv
     """Robot i is run i's."""
     controllers: list[SpikingController]
     """Run i's coding and network (its network is run i of :attr:`population`)."""
     population: Population
     obs: np.ndarray
-    """``[N, sonars]``: the observations of the first cycle (after ``reset``)."""
+    """``[N, sonars]``: the observations the next cycle acts on."""
+    reward: np.ndarray
+    """``[N]``: the rewards of the last cycle (0 before the first)."""
     records: BatchRecords
+    cycle: int = 0
+    """Cycles every run has done."""
+    wall_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """``[N]``: each run's wall time before this batch (from its checkpoint; 0 if fresh)."""
 
 
-def start_batch(config: ExperimentConfig, seeds: Sequence[int]) -> Batch:
+def start_batch(
+    config: ExperimentConfig,
+    seeds: Sequence[int],
+    checkpoints: Sequence[str | os.PathLike[str] | None] | None = None,
+) -> Batch:
     """The env reset with ``seeds`` (robot i with seeds[i], as ``run_one`` resets its env),
-    the controllers made as ``run_one`` makes them, their networks in one population."""
+    the controllers made as ``run_one`` makes them, their networks in one population; with
+    ``checkpoints``, run i continued from the run checkpoint file ``checkpoints[i]`` (None:
+    from the start). Every run must stand at the same cycle."""
     if not batchable(config):
         raise ValueError(
             f"controller={config.controller!r}: expected one of {BATCHED_CONTROLLERS} in a batch"
         )
-    env = PeoplebotWanderVectorEnv.of(config.env, len(seeds))
+    n = len(seeds)
+    files = list(checkpoints) if checkpoints is not None else [None] * n
+    if len(files) != n:
+        raise ValueError(f"{len(files)} checkpoints for {n} seeds: expected one (or None) each")
+    env = PeoplebotWanderVectorEnv.of(config.env, n)
+    records = BatchRecords(n, config.cycles, config.record_every)
+    reward, wall, cycles = np.zeros(n), np.zeros(n), [0] * n
     try:
         warm_up(config.network)  # torch's one-off costs, before the loop
         controllers = [make_controller(config, s) for s in seeds]
         obs, info = env.reset(seed=list(seeds))
+        records.start_pose[:] = info["pose"]
+        for i, path in enumerate(files):
+            if path is None:
+                continue
+            state = resume_.load(path, config, int(seeds[i]), Robot(env, i), controllers[i])
+            restore_records(records.run(i), state)
+            obs[i], reward[i], wall[i], cycles[i] = (
+                state.obs,
+                state.reward,
+                state.wall_s,
+                state.cycle,
+            )
+        if len(set(cycles)) > 1:
+            raise ValueError(f"runs at cycles {cycles}: a batch steps runs at one cycle")
     except BaseException:
         env.close()
         raise
-    records = BatchRecords(len(seeds), config.cycles, config.record_every)
-    records.start_pose[:] = info["pose"]
     population = Population([c.network for c in controllers])  # type: ignore[union-attr]
-    return Batch(env, controllers, population, obs, records)  # type: ignore[arg-type]
+    return Batch(config, env, controllers, population, obs, reward, records, cycles[0], wall)  # type: ignore[arg-type]
 
 
-def step_batch(batch: Batch) -> None:
+def step_batch(
+    batch: Batch,
+    reporters: Sequence[Reporter] = (),
+    block: int = DEFAULT_BLOCK,
+    writers: Sequence[CheckpointWriter] | None = None,
+    stop: list[int] | None = None,
+) -> None:
     """The closed loop of :func:`reproduce.runner.run_cycles` for every run at once, from
-    cycle 0 to the end of the records: robot i driven by run i's coding and network, every
-    cycle written into ``batch.records`` (bench code calls this to time the loop alone)."""
+    ``batch.cycle`` to the end of the records: robot i driven by run i's coding and network,
+    every cycle written into ``batch.records``, the reporters' ``on_cycle_block`` called for
+    each run after every ``block`` cycles. With ``writers`` (run i's in ``writers[i]``), each
+    run checkpoints as it would alone, and when ``stop`` (signal numbers appended by a
+    handler) is not empty (bench code calls this with the defaults to time the loop alone)."""
     env, controllers, population, obs = batch.env, batch.controllers, batch.population, batch.obs
     n = len(controllers)
     encoder, decoder = controllers[0].encoder, controllers[0].decoder
     current = torch.zeros((n, encoder.num_inputs), dtype=torch.float32)
     current_np = current.numpy()  # (the same memory)
     rates = np.stack([c.decoder.rates.numpy() for c in controllers])
-    reward = np.zeros(n)
+    reward = batch.reward.copy()
     c, sonar = batch.records.cycle, batch.records.sonar
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
     bf, br, px, py, pyaw = c["bumper_front"], c["bumper_rear"], c["x"], c["y"], c["yaw"]
     al, ar = c["action_left"], c["action_right"]
     every, sizes = batch.records.every, batch.records.size
     networks = population.members
+    runs = [batch.records.run(i) for i in range(n)] if reporters else []
     seen = [-1] * n
     rows = [(0, 0, 0, 0, 0)] * n
-    for t in range(rew.shape[1]):
-        sonar[:, :, t] = obs
-        encoder.encode_array(obs, current_np)
-        spikes = population.step(current, reward)
-        action = decoder.decode_rates(spikes.numpy(), rates)
-        obs, reward, _, _, info = env.step(action)
-        rew[:, t] = reward
-        spd[:, t] = info["speed_mm_s"]
-        crash[:, t] = info["crash"]
-        bf[:, t] = info["bumper_front"]
-        br[:, t] = info["bumper_rear"]
-        pose = info["pose"]
-        px[:, t], py[:, t], pyaw[:, t] = pose[:, 0], pose[:, 1], pose[:, 2]
-        al[:, t], ar[:, t] = action[:, 0], action[:, 1]
-        if (t + 1) % every == 0:
-            k = t // every
-            for i, net in enumerate(networks):
-                if net.events.total != seen[i]:
-                    seen[i] = net.events.total
-                    rows[i] = size_row(net)  # type: ignore[arg-type]
-            sizes[0, :, k] = t + 1
-            sizes[1:, :, k] = np.array(rows).T
+    cycles, start = rew.shape[1], batch.cycle
+    due = _Due(batch, writers, stop, rates)
+    while start < cycles:
+        end = min((start // block + 1) * block, cycles)
+        for t in range(start, end):
+            sonar[:, :, t] = obs
+            encoder.encode_array(obs, current_np)
+            spikes = population.step(current, reward)
+            action = decoder.decode_rates(spikes.numpy(), rates)
+            obs, reward, _, _, info = env.step(action)
+            rew[:, t] = reward
+            spd[:, t] = info["speed_mm_s"]
+            crash[:, t] = info["crash"]
+            bf[:, t] = info["bumper_front"]
+            br[:, t] = info["bumper_rear"]
+            pose = info["pose"]
+            px[:, t], py[:, t], pyaw[:, t] = pose[:, 0], pose[:, 1], pose[:, 2]
+            al[:, t], ar[:, t] = action[:, 0], action[:, 1]
+            if (t + 1) % every == 0:
+                k = t // every
+                for i, net in enumerate(networks):
+                    if net.events.total != seen[i]:
+                        seen[i] = net.events.total
+                        rows[i] = size_row(net)  # type: ignore[arg-type]
+                sizes[0, :, k] = t + 1
+                sizes[1:, :, k] = np.array(rows).T
+            if due.now(t + 1):
+                due.checkpoint(t + 1, obs, reward, reporters)
+        for r in reporters:
+            for i in range(n):
+                r.on_cycle_block(runs[i], start, end)
+        start = end
     for i, ctl in enumerate(controllers):  # the decoders' state, as a lone run leaves it
         ctl.decoder.rates.copy_(torch.from_numpy(rates[i]))
+
+
+class _Due:
+    """The checkpoints of a batch's runs: when each is due, and writing them (the rules of
+    :func:`reproduce.runner.run_cycles`, run by run)."""
+
+    def __init__(
+        self,
+        batch: Batch,
+        writers: Sequence[CheckpointWriter] | None,
+        stop: list[int] | None,
+        rates: np.ndarray,
+    ) -> None:
+        n, cycles = len(batch.controllers), batch.records.cycle["reward"].shape[1]
+        self.batch, self.writers, self.rates = batch, writers, rates
+        self.stop = stop if stop is not None else []
+        self.every = writers[0].every if writers and writers[0].every > 0 else 0
+        first = (batch.cycle // self.every + 1) * self.every if self.every else cycles + 1
+        self.next = np.full(n, first, dtype=np.int64)
+        """Run i's next periodic checkpoint is due after ``next[i]`` cycles."""
+        self.soonest = first
+        self.cycles = cycles
+        self.anywhere = exact_in_contact(batch.config)
+        self.saved = np.zeros(n, dtype=bool)
+        """Runs that wrote a checkpoint since the stop signal."""
+        self.stop_seen = -1
+        """Cycles done when the stop signal was first seen."""
+
+    def now(self, done: int) -> bool:
+        """Whether some run's checkpoint may be due after ``done`` cycles."""
+        return self.writers is not None and (bool(self.stop) or self.soonest <= done < self.cycles)
+
+    def checkpoint(
+        self, done: int, obs: np.ndarray, reward: np.ndarray, reporters: Sequence[Reporter]
+    ) -> None:
+        """Write the due checkpoints of the runs that may write one now (a dynamic run in
+        contact waits a cycle); after a signal, stop once every run wrote one since."""
+        assert self.writers is not None
+        records = self.batch.records.cycle
+        due = self.next <= done if done < self.cycles else np.zeros(len(self.next), bool)
+        if self.stop:
+            due |= ~self.saved
+        safe = due
+        if not self.anywhere:
+            safe = due & ~(
+                records["bumper_front"][:, done - 1] | records["bumper_rear"][:, done - 1]
+            )
+        for i in np.flatnonzero(safe).tolist():
+            self._save(i, done, obs[i], float(reward[i]))
+            for r in reporters:
+                r.on_checkpoint(self.writers[i].path, done)
+        if self.every:
+            self.next[safe] = (done + self.every) // self.every * self.every
+        self.next[due & ~safe] = done + 1
+        self.soonest = int(self.next.min())
+        if self.stop:
+            self.saved |= safe
+            self.stop_seen = done if self.stop_seen < 0 else self.stop_seen
+            if self.saved.all() or done - self.stop_seen >= SIGNAL_GRACE_CYCLES:
+                saved = {w.path: w.saved_at for w in self.writers}
+                raise resume_.RunInterrupted(self.stop[0], saved)
+
+    def _save(self, i: int, done: int, obs: np.ndarray, reward: float) -> None:
+        batch = self.batch
+        controller = batch.controllers[i]
+        batch.population.network(i)  # (its counters written back into its network)
+        controller.decoder.rates.copy_(torch.from_numpy(self.rates[i]))
+        self.writers[i].save(Robot(batch.env, i), controller, done, obs, reward)  # type: ignore[index]
 
 
 __all__ = [
@@ -229,9 +466,11 @@ __all__ = [
     "MAX_DYNAMIC_BATCH",
     "Batch",
     "BatchRecords",
+    "Robot",
     "batchable",
     "max_batch",
     "run_batch",
+    "run_seeds",
     "split",
     "start_batch",
     "step_batch",

@@ -11,7 +11,8 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
 
 * :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`; with ``batch``, each
   worker steps its share of the runs of one network config together
-  (:func:`reproduce.batch.run_batch`, the same results).
+  (:func:`reproduce.batch.run_batch`, the same results, each run checkpointed and resumed
+  from its own file as alone).
 * :class:`RayExecutor` — each run is a Ray task of one CPU (:mod:`reproduce.ray_runs`). The
   task runs in a temporary folder *on the worker* and sends the driver bytes only: its
   checkpoints while it runs, the stored run's files at the end; the driver writes them into
@@ -42,12 +43,11 @@ from typing import Any
 import torch
 
 from . import resume as resume_
-from .batch import batchable, max_batch, run_batch, split
+from .batch import batchable, max_batch, run_seeds, split
 from .config import ExperimentConfig
 from .ray_runs import RunFiles, map_runs_on_ray, run_task, store_files
 from .ray_runs import Task as RayTask
-from .runner import run_one
-from .store import Job, save_result
+from .store import Job, StoreRuns
 
 EXECUTORS = ("local", "ray")
 #: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
@@ -77,56 +77,35 @@ def _init_worker(parent: int | None = None) -> None:
             os._exit(128 + signal.SIGTERM)
 
 
-def _work(
-    config: ExperimentConfig,
-    seed: int,
-    runs_dir: str,
-    checkpoint_every: int = 0,
-    resume: bool = False,
-    in_pool: bool = False,
-) -> str:
-    ckpt = resume_.checkpoint_path(runs_dir, config, seed)
+def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool = False) -> int:
+    """Run one task, each run stored under ``runs_dir`` as it ends (a batch's runs when
+    their batch ends) and checkpointing into it while it runs; returns how many runs it
+    stored."""
+    config, seeds = task
+    checkpoint_every, resume = extra
     try:
-        result = run_one(
-            config, seed, checkpoint=ckpt, checkpoint_every=checkpoint_every, resume=resume
-        )
+        run_seeds(config, seeds, [StoreRuns(runs_dir)], checkpoints=runs_dir,
+                  checkpoint_every=checkpoint_every, resume=resume)  # fmt: skip
+        return len(seeds)
     except resume_.RunInterrupted as stop:
         if in_pool:  # leave the worker at once: never pick up another job after a signal
             os._exit(128 + stop.signum)
         raise
-    path = save_result(result, runs_dir)
-    ckpt.unlink(missing_ok=True)  # finished: the result supersedes the checkpoint
-    return str(path)
 
 
-def _work_batch(config: ExperimentConfig, seeds: list[int], runs_dir: str) -> list[str]:
-    """Runs ``seeds`` of ``config`` as one batch (:func:`reproduce.batch.run_batch`, no
-    checkpoints), each stored as :func:`_work` stores a run."""
-    paths = []
-    for result in run_batch(config, seeds):
-        paths.append(str(save_result(result, runs_dir)))
-        resume_.checkpoint_path(runs_dir, config, result.seed).unlink(missing_ok=True)
-    return paths
-
-
-def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool = False) -> int:
-    """Run and store one task; returns how many runs it stored."""
-    config, seeds = task
-    if len(seeds) > 1:
-        return len(_work_batch(config, seeds, runs_dir))
-    _work(config, seeds[0], runs_dir, *extra, in_pool)
-    return 1
-
-
-def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
-    """The jobs as worker tasks: with ``batch``, the runs of each batchable config in
+def tasks_of(
+    todo: Sequence[Job], workers: int, batch: bool, start: Sequence[int] | None = None
+) -> list[Task]:
+    """The jobs as worker tasks: with ``batch``, the runs of each batchable config that
+    continue from one cycle (``start[i]``: job i's, from its checkpoint; default 0) in
     ``workers`` batches (reproduce/batch.py; more when a batch would exceed the config's
     :func:`~reproduce.batch.max_batch`), the largest first; otherwise one run each."""
     if not batch:
         return [(config, [seed]) for config, seed in todo]
-    groups: dict[str, Task] = {}
-    for config, seed in todo:
-        groups.setdefault(config.config_hash(), (config, []))[1].append(seed)
+    groups: dict[tuple[str, int], Task] = {}
+    for i, (config, seed) in enumerate(todo):
+        key = (config.config_hash(), start[i] if start is not None else 0)
+        groups.setdefault(key, (config, []))[1].append(seed)
     tasks: list[Task] = []
     for config, seeds in groups.values():
         limit = max_batch(config) or len(seeds)
@@ -134,6 +113,12 @@ def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
         chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
         tasks += [(config, chunk) for chunk in chunks]
     return sorted(tasks, key=lambda t: -len(t[1]))
+
+
+def start_cycles(todo: Sequence[Job], runs_dir: str | os.PathLike[str]) -> list[int]:
+    """The cycle each job continues from with ``resume``: its checkpoint's in ``runs_dir``
+    (verified, :func:`reproduce.resume.start_cycle`), 0 without one."""
+    return [resume_.start_cycle(resume_.checkpoint_path(runs_dir, c, s), c, s) for c, s in todo]
 
 
 def _raise_on_sigterm(signum: int, frame: object) -> None:
@@ -155,16 +140,17 @@ def run_pool(
     started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
     LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
 
-    With ``batch`` (and not ``resume``), the runs of one network config are split into one
-    batch per worker (:func:`tasks_of`), each stepped together and stored run by run when the
-    batch ends, with the same results; a batch writes no checkpoint (an interrupted one runs
-    again from its start), so ``resume`` runs one run at a time.
+    With ``batch``, the runs of one network config are split into one batch per worker
+    (:func:`tasks_of`), each stepped together and stored run by run when the batch ends, with
+    the same results. Each run of a batch checkpoints into its own file as it would alone;
+    with ``resume``, the runs that continue from one cycle are batched together.
 
     SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
     any failure the running workers get SIGTERM, write their checkpoints and exit."""
     workers = max(1, min(workers or default_workers(), len(todo) or 1))
     extra = (checkpoint_every, resume)
-    tasks = tasks_of(todo, workers, batch and not resume)
+    start = start_cycles(todo, runs_dir) if batch and resume else None
+    tasks = tasks_of(todo, workers, batch, start)
     if workers == 1:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
@@ -365,6 +351,7 @@ __all__ = [
     "ray_available",
     "run_pool",
     "run_task",
+    "start_cycles",
     "store_files",
     "tasks_of",
 ]

@@ -1,4 +1,4 @@
-"""Checkpoints inside one run, so that a stopped run continues bit-identically.
+"""Checkpoints inside a run, so that a stopped run continues bit-identically.
 
 A run checkpoint is ONE safetensors file, ``OUT/runs/<config_hash>_<seed>.ckpt.safetensors``,
 written atomically (:func:`growsnn_torch.checkpoint.atomic_write`): tensors for everything
@@ -7,15 +7,18 @@ binary, JSON metadata for the rest, a SHA-256 over both, no pickle anywhere. It 
 * the controller: the network as its own signed checkpoint (``growsnn_torch.checkpoint``:
   tables, uids, counters, random generator, event log), the output decoder's rates, or the
   random baseline's generator and held command;
-* the simulator: ``PeoplebotWanderEnv.get_state()`` — pybullet's serialized world
-  (``saveBullet``, restored with ``restoreState``), counters, pose, velocity ramp, numpy
-  generator and the reward function's own state (sonar faults included);
+* the simulator: ``PeoplebotWanderEnv.get_state()`` (or the same robot's state in a vector
+  env) — in dynamic physics pybullet's serialized world (``saveBullet``, restored with
+  ``restoreState``), in kinematic physics the pose; counters, velocity ramp, numpy generator
+  and the reward function's own state (sonar faults included);
 * the loop: cycles done, the last observation and reward, the records so far, the wall time
   so far, and the global generators ``seed_everything`` seeded (Python, numpy, torch).
 
 Restoring builds the env and controller exactly as a fresh run does (``reset(seed)``), then
 overwrites their state; the test ``tests/test_resume.py`` shows the resumed run's records,
-network bytes and Table 1 values equal those of a run that never stopped.
+network bytes and Table 1 values equal those of a run that never stopped. A run in a batch
+(reproduce/batch.py) writes the same file at the same cycles as it would alone, so a
+checkpoint resumes alone or in a batch, whichever wrote it (``tests/test_batch_resume.py``).
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ from __future__ import annotations
 import json
 import os
 import random
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -36,7 +40,6 @@ from safetensors.torch import save as st_save
 from growsnn_torch import SpikingController
 from growsnn_torch import checkpoint as net_ckpt
 from growsnn_torch.checkpoint import atomic_write
-from sim import PeoplebotWanderEnv
 
 from .baselines import BraitenbergController, Controller, RandomController
 from .config import ExperimentConfig
@@ -53,20 +56,39 @@ class RunCheckpointError(ValueError):
 
 
 class RunInterrupted(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an error
-    """SIGINT or SIGTERM stopped a run after writing its checkpoint."""
+    """SIGINT or SIGTERM stopped a run, or a batch of runs, after writing their checkpoints.
 
-    def __init__(self, signum: int, cycle: int, path: Path) -> None:
-        super().__init__(f"signal {signum}: stopped after cycle {cycle}, checkpoint {path}")
+    ``saved``: each run's checkpoint path -> the cycles done in it (0: the run had none yet).
+    """
+
+    def __init__(self, signum: int, saved: Mapping[Path, int]) -> None:
         self.signum = signum
-        self.cycle = cycle
-        self.path = path
+        self.saved = dict(saved)
+        if len(self.saved) == 1:
+            ((path, cycle),) = self.saved.items()
+            text = f"stopped after cycle {cycle}, checkpoint {path}"
+        else:
+            lo, hi = min(self.saved.values()), max(self.saved.values())
+            cycles = f"cycle {lo}" if lo == hi else f"cycles {lo}..{hi}"
+            folders = ", ".join(sorted({str(p.parent) for p in self.saved}))
+            text = f"stopped {len(self.saved)} runs after {cycles}, checkpoints in {folders}"
+        super().__init__(f"signal {signum}: {text}")
+
+
+class Resumable(Protocol):
+    """What a run checkpoint reads from and restores into: one robot's simulator state (a
+    :class:`sim.PeoplebotWanderEnv`, or one robot of a vector env)."""
+
+    def get_state(self) -> dict[str, Any]: ...
+
+    def set_state(self, state: dict[str, Any]) -> None: ...
 
 
 @dataclass
 class LoopState:
     """Where a run stands between two cycles."""
 
-    env: PeoplebotWanderEnv
+    env: Resumable
     controller: Controller
     cycle: int
     obs: np.ndarray
@@ -201,11 +223,17 @@ def verify(path: str | os.PathLike[str], config: ExperimentConfig, seed: int) ->
     return meta
 
 
+def start_cycle(path: str | os.PathLike[str], config: ExperimentConfig, seed: int) -> int:
+    """The cycle that (config, seed) resumed from the checkpoint at ``path`` continues from
+    (:func:`verify`d), or 0 when there is no file."""
+    return int(verify(path, config, seed)["cycle"]) if Path(path).is_file() else 0
+
+
 def load(
     path: str | os.PathLike[str],
     config: ExperimentConfig,
     seed: int,
-    env: PeoplebotWanderEnv,
+    env: Resumable,
     controller: Controller,
 ) -> LoopState:
     """Restore ``env`` (already reset with ``seed``) and ``controller`` (fresh) in place and the
@@ -259,12 +287,14 @@ __all__ = [
     "DEFAULT_EVERY",
     "FORMAT_VERSION",
     "LoopState",
+    "Resumable",
     "RunCheckpointError",
     "RunInterrupted",
     "checkpoint_path",
     "load",
     "read",
     "save",
+    "start_cycle",
     "to_bytes",
     "verify",
 ]

@@ -227,14 +227,14 @@ def run_one(
         if checkpoint is not None and resume and Path(checkpoint).is_file():
             state = resume_.load(checkpoint, config, seed, env, controller)
             controller = state.controller
-            _restore_records(records, state)
+            restore_records(records, state)
             for r in reporters:  # the cycles before the checkpoint, in one block
                 r.on_cycle_block(records, 0, state.cycle)
         t0 -= state.wall_s
         saver = None
         if checkpoint is not None:
-            saver = _Saver(Path(checkpoint), config, seed, checkpoint_every, records, t0)
-        with _stop_on_signals(saver is not None) as stop:
+            saver = CheckpointWriter(Path(checkpoint), config, seed, checkpoint_every, records, t0)
+        with stop_on_signals(saver is not None) as stop:
             run_cycles(env, controller, state, records, config.record_every, block,
                        reporters, saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
@@ -255,18 +255,28 @@ def run_one(
     return result
 
 
-def _restore_records(records: RunRecords, state: resume_.LoopState) -> None:
+def restore_records(records: RunRecords, state: resume_.LoopState) -> None:
+    """Write the records of the cycles a checkpoint holds into ``records`` (in place)."""
     done = state.cycle
     for k, col in records.cycle.items():
         col[:done] = _column(state.arrays, k, done)
     for k, col in records.size.items():
         saved = state.arrays[f"size.{k}"]
         col[: len(saved)] = saved
-    records.start_pose = state.arrays["start_pose"]
+    records.start_pose[:] = state.arrays["start_pose"]
 
 
-class _Saver:
-    """Writes the run checkpoint (every ``every`` cycles, and on a signal)."""
+def exact_in_contact(config: ExperimentConfig) -> bool:
+    """Whether a checkpoint written while the robot touches something resumes exactly: in
+    kinematic physics the robot's whole state is what ``get_state`` holds (pose, ramp,
+    counters); pybullet's ``restoreState`` drops the contact solver's state, so a dynamic
+    run's checkpoint waits for a cycle without contact (docs/reliability.md)."""
+    return config.env.physics == "kinematic"
+
+
+class CheckpointWriter:
+    """Writes one run's checkpoint (every ``every`` cycles, and on a signal) from its
+    ``records`` (the rows of the cycles done are saved)."""
 
     def __init__(
         self,
@@ -282,7 +292,9 @@ class _Saver:
         self.saved_at = 0
         """Cycles done at the last checkpoint written (0: none yet)."""
 
-    def save(self, env: Any, controller: Controller, done: int, obs: Any, reward: float) -> None:
+    def save(
+        self, env: resume_.Resumable, controller: Controller, done: int, obs: Any, reward: float
+    ) -> None:
         rec = self.records
         arrays = {f"cycle.{k}": v[:done] for k, v in rec.cycle.items()}
         n_size = done // self.config.record_every
@@ -295,7 +307,7 @@ class _Saver:
 
 
 @contextlib.contextmanager
-def _stop_on_signals(active: bool) -> Iterator[list[int]]:
+def stop_on_signals(active: bool) -> Iterator[list[int]]:
     """While active (and in the main thread), SIGINT/SIGTERM only append to the yielded list;
     the loop checks it after every cycle. The previous handlers come back afterwards."""
     stop: list[int] = []
@@ -320,7 +332,7 @@ def run_cycles(
     every: int,
     block: int,
     reporters: tuple[Reporter, ...] | list[Reporter],
-    saver: _Saver | None = None,
+    saver: CheckpointWriter | None = None,
     stop: list[int] | None = None,
 ) -> None:
     """The closed loop itself: cycles ``state.cycle .. len(records)`` of ``controller`` in
@@ -344,6 +356,7 @@ def run_cycles(
     next_ckpt = (start // ckpt_every + 1) * ckpt_every if ckpt_every else cycles + 1
     stop = stop if stop is not None else []
     stop_seen = -1  # cycle at which a stop signal was first seen
+    anywhere = saver is not None and exact_in_contact(saver.config)
     while start < cycles:
         end = min((start // block + 1) * block, cycles)
         for t in range(start, end):
@@ -369,9 +382,9 @@ def run_cycles(
             if stop or next_ckpt <= t + 1 < cycles:
                 assert saver is not None
                 # pybullet's restoreState is exact only for a world without robot contact
-                # (docs/reliability.md): a checkpoint due during a contact waits for the
-                # first cycle without one
-                safe = not (bf[t] or br[t])
+                # (docs/reliability.md): a dynamic run's checkpoint due during a contact
+                # waits for the first cycle without one
+                safe = anywhere or not (bf[t] or br[t])
                 if safe:
                     saver.save(env, controller, t + 1, obs, reward)
                     for r in reporters:
@@ -383,7 +396,7 @@ def run_cycles(
                 if stop:
                     stop_seen = t if stop_seen < 0 else stop_seen
                     if safe or t - stop_seen >= SIGNAL_GRACE_CYCLES:
-                        raise resume_.RunInterrupted(stop[0], saver.saved_at, saver.path)
+                        raise resume_.RunInterrupted(stop[0], {saver.path: saver.saved_at})
         for r in reporters:
             r.on_cycle_block(records, start, end)
         start = end
@@ -488,16 +501,20 @@ __all__ = [
     "NUM_SONARS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
+    "CheckpointWriter",
     "Reporter",
     "RunRecords",
     "RunResult",
+    "exact_in_contact",
     "make_controller",
     "replay",
+    "restore_records",
     "run_cycles",
     "run_one",
     "seed_everything",
     "seed_independent",
     "size_row",
+    "stop_on_signals",
     "table1_row",
     "table1_values",
 ]

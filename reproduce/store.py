@@ -28,7 +28,7 @@ from growsnn_torch.checkpoint import atomic_write
 from . import resume as resume_
 from .config import ExperimentConfig
 from .gitinfo import git_commit
-from .runner import RunRecords, RunResult
+from .runner import Reporter, RunRecords, RunResult
 
 FORMAT = "growsnn-reproduce-run"
 FORMAT_VERSION = 1
@@ -80,6 +80,18 @@ def save_result(result: RunResult, runs_dir: str | os.PathLike[str]) -> Path:
     result.files = {k: runs_dir / v for k, v in files.items() if v is not None}
     result.files["result"] = path
     return path
+
+
+class StoreRuns(Reporter):
+    """A reporter that stores each finished run under ``runs_dir`` (:func:`save_result`) and
+    then removes the run's checkpoint there, which the result supersedes."""
+
+    def __init__(self, runs_dir: str | os.PathLike[str]) -> None:
+        self.runs_dir = Path(runs_dir)
+
+    def on_run_end(self, result: RunResult) -> None:
+        save_result(result, self.runs_dir)
+        resume_.checkpoint_path(self.runs_dir, result.config, result.seed).unlink(missing_ok=True)
 
 
 def load_result(path: str | os.PathLike[str], network: bool = True) -> RunResult:
@@ -228,6 +240,7 @@ __all__ = [
     "FolderInUse",
     "Job",
     "LOCK_NAME",
+    "StoreRuns",
     "bad_checkpoints",
     "folder_lock",
     "folder_problem",

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,3 +37,22 @@ def finish(proc: subprocess.Popen, timeout: float = 300) -> tuple[str, str]:
     out, err = proc.communicate(timeout=timeout)
     assert proc.returncode == 0, err
     return out, err
+
+
+def signal_when(
+    proc: subprocess.Popen, ready: Callable[[], object], signum: int, timeout: float = 240
+) -> tuple[str, str]:
+    """Send ``signum`` to ``proc``'s process group (as a terminal sends Ctrl-C) once
+    ``ready()`` is true, and wait for it to end; returns its stdout and stderr. The group
+    is SIGKILLed if anything fails on the way."""
+    try:
+        deadline = time.monotonic() + timeout
+        while not ready():
+            assert proc.poll() is None, f"ended (exit {proc.returncode}) before it was ready"
+            assert time.monotonic() < deadline, "timed out waiting for it to be ready"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signum)
+        return proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

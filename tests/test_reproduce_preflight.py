@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
-from scriptkit import start_script
+from scriptkit import signal_when, start_script
 
 from reproduce import fig5, fig6, sweep, table1, video
 from reproduce.config import ExperimentConfig
@@ -200,13 +200,7 @@ def test_ctrl_c_or_sigterm_leaves_checkpoints_and_ends_with_one_line(tmp_path, w
     args = ["--runs", "2", "--baseline-runs", "0", "--cycles", "20000", "--workers", workers]
     args += ["--checkpoint-every", "100", "--no-mlflow", "--no-progress", "--out", "o"]
     proc = start("table1", args, tmp_path)
-    try:
-        wait_for(lambda: checkpoints(tmp_path / "o"), "a run to write its first checkpoint")
-        os.killpg(proc.pid, signum)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    _, err = signal_when(proc, lambda: checkpoints(tmp_path / "o"), signum)
     assert proc.returncode == 128 + signum, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     last = err.strip().splitlines()[-1]

@@ -1,0 +1,232 @@
+"""Checkpoints inside a batch (reproduce/batch.py): each run of a batch writes its own run
+checkpoint at the cycles it writes it alone, a batch stopped by an error or a signal
+continues from those files, in batches or alone, and every run ends bit-identical to the
+same run that never stopped and ran alone; a lone run's checkpoint continues in a batch."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scriptkit import finish, signal_when, start_script
+from test_batch import FAST_GROWTH, assert_same_result
+
+from reproduce import resume
+from reproduce.batch import run_batch, start_batch
+from reproduce.config import ExperimentConfig
+from reproduce.executors import tasks_of
+from reproduce.runner import SIGNAL_GRACE_CYCLES, Reporter, run_one
+
+CYCLES = 400
+SEEDS = [0, 1, 2]  # seed 2 touches a wall for many cycles in both modes
+EVERY = 97
+
+
+def tiny(physics: str, cycles: int = CYCLES) -> ExperimentConfig:
+    config = ExperimentConfig(cycles=cycles)
+    return config.with_overrides([f"physics={physics}", *FAST_GROWTH])
+
+
+@pytest.fixture(scope="module", params=["kinematic", "dynamic"])
+def alone(request):
+    """The runs alone, never stopped."""
+    config = tiny(request.param)
+    runs = {s: run_one(config, s) for s in SEEDS}
+    c = runs[2].records.cycle
+    assert (c["bumper_front"] | c["bumper_rear"]).sum() > 20  # a dynamic checkpoint waits
+    return config, runs
+
+
+def path_of(folder: Path, config: ExperimentConfig, seed: int) -> Path:
+    folder.mkdir(exist_ok=True)
+    return resume.checkpoint_path(folder, config, seed)
+
+
+def cycle_of(folder: Path, config: ExperimentConfig, seed: int) -> int:
+    return resume.verify(path_of(folder, config, seed), config, seed)["cycle"]
+
+
+def comparable(path: Path) -> tuple[dict, dict]:
+    """A checkpoint's metadata and tensors without what depends on the process or the
+    clock: the wall time and the global generators (which no run draws from)."""
+    meta, tensors = resume.read(path.read_bytes(), str(path))
+    for key in ("wall_s", "python_random", "numpy_random", "sha256"):
+        meta.pop(key)
+    return meta, {k: v for k, v in tensors.items() if not k.startswith("global.")}
+
+
+class FailAfter(Reporter):
+    """Raises once the run of ``seed`` has written ``count`` checkpoints (a crash)."""
+
+    def __init__(self, seed: int, count: int) -> None:
+        self.seed, self.count, self.seen = seed, count, 0
+
+    def on_checkpoint(self, path: Path, cycle: int) -> None:
+        if path.name.endswith(f"_{self.seed}{resume.SUFFIX}"):
+            self.seen += 1
+            if self.seen == self.count:
+                raise RuntimeError(f"crash after cycle {cycle}")
+
+
+def test_a_batch_writes_each_run_the_checkpoint_it_writes_alone(alone, tmp_path) -> None:
+    config, runs = alone
+    (tmp_path / "b").mkdir()
+    batched = run_batch(config, SEEDS, checkpoints=tmp_path / "b", checkpoint_every=EVERY)
+    for result in batched:
+        assert_same_result(result, runs[result.seed])  # checkpointing disturbs nothing
+    for s in SEEDS:
+        run_one(config, s, checkpoint=path_of(tmp_path / "a", config, s), checkpoint_every=EVERY)
+        assert CYCLES - EVERY - 60 < cycle_of(tmp_path / "b", config, s) < CYCLES
+        meta_b, tensors_b = comparable(path_of(tmp_path / "b", config, s))
+        meta_a, tensors_a = comparable(path_of(tmp_path / "a", config, s))
+        assert meta_b == meta_a  # the same cycle, reward, env and controller state
+        assert tensors_b.keys() == tensors_a.keys()
+        for key, value in tensors_a.items():
+            assert tensors_b[key].dtype == value.dtype, key
+            assert tensors_b[key].numpy().tobytes() == value.numpy().tobytes(), key
+
+
+def test_a_batch_stopped_in_its_loop_continues_in_a_batch_and_alone_bit_identical(
+    alone, tmp_path
+) -> None:
+    config, runs = alone
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    with pytest.raises(RuntimeError, match="crash after cycle"):
+        run_batch(config, SEEDS, [FailAfter(1, 2)], checkpoints=folder, checkpoint_every=EVERY)
+    cycles = [cycle_of(folder, config, s) for s in SEEDS]
+    assert all(EVERY <= c < 3 * EVERY for c in cycles), cycles
+    saved = {s: path_of(folder, config, s).read_bytes() for s in SEEDS}
+    # in a batch in another order, beside a fresh run
+    got = run_batch(config, [2, 5, 0, 1], checkpoints=folder, checkpoint_every=EVERY, resume=True)
+    assert [r.seed for r in got] == [2, 5, 0, 1]
+    for result in got:
+        assert_same_result(result, runs.get(result.seed) or run_one(config, result.seed))
+    # each alone, from the file the batch wrote
+    for s in SEEDS:
+        path = path_of(tmp_path / "alone", config, s)
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(saved[s])
+        assert_same_result(run_one(config, s, checkpoint=path, resume=True), runs[s])
+
+
+def test_lone_checkpoints_at_different_cycles_continue_in_one_batch(alone, tmp_path) -> None:
+    """Files written alone at about 50, 130 and 250 cycles and a run with none: the batch
+    steps each group of runs at one cycle, and every run ends as it does alone."""
+    config, runs = alone
+    folder = tmp_path / "runs"
+    for s, every in zip(SEEDS, (50, 130, 250), strict=True):
+        with pytest.raises(RuntimeError):
+            run_one(config, s, [FailAfter(s, 1)], checkpoint=path_of(folder, config, s),
+                    checkpoint_every=every)  # fmt: skip
+    cycles = [cycle_of(folder, config, s) for s in SEEDS]
+    assert len(set(cycles)) == 3 and cycles[0] >= 50, cycles
+    with pytest.raises(ValueError, match=r"runs at cycles \[.*\]: a batch steps runs at one"):
+        start_batch(config, SEEDS, [path_of(folder, config, s) for s in SEEDS])
+    got = run_batch(config, [3, *SEEDS], checkpoints=folder, checkpoint_every=0, resume=True)
+    for result in got:
+        assert_same_result(result, runs.get(result.seed) or run_one(config, result.seed))
+    assert [cycle_of(folder, config, s) for s in SEEDS] == cycles  # (every 0: none written)
+
+
+class SignalAt(Reporter):
+    """Sends ``signum`` to this process after the block that ends at ``cycle``."""
+
+    def __init__(self, signum: int, cycle: int) -> None:
+        self.signum, self.cycle = signum, cycle
+
+    def on_cycle_block(self, records, start: int, end: int) -> None:
+        if end == self.cycle:
+            self.cycle = -1  # once
+            os.kill(os.getpid(), self.signum)
+
+
+def test_a_signal_stops_a_batch_once_each_run_wrote_a_checkpoint(alone, tmp_path) -> None:
+    config, runs = alone
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    handler = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(resume.RunInterrupted) as stop:
+        run_batch(config, SEEDS, [SignalAt(signal.SIGTERM, 150)], block=50,
+                  checkpoints=folder, checkpoint_every=0)  # fmt: skip
+    cycles = [cycle_of(folder, config, s) for s in SEEDS]
+    assert stop.value.signum == signal.SIGTERM
+    assert stop.value.saved == {
+        path_of(folder, config, s): c for s, c in zip(SEEDS, cycles, strict=True)
+    }
+    assert all(151 <= c < 151 + SIGNAL_GRACE_CYCLES for c in cycles), cycles
+    if config.env.physics == "kinematic":  # exact in contact too: all at the first cycle
+        assert cycles == [151] * 3
+    lo, hi = min(cycles), max(cycles)
+    span = f"cycle {lo}" if lo == hi else f"cycles {lo}..{hi}"
+    assert str(stop.value) == f"signal 15: stopped 3 runs after {span}, checkpoints in {folder}"
+    assert signal.getsignal(signal.SIGTERM) is handler  # put back
+    got = run_batch(config, SEEDS, checkpoints=folder, resume=True)
+    for result in got:
+        assert_same_result(result, runs[result.seed])
+
+
+def test_a_kinematic_checkpoint_during_contact_resumes_exactly(tmp_path) -> None:
+    """Kinematic physics holds no contact state outside ``get_state``: a checkpoint due
+    while the robot is pressed against a wall is written at once and resumes exactly."""
+    config = tiny("kinematic")
+    whole = run_one(config, 2)
+    c = whole.records.cycle
+    pressed = c["bumper_front"] | c["bumper_rear"]
+    due = int(np.flatnonzero(pressed[:-50])[-1]) + 1  # cycles done, the robot pressed
+    path = path_of(tmp_path, config, 2)
+    with pytest.raises(RuntimeError):
+        run_one(config, 2, [FailAfter(2, 1)], checkpoint=path, checkpoint_every=due)
+    assert cycle_of(tmp_path, config, 2) == due and pressed[due - 1]
+    assert_same_result(run_one(config, 2, checkpoint=path, resume=True), whole)
+
+
+def test_resumed_tasks_batch_the_runs_that_continue_from_one_cycle() -> None:
+    grown, random_ = tiny("kinematic"), tiny("kinematic").replace(controller="random")
+    jobs = [(grown, s) for s in range(5)] + [(random_, 0)]
+    start = [300, 0, 300, 120, 300, 40]
+    assert tasks_of(jobs, 2, batch=True, start=start) == [
+        (grown, [0, 2]),
+        (grown, [4]),
+        (grown, [1]),
+        (grown, [3]),
+        (random_, [0]),
+    ]
+    assert tasks_of(jobs, 2, batch=True) == tasks_of(jobs, 2, batch=True, start=[0] * 6)
+
+
+def checkpoints(out: Path) -> list[Path]:
+    return sorted((out / "runs").glob(f"*{resume.SUFFIX}"))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_batched_table1_stopped_by_a_signal_resumes_to_the_runs_made_alone(tmp_path, signum):
+    """table1.py --batch auto on one worker (one batch of 3 runs) stopped by a signal after
+    its runs wrote checkpoints, then the same command with --resume: the same table1.json
+    and stored records as --batch off that never stopped."""
+    args = ["--runs", "3", "--baseline-runs", "0", "--cycles", "2500", "--checkpoint-every", "100"]
+    args += ["--workers", "1", "--no-mlflow", "--no-progress"]
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    batched = [*args, "--batch", "auto", "--out", "o"]
+    proc = start_script("table1", batched, tmp_path, env)
+    _, err = signal_when(proc, lambda: len(checkpoints(tmp_path / "o")) == 3, signum)
+    assert proc.returncode == 128 + signum, err
+    assert "Traceback" not in err
+    assert f"signal {signum}: stopped 3 runs after cycle" in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("table1.py: interrupted: 0 of 3 runs stored in o/runs, 3 unfinished")
+    cycles = [resume.read(p.read_bytes())[0]["cycle"] for p in checkpoints(tmp_path / "o")]
+    assert all(100 <= c < 2500 for c in cycles), cycles
+
+    finish(start_script("table1", [*batched, "--resume"], tmp_path, env))
+    finish(start_script("table1", [*args, "--batch", "off", "--out", "ref"], tmp_path, env))
+    got, want = (json.loads((tmp_path / d / "table1.json").read_text()) for d in ("o", "ref"))
+    assert got["runs"] == want["runs"] and got["rows"] == want["rows"]
+    assert not checkpoints(tmp_path / "o")  # each removed once its run was stored
+    for path in sorted((tmp_path / "ref" / "runs").glob("*.npz")):
+        a, b = np.load(path), np.load(tmp_path / "o" / "runs" / path.name)
+        assert a.files == b.files and all(a[k].tobytes() == b[k].tobytes() for k in a.files)
