@@ -119,9 +119,9 @@ class CommonArgs:
         "writing anything",
     )
     batch: str = flag(
-        "off",
-        "off: one run at a time; auto: each worker steps its share of the runs of one config "
-        "together (same results; no checkpoints inside a batch, and --resume runs one at a time)",
+        "auto",
+        "auto: each worker steps its share of the runs of one config together, each run "
+        "checkpointed and resumed as alone; off: one run at a time (the same results)",
         choices=BATCH_MODES,
     )
 

@@ -283,9 +283,10 @@ def _workers(args: cli.CommonArgs, todo: int) -> dict[str, Any]:
     """Where the runs will execute, as the executors resolve the flags."""
     if args.executor == "ray":
         address = args.ray_address or os.environ.get("RAY_ADDRESS") or None
-        return {"name": "ray", "address": address, "workers": args.workers or default_workers()}
+        workers = args.workers or default_workers()
+        return {"name": "ray", "address": address, "workers": workers, "batch": args.batch}
     workers = max(1, min(args.workers or default_workers(), todo or 1))
-    return {"name": "local", "workers": workers}
+    return {"name": "local", "workers": workers, "batch": args.batch}
 
 
 def _reused(plan: Plan, out: Path) -> int:
@@ -336,12 +337,15 @@ def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
     lines = [head]
     lines += [f"  {a:<{width[0]}}  {b:<{width[1]}}  {k} run{'s' * (k != 1)}" for a, b, k in rows]
     ex = doc["executor"]
+    batched = ex["batch"] == "auto"
     if ex["name"] == "ray":
         where = ex["address"] or f"a local Ray instance of {ex['workers']} CPUs"
-        lines.append(f"  executor: Ray ({where}), one task per run")
+        unit = "a batch of a config's runs" if batched else "run"
+        lines.append(f"  executor: Ray ({where}), one task per {unit}")
     else:
         w = ex["workers"]
-        lines.append(f"  executor: local, {w} worker process{'es' * (w != 1)}")
+        how = "runs of one config batched" if batched else "one run at a time"
+        lines.append(f"  executor: local, {w} worker process{'es' * (w != 1)}, {how}")
     lines.append(f"  results: {args.out} (runs in {Path(args.out) / 'runs'})")
     if uri is None:
         lines.append("  tracking: off (--no-mlflow)")

@@ -28,6 +28,7 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .curves import SMOOTH_WINDOW, Curve, curve
+from .executors import Executor, LocalExecutor
 from .experiment import Plan, Report, run_experiment
 from .gitinfo import CODE_PATHS, short_commit
 from .parallel import Sweep
@@ -35,8 +36,6 @@ from .tracking import Tracker, probe, tracking_uri
 
 if TYPE_CHECKING:
     import pandas as pd
-
-    from .executors import Executor
 
 #: The reward curve each nested run carries (trailing mean over ``SMOOTH_WINDOW`` cycles).
 REWARD_METRIC = "reward_smoothed"
@@ -66,7 +65,8 @@ def run_variants(
     ``notebook``. Run again with the same variants, seeds and ``out_dir``, it logs nothing
     twice: the parent run is found again by its reproduction key.
     ``executor``: where the runs execute (:mod:`reproduce.executors`, e.g. a
-    ``RayExecutor()``); default the local process pool of ``workers`` processes. A tracking
+    ``RayExecutor()``); default the local process pool of ``workers`` processes, each
+    stepping its share of a variant's seeds as one batch (``--batch auto``). A tracking
     store that cannot be used raises :class:`reproduce.tracking.TrackingUnavailable` before
     any run (:func:`reproduce.tracking.probe`: a server must answer within seconds).
     """
@@ -98,6 +98,8 @@ def run_variants(
             )
         return Report({f"late_reward.{k}.mean": float(np.mean(v)) for k, v in late.items()})
 
+    if executor is None:
+        executor = LocalExecutor(workers, batch=True)
     done = run_experiment(
         plan, lambda: Tracker(experiment, paper=paper, uri=uri), out_dir, build,
         seed=seeds[0] if seeds else 0, executor=executor, workers=workers, progress=progress,

@@ -122,7 +122,8 @@ def test_the_plan_names_the_runs_and_a_real_server_and_the_run_follows_it(tmp_pa
     assert lines[1].split() == ["growsnn", "seeds", "0..1", "2", "runs"]
     assert lines[2].split() == ["random", "(baseline)", "seed", "0", "1", "run"]
     assert [ln.split()[0] for ln in lines[3:5]] == ["braitenberg", "handwired"]
-    assert lines[5:] == ["  executor: local, 1 worker process", "  results: o (runs in o/runs)"]
+    executor = "  executor: local, 1 worker process, runs of one config batched"
+    assert lines[5:] == [executor, "  results: o (runs in o/runs)"]
     assert err.splitlines()[7] == f"  tracking: MLflow {url}, experiment 'table1'"
     client = MlflowClient(tracking_uri=url)
     exp = client.get_experiment_by_name("table1")

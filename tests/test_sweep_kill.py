@@ -139,13 +139,13 @@ def test_a_restarted_reproduction_resumes_its_parent_and_logs_each_run_once(tmp_
 
 
 def test_a_sigkilled_batched_sweep_restarted_gives_the_numbers_of_runs_alone(tmp_path):
-    """--batch auto (batches of 2 on 2 workers, no checkpoints inside a batch) SIGKILLed at a
-    random moment and started again: every run stored once, the same table1.json numbers as
-    the same sweep run one at a time."""
+    """--batch auto (batches of 2 on 2 workers, each run checkpointing every 100 cycles)
+    SIGKILLed at a random moment and started again with --resume: every run stored once, the
+    same table1.json numbers as the same sweep run one at a time."""
     ref_dir, dir_ = tmp_path / "ref", tmp_path / "killed"
     ref_dir.mkdir()
     dir_.mkdir()
-    batched = ["--runs", "4", "--no-mlflow", "--batch", "auto"]
+    batched = ["--runs", "4", "--no-mlflow", "--batch", "auto", "--resume"]
     t0 = time.monotonic()
     finish(start(ref_dir, ["--runs", "4", "--no-mlflow", "--batch", "off"]))
     moment = random.Random().uniform(0.2, 1.0) * (time.monotonic() - t0)
@@ -161,7 +161,7 @@ def test_a_sigkilled_batched_sweep_restarted_gives_the_numbers_of_runs_alone(tmp
     finish(start(dir_, batched))
     runs = dir_ / "out" / "runs"
     assert len(list(runs.glob("*.json"))) == JOBS + 2  # 4 growsnn runs + the 3 baselines
-    assert not list(runs.glob("*.tmp"))
+    assert not list(runs.glob("*.tmp")) and not list(runs.glob(f"*{resume.SUFFIX}"))
     doc = json.loads((dir_ / "out" / "table1.json").read_text())
     ref = json.loads((ref_dir / "out" / "table1.json").read_text())
     assert doc["runs"] == ref["runs"] and doc["rows"] == ref["rows"]
