@@ -66,10 +66,14 @@ from .runner import (
     stop_on_signals,
     table1_values,
 )
+from .store import Job
 
 #: Controllers whose runs :func:`run_batch` steps together (the others run one at a time).
 BATCHED_CONTROLLERS = ("growsnn", "handwired", "handwired_learning")
 
+
+#: One worker's task: a config and the seeds of its runs (more than one: one batch).
+Task = tuple[ExperimentConfig, list[int]]
 
 #: The most runs of a dynamic-physics config in one batch: each robot of a dynamic world is a
 #: pybullet client of its own that holds the whole world (~36 MB for the office), so a batch
@@ -100,6 +104,34 @@ def split(seeds: Sequence[int], batches: int) -> list[list[int]]:
         out.append(list(seeds[start:end]))
         start = end
     return out
+
+
+def tasks_of(
+    todo: Sequence[Job], workers: int, batch: bool, start: Sequence[int] | None = None
+) -> list[Task]:
+    """The jobs as worker tasks: with ``batch``, the runs of each batchable config that
+    continue from one cycle (``start[i]``: job i's, from its checkpoint; default 0) in
+    ``workers`` batches (more when a batch would exceed the config's :func:`max_batch`), the
+    largest first; otherwise one run each."""
+    if not batch:
+        return [(config, [seed]) for config, seed in todo]
+    groups: dict[tuple[str, int], Task] = {}
+    for i, (config, seed) in enumerate(todo):
+        key = (config.config_hash(), start[i] if start is not None else 0)
+        groups.setdefault(key, (config, []))[1].append(seed)
+    tasks: list[Task] = []
+    for config, seeds in groups.values():
+        limit = max_batch(config) or len(seeds)
+        batches = max(workers, -(-len(seeds) // limit))
+        chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
+        tasks += [(config, chunk) for chunk in chunks]
+    return sorted(tasks, key=lambda t: -len(t[1]))
+
+
+def start_cycles(todo: Sequence[Job], runs_dir: str | os.PathLike[str]) -> list[int]:
+    """The cycle each job continues from with ``resume``: its checkpoint's in ``runs_dir``
+    (verified, :func:`reproduce.resume.start_cycle`), 0 without one."""
+    return [resume_.start_cycle(resume_.checkpoint_path(runs_dir, c, s), c, s) for c, s in todo]
 
 
 def run_batch(
@@ -467,11 +499,14 @@ __all__ = [
     "Batch",
     "BatchRecords",
     "Robot",
+    "Task",
     "batchable",
     "max_batch",
     "run_batch",
     "run_seeds",
     "split",
     "start_batch",
+    "start_cycles",
     "step_batch",
+    "tasks_of",
 ]

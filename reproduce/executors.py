@@ -13,14 +13,15 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
   worker steps its share of the runs of one network config together
   (:func:`reproduce.batch.run_batch`, the same results, each run checkpointed and resumed
   from its own file as alone).
-* :class:`RayExecutor` — each run is a Ray task of one CPU (:mod:`reproduce.ray_runs`). The
-  task runs in a temporary folder *on the worker* and sends the driver bytes only: its
-  checkpoints while it runs, the stored run's files at the end; the driver writes them into
-  ``runs_dir`` (JSON last). So the workers need not share the driver's file system, and a
-  task that dies half way leaves nothing but its latest checkpoint behind. A run whose
-  worker or node is lost is submitted again (``max_retries``) and continues from that
-  checkpoint; an exception raised by the run itself is not retried (it would fail again)
-  and ends the sweep, with every run finished so far kept.
+* :class:`RayExecutor` — each run, or with ``batch`` each batch of runs, is a Ray task of
+  one CPU (:mod:`reproduce.ray_runs`). The task runs in a temporary folder *on the worker*
+  and sends the driver bytes only: each run's checkpoints while it runs, each stored run's
+  files as it ends; the driver writes them into ``runs_dir`` (JSON last). So the workers
+  need not share the driver's file system, and a task that dies half way leaves nothing but
+  its runs' latest checkpoints behind. The unfinished runs of a task whose worker or node is
+  lost are submitted again (``max_retries``), each continuing from its checkpoint; an
+  exception raised by a run itself is not retried (it would fail again) and ends the sweep,
+  with every run finished so far kept.
 
 Ray is an optional extra (``pip install -e .[ray]``); nothing here imports it until a
 :class:`RayExecutor` runs.
@@ -43,8 +44,7 @@ from typing import Any
 import torch
 
 from . import resume as resume_
-from .batch import batchable, max_batch, run_seeds, split
-from .config import ExperimentConfig
+from .batch import Task, run_seeds, start_cycles, tasks_of
 from .ray_runs import RunFiles, map_runs_on_ray, run_task, store_files
 from .ray_runs import Task as RayTask
 from .store import Job, StoreRuns
@@ -53,8 +53,6 @@ EXECUTORS = ("local", "ray")
 #: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
 #: run at a time.
 BATCH_MODES = ("auto", "off")
-#: One worker's task: a config and the seeds of its runs (more than one: one batch).
-Task = tuple[ExperimentConfig, list[int]]
 RAY_INSTALL_HINT = "pip install -e .[ray]"
 
 
@@ -91,34 +89,6 @@ def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool 
         if in_pool:  # leave the worker at once: never pick up another job after a signal
             os._exit(128 + stop.signum)
         raise
-
-
-def tasks_of(
-    todo: Sequence[Job], workers: int, batch: bool, start: Sequence[int] | None = None
-) -> list[Task]:
-    """The jobs as worker tasks: with ``batch``, the runs of each batchable config that
-    continue from one cycle (``start[i]``: job i's, from its checkpoint; default 0) in
-    ``workers`` batches (reproduce/batch.py; more when a batch would exceed the config's
-    :func:`~reproduce.batch.max_batch`), the largest first; otherwise one run each."""
-    if not batch:
-        return [(config, [seed]) for config, seed in todo]
-    groups: dict[tuple[str, int], Task] = {}
-    for i, (config, seed) in enumerate(todo):
-        key = (config.config_hash(), start[i] if start is not None else 0)
-        groups.setdefault(key, (config, []))[1].append(seed)
-    tasks: list[Task] = []
-    for config, seeds in groups.values():
-        limit = max_batch(config) or len(seeds)
-        batches = max(workers, -(-len(seeds) // limit))
-        chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
-        tasks += [(config, chunk) for chunk in chunks]
-    return sorted(tasks, key=lambda t: -len(t[1]))
-
-
-def start_cycles(todo: Sequence[Job], runs_dir: str | os.PathLike[str]) -> list[int]:
-    """The cycle each job continues from with ``resume``: its checkpoint's in ``runs_dir``
-    (verified, :func:`reproduce.resume.start_cycle`), 0 without one."""
-    return [resume_.start_cycle(resume_.checkpoint_path(runs_dir, c, s), c, s) for c, s in todo]
 
 
 def _raise_on_sigterm(signum: int, frame: object) -> None:
@@ -246,10 +216,12 @@ def ray_available() -> bool:
 
 
 class RayExecutor(Executor):
-    """Each run is a Ray task of one CPU (``num_cpus=1``), submitted again up to
-    ``max_retries`` times when its worker or node is lost, from its latest checkpoint
-    (written every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With
-    ``resume``, runs continue from the checkpoints an earlier invocation left in ``runs_dir``.
+    """Each run, or with ``batch`` each batch of a network config's runs (about one per CPU
+    of the cluster, :func:`reproduce.batch.tasks_of`), is a Ray task of one CPU
+    (``num_cpus=1``). A task whose worker or node is lost is submitted again, up to
+    ``max_retries`` times, with its unfinished runs, each from its latest checkpoint (written
+    every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With ``resume``,
+    runs continue from the checkpoints an earlier invocation left in ``runs_dir``.
 
     Cluster: ``address`` (e.g. ``ray://head:10001`` or ``head:6379``), else ``RAY_ADDRESS``;
     when neither is given, a local Ray instance of ``workers`` CPUs (default: all cores) is
@@ -268,6 +240,7 @@ class RayExecutor(Executor):
         task: RayTask = run_task,
         checkpoint_every: int = 0,
         resume: bool = False,
+        batch: bool = False,
     ) -> None:
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         self.workers = workers
@@ -275,6 +248,7 @@ class RayExecutor(Executor):
         self.task = task
         self.checkpoint_every = checkpoint_every
         self.resume = resume
+        self.batch = batch
 
     def _connect(self, ray: Any) -> bool:
         """Initialise Ray unless it is already; returns whether this call did (and so owns the
@@ -311,6 +285,7 @@ class RayExecutor(Executor):
                 self.max_retries,
                 self.checkpoint_every,
                 self.resume,
+                self.batch,
             )
         finally:
             if owned:
@@ -326,13 +301,17 @@ def make_executor(
     batch: bool = False,
 ) -> Executor:
     """The executor called ``name`` (:data:`EXECUTORS`). ``checkpoint_every`` / ``resume``
-    (run checkpoints, reproduce/resume.py) apply to both; ``batch`` (:func:`run_pool`) to the
-    local one."""
+    (run checkpoints, reproduce/resume.py) and ``batch`` (several runs of one config in one
+    worker or task, reproduce/batch.py) apply to both."""
     if name == "local":
         return LocalExecutor(workers, checkpoint_every, resume, batch)
     if name == "ray":
         return RayExecutor(
-            address=ray_address, workers=workers, checkpoint_every=checkpoint_every, resume=resume
+            address=ray_address,
+            workers=workers,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+            batch=batch,
         )
     raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")
 

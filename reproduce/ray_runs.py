@@ -1,15 +1,17 @@
 """Runs as Ray tasks that send their checkpoints to the driver, and the driver's loop that
-stores them and retries a lost run from its latest checkpoint.
+stores them and retries a lost task's unfinished runs from their latest checkpoints.
 
-Each run is one Ray task of one CPU: :func:`run_task`, a generator (Ray's streaming generator)
-whose messages reach the driver while the run goes on:
+Each task runs the seeds of one config (one run, or a batch of runs stepped together,
+reproduce/batch.py) on one CPU: :func:`run_task`, a generator (Ray's streaming generator)
+whose messages reach the driver while the runs go on:
 
-* ``("started", {"cycle": c, "node": id})`` first: the cycle the run starts from (0, or its
-  checkpoint's) and the Ray node it runs on;
-* ``("checkpoint", data)`` after each run checkpoint (every ``checkpoint_every`` cycles,
-  reproduce/resume.py): the checkpoint file's bytes;
-* ``("result", files)`` last: the finished run's files (name -> bytes) as
-  ``reproduce.store.save_result`` stored them in a temporary folder of the worker.
+* ``("started", {"cycles": {seed: c}, "node": id})`` first: the cycle each run starts from
+  (0, or its checkpoint's) and the Ray node they run on;
+* ``("checkpoint", {"seed": s, "data": data})`` after each run checkpoint (every
+  ``checkpoint_every`` cycles, reproduce/resume.py): the checkpoint file's bytes;
+* ``("result", {"seed": s, "files": files})`` as each run ends (a batch's runs when their
+  batch ends): the finished run's files (name -> bytes) as ``reproduce.store.save_result``
+  stored them in a temporary folder of the worker.
 
 The driver (:func:`map_runs_on_ray`) writes each checkpoint to
 ``OUT/runs/<config_hash>_<seed>.ckpt.safetensors``, the file the local pool keeps, and a
@@ -18,15 +20,14 @@ checkpoint. Only bytes travel, through Ray: the workers need no shared file syst
 
 Retries are the driver's, not Ray's (the tasks have ``max_retries=0``, so that a retry can
 carry newer arguments): when a task's worker, node or output is lost (:data:`LOST`), the
-driver submits the run again with the bytes of the latest checkpoint it received, and the new
-task continues from that cycle, bit-identically to a run that never stopped. An exception
-raised by the run itself is not retried (it would fail again) and ends the sweep, every run
-stored so far kept. A driver started again with ``--resume`` sends the checkpoints it finds in
-``OUT/runs`` with the first submission the same way; without ``--resume`` they are not used.
-
-The unit of retry is one task. A task that runs several runs (a batched reproduction) would
-stream each run's checkpoints and results under its own name, so that only the lost batch's
-unfinished runs are submitted again; that runner does not exist yet.
+driver submits its unfinished runs again, as one task, with the bytes of the latest
+checkpoint it received for each, and each run continues from its cycle, bit-identically to
+a run that never stopped (runs at different cycles step as batches of one cycle each, one
+after another). An exception raised by a run itself is not retried (it would fail again)
+and ends the sweep, every run stored so far kept. A driver started again with ``--resume``
+sends the checkpoints it finds in ``OUT/runs`` with the first submission the same way
+(grouping the runs that continue from one cycle into batches); without ``--resume`` they
+are not used.
 """
 
 from __future__ import annotations
@@ -42,30 +43,40 @@ from typing import Any
 from growsnn_torch.checkpoint import atomic_write
 
 from . import resume as resume_
+from .batch import Task as RunsTask
+from .batch import run_seeds, start_cycles, tasks_of
 from .config import ExperimentConfig
-from .runner import Reporter, run_one
+from .runner import Reporter, RunResult
 from .store import Job, save_result
 
-#: What a run's task sends: ("started", {...}), ("checkpoint", bytes) or ("result", RunFiles).
+#: What a task sends: ("started", {...}), ("checkpoint", {...}) or ("result", {...}).
 Message = tuple[str, Any]
 #: One stored run: file name -> bytes (as save_result wrote them).
 RunFiles = dict[str, bytes]
-#: The body of a run's Ray task: (config dict, seed, checkpoint bytes or None, cycles
-#: between checkpoints) -> messages.
-Task = Callable[[dict[str, Any], int, bytes | None, int], Iterator[Message]]
-#: Ray errors after which a run is submitted again (names in ``ray.exceptions``): its worker
-#: process died, its node died, or an object it sent was lost with its node.
+#: The body of a Ray task: (config dict, seeds, checkpoint bytes by seed, cycles between
+#: checkpoints) -> messages.
+Task = Callable[[dict[str, Any], list[int], dict[int, bytes], int], Iterator[Message]]
+#: Ray errors after which a task's runs are submitted again (names in ``ray.exceptions``):
+#: its worker process died, its node died, or an object it sent was lost with its node.
 LOST = {"NodeDiedError": "node", "WorkerCrashedError": "worker", "ObjectLostError": "output"}
 
 
-class _SendCheckpoints(Reporter):
-    """Puts the bytes of every checkpoint the run writes on ``messages``."""
+class _Send(Reporter):
+    """Puts the bytes of every checkpoint the runs write, and each finished run's files
+    (stored under ``folder``), on ``messages``."""
 
-    def __init__(self, messages: queue.Queue[Message]) -> None:
-        self.messages = messages
+    def __init__(self, messages: queue.Queue[Message], seeds: dict[Path, int], folder: Path):
+        self.messages, self.seeds, self.folder = messages, seeds, folder
 
     def on_checkpoint(self, path: Path, cycle: int) -> None:
-        self.messages.put(("checkpoint", path.read_bytes()))
+        data = {"seed": self.seeds[path], "data": path.read_bytes()}
+        self.messages.put(("checkpoint", data))
+
+    def on_run_end(self, result: RunResult) -> None:
+        folder = self.folder / str(result.seed)
+        save_result(result, folder)
+        files = {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+        self.messages.put(("result", {"seed": result.seed, "files": files}))
 
 
 def _node_id() -> str:
@@ -77,51 +88,51 @@ def _node_id() -> str:
 
 
 def run_task(
-    config: dict[str, Any], seed: int, checkpoint: bytes | None = None, checkpoint_every: int = 0
+    config: dict[str, Any],
+    seeds: Sequence[int],
+    checkpoints: dict[int, bytes] | None = None,
+    checkpoint_every: int = 0,
 ) -> Iterator[Message]:
-    """One run (config, seed) with one torch thread, continued from ``checkpoint`` (bytes of a
-    run checkpoint) if given; yields the messages of the module docstring.
+    """The runs (config, seed) of ``seeds`` with one torch thread (one seed: alone; more: a
+    batch, :func:`reproduce.batch.run_seeds`), each continued from ``checkpoints[seed]``
+    (bytes of its run checkpoint) if given; yields the messages of the module docstring.
 
-    The run goes on in a thread of this task, so that its checkpoints are sent while it runs;
-    its exception, if any, is raised here."""
+    The runs go on in a thread of this task, so that their checkpoints are sent while they
+    run; their exception, if any, is raised here."""
     import torch
 
     torch.set_num_threads(1)
     cfg = ExperimentConfig.from_dict(config)
+    seeds = [int(s) for s in seeds]
+    checkpoints = checkpoints or {}
     with tempfile.TemporaryDirectory(prefix="growsnn-run-") as tmp:
-        ckpt = resume_.checkpoint_path(tmp, cfg, seed)
-        start = 0
-        if checkpoint is not None:
-            atomic_write(ckpt, lambda fh: fh.write(checkpoint))
-            start = resume_.verify(ckpt, cfg, seed)["cycle"]
-        yield "started", {"cycle": start, "node": _node_id()}
+        paths = {resume_.checkpoint_path(tmp, cfg, s): s for s in seeds}
+        for path, seed in paths.items():
+            if seed in checkpoints:
+                data = checkpoints[seed]
+                atomic_write(path, lambda fh, data=data: fh.write(data))
+        cycles = {s: resume_.start_cycle(p, cfg, s) for p, s in paths.items()}
+        yield "started", {"cycles": cycles, "node": _node_id()}
         messages: queue.Queue[Message] = queue.Queue()
 
         def work() -> None:
             try:
-                result = run_one(
-                    cfg,
-                    seed,
-                    [_SendCheckpoints(messages)],
-                    checkpoint=ckpt,
-                    checkpoint_every=checkpoint_every,
-                    resume=checkpoint is not None,
-                )
-                folder = Path(tmp) / "run"
-                save_result(result, folder)
-                messages.put(("result", {p.name: p.read_bytes() for p in sorted(folder.iterdir())}))
+                send = _Send(messages, paths, Path(tmp) / "run")
+                run_seeds(cfg, seeds, [send], checkpoints=tmp,
+                          checkpoint_every=checkpoint_every, resume=True)  # fmt: skip
+                messages.put(("done", None))
             except BaseException as exc:  # noqa: BLE001 - handed to the task's own thread
                 messages.put(("error", exc))
 
-        thread = threading.Thread(target=work, name=f"run-{seed}", daemon=True)
+        thread = threading.Thread(target=work, name=f"runs-{seeds[0]}", daemon=True)
         thread.start()
         while True:
             kind, payload = messages.get()
             if kind == "error":
                 raise payload
-            yield kind, payload
-            if kind == "result":
+            if kind == "done":
                 break
+            yield kind, payload
         thread.join()
 
 
@@ -150,33 +161,42 @@ def map_runs_on_ray(
     max_retries: int = 3,
     checkpoint_every: int = 0,
     resume: bool = False,
+    batch: bool = False,
 ) -> None:
-    """Run every job as a Ray task of ``task`` (see the module docstring) on the connected
-    ``ray``; store each finished run under ``runs_dir`` and call ``on_done()``. A run whose
-    task is lost is submitted again up to ``max_retries`` times, from its latest checkpoint.
-    The first failure is raised; the tasks still running are then cancelled (their latest
+    """Run every job in Ray tasks of ``task`` (see the module docstring) on the connected
+    ``ray``: one run each, or with ``batch`` the runs of each network config in about one
+    batch per CPU of the cluster (:func:`reproduce.batch.tasks_of`). Store each finished run
+    under ``runs_dir`` and call ``on_done()``. The unfinished runs of a lost task are
+    submitted again up to ``max_retries`` times, each from its latest checkpoint. The first
+    failure is raised; the tasks still running are then cancelled (their runs' latest
     checkpoints stay in ``runs_dir`` for ``--resume``). About two tasks per CPU of the
-    cluster are submitted at a time, the others as runs end."""
+    cluster are submitted at a time, the others as tasks end."""
     remote = ray.remote(num_cpus=1, max_retries=0, num_returns="streaming")(task)
     lost = {getattr(ray.exceptions, name): what for name, what in LOST.items()}
+    index = {(c.config_hash(), s): i for i, (c, s) in enumerate(jobs)}
     ckpts = [resume_.checkpoint_path(runs_dir, c, s) for c, s in jobs]
     held = {i for i, path in enumerate(ckpts) if resume and path.is_file()}
     """Jobs whose checkpoint file is theirs to continue from: received from a task now, or
     kept from an earlier invocation and resumed."""
-    attempts = [0] * len(jobs)
-    pending: dict[Any, int] = {}  # a task's message stream -> its job
+    cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    start = start_cycles(jobs, runs_dir) if batch and resume else None
+    waiting: list[tuple[RunsTask, int]] = [(t, 1) for t in tasks_of(jobs, cpus, batch, start)]
+    """Tasks to submit (retries first), each with its attempt number."""
+    pending: dict[Any, tuple[RunsTask, int]] = {}  # a task's message stream -> its runs, attempt
 
-    def label(i: int) -> str:
-        config, seed = jobs[i]
-        return f"run {config.controller} seed {seed} (config {config.config_hash()[:12]})"
+    def label(config: ExperimentConfig, seeds: list[int]) -> str:
+        which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {','.join(map(str, seeds))}"
+        runs = "run" if len(seeds) == 1 else "runs"
+        return f"{runs} {config.controller} {which} (config {config.config_hash()[:12]})"
 
-    def submit(i: int) -> None:
-        config, seed = jobs[i]
-        data = ckpts[i].read_bytes() if i in held else None
-        attempts[i] += 1
-        pending[remote.remote(config.to_dict(), seed, data, checkpoint_every)] = i
+    def job(config: ExperimentConfig, seed: int) -> int:
+        return index[(config.config_hash(), int(seed))]
 
-    waiting = list(range(len(jobs)))  # jobs to submit, retries first
+    def submit(runs: RunsTask, attempt: int) -> None:
+        config, seeds = runs
+        data = {s: ckpts[job(config, s)].read_bytes() for s in seeds if job(config, s) in held}
+        stream = remote.remote(config.to_dict(), list(seeds), data, checkpoint_every)
+        pending[stream] = ((config, list(seeds)), attempt)
 
     def fill() -> None:
         """Keep about two tasks per CPU of the cluster submitted: a resumed run's checkpoint
@@ -184,44 +204,54 @@ def map_runs_on_ray(
         checkpoint in Ray's object store together."""
         window = max(2, int(2 * ray.cluster_resources().get("CPU", 1)))
         while waiting and len(pending) < window:
-            submit(waiting.pop(0))
+            submit(*waiting.pop(0))
 
     fill()
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for stream in ready:
-                i = pending[stream]
+                (config, seeds), attempt = pending[stream]
                 try:
                     kind, payload = ray.get(next(stream))
                 except StopIteration:
-                    raise RuntimeError(f"{label(i)}: its task ended without a result") from None
+                    raise RuntimeError(
+                        f"{label(config, seeds)}: its task ended without a result"
+                    ) from None
                 except tuple(lost) as exc:
                     del pending[stream]
-                    if attempts[i] > max_retries:
+                    if attempt > max_retries:
                         raise
                     what = next(w for cls, w in lost.items() if isinstance(exc, cls))
                     _say(
-                        f"{label(i)}: {what} lost ({type(exc).__name__}); "
-                        f"retry {attempts[i]} of {max_retries}"
+                        f"{label(config, seeds)}: {what} lost ({type(exc).__name__}); "
+                        f"retry {attempt} of {max_retries}"
                     )
-                    waiting.insert(0, i)
+                    waiting.insert(0, ((config, seeds), attempt + 1))
                     fill()
                     continue
-                if kind == "started" and payload["cycle"] > 0:
+                if kind == "started":
                     node = payload["node"][:12]
-                    _say(f"{label(i)}: continues from cycle {payload['cycle']} on node {node}")
+                    for seed, cycle in payload["cycles"].items():
+                        if cycle > 0:
+                            run = label(config, [seed])
+                            _say(f"{run}: continues from cycle {cycle} on node {node}")
                 elif kind == "checkpoint":
-                    atomic_write(ckpts[i], lambda fh, data=payload: fh.write(data))
+                    i = job(config, payload["seed"])
+                    atomic_write(ckpts[i], lambda fh, data=payload["data"]: fh.write(data))
                     held.add(i)
                 elif kind == "result":
-                    del pending[stream]
-                    store_files(payload, runs_dir)
+                    i = job(config, payload["seed"])
+                    store_files(payload["files"], runs_dir)
                     ckpts[i].unlink(missing_ok=True)  # the result supersedes the checkpoint
+                    held.discard(i)
+                    seeds.remove(int(payload["seed"]))  # (a retry sends only the others)
                     on_done()
-                    fill()
+                    if not seeds:
+                        del pending[stream]
+                        fill()
     except BaseException:
-        for stream in pending:  # runs not finished; finished ones stay stored
+        for stream in pending:  # tasks not finished; finished runs stay stored
             ray.cancel(stream, force=True)
         raise
 

@@ -68,9 +68,9 @@ class FakeRay:
         self.submitted = []
 
         def submit(fn):
-            def remote(config, seed, *args):
-                self.submitted.append(seed)
-                return fn(config, seed, *args)  # a task: its stream of messages
+            def remote(config, seeds, *args):
+                self.submitted.append(seeds)
+                return fn(config, seeds, *args)  # a task: its stream of messages
 
             return type("Remote", (), {"remote": staticmethod(remote)})
 
@@ -107,8 +107,10 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     monkeypatch.setitem(sys.modules, "ray", fake)
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
 
-    def task(config, seed, checkpoint, checkpoint_every):
-        yield "result", {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
+    def task(config, seeds, checkpoints, checkpoint_every):
+        for seed in seeds:
+            files = {f"h_{seed}.json": b"{}", f"h_{seed}.npz": b"records"}
+            yield "result", {"seed": seed, "files": files}
 
     done = []
     executor = RayExecutor(address=address, workers=3, max_retries=5, task=task)
@@ -128,19 +130,28 @@ def test_ray_executor_connects_and_owns_only_what_it_started(
     assert RayExecutor().address == "from-env:6379"
 
 
-def losing_task(lost_attempts: int, calls: list):
-    """A fake Ray task body: seed 0's first ``lost_attempts`` attempts each send a checkpoint
-    (b"c1", b"c2", ...) and then lose their node; every other attempt sends its result."""
+def files_of(config: dict, seed: int) -> dict:
+    stem = f"{ExperimentConfig.from_dict(config).config_hash()}_{seed}"
+    return {"seed": seed, "files": {f"{stem}.json": b"{}", f"{stem}.npz": b"records"}}
 
-    def task(config, seed, checkpoint, checkpoint_every):
-        calls.append((seed, checkpoint, checkpoint_every))
-        yield "started", {"cycle": 0 if checkpoint is None else 100, "node": "n1"}
-        n = sum(1 for c in calls if c[0] == seed)
-        if seed == 0 and n <= lost_attempts:
-            yield "checkpoint", f"c{n}".encode()
+
+def losing_task(lost_attempts: int, calls: list):
+    """A fake Ray task body: the first ``lost_attempts`` attempts of a task that runs seed 0
+    send the results of its other seeds, then a checkpoint of seed 0 (b"c1", b"c2", ...),
+    and then lose their node; every other attempt sends its results."""
+
+    def task(config, seeds, checkpoints, checkpoint_every):
+        calls.append((list(seeds), dict(checkpoints), checkpoint_every))
+        cycles = {s: 100 if s in checkpoints else 0 for s in seeds}
+        yield "started", {"cycles": cycles, "node": "n1"}
+        n = sum(1 for c in calls if 0 in c[0])
+        if 0 in seeds and n <= lost_attempts:
+            for seed in seeds[1:]:
+                yield "result", files_of(config, seed)
+            yield "checkpoint", {"seed": 0, "data": f"c{n}".encode()}
             yield FakeRay.exceptions.NodeDiedError("node n1 died")
-        stem = f"{ExperimentConfig.from_dict(config).config_hash()}_{seed}"
-        yield "result", {f"{stem}.json": b"{}", f"{stem}.npz": b"records"}
+        for seed in seeds:
+            yield "result", files_of(config, seed)
 
     return task
 
@@ -153,8 +164,12 @@ def test_a_lost_run_is_submitted_again_with_its_latest_checkpoint(tmp_path, monk
     task = losing_task(lost_attempts=2, calls=calls)
     executor = RayExecutor(max_retries=2, task=task, checkpoint_every=100)
     executor.map_runs(jobs, tmp_path, lambda: done.append(1))
-    assert [c for c in calls if c[0] == 0] == [(0, None, 100), (0, b"c1", 100), (0, b"c2", 100)]
-    assert [c for c in calls if c[0] == 1] == [(1, None, 100)]
+    assert [c for c in calls if c[0] == [0]] == [
+        ([0], {}, 100),
+        ([0], {0: b"c1"}, 100),
+        ([0], {0: b"c2"}, 100),
+    ]
+    assert [c for c in calls if c[0] == [1]] == [([1], {}, 100)]
     assert len(done) == 2
     stems = [f"{config.config_hash()}_{s}" for s in (0, 1)]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
@@ -171,7 +186,7 @@ def test_a_lost_run_is_submitted_again_with_its_latest_checkpoint(tmp_path, monk
     executor = RayExecutor(max_retries=1, task=task, checkpoint_every=100)
     with pytest.raises(FakeRay.exceptions.NodeDiedError):
         executor.map_runs(jobs, ckpt.parent)
-    assert [c[1] for c in calls if c[0] == 0] == [None, b"c1"]
+    assert [c[1] for c in calls if c[0] == [0]] == [{}, {0: b"c1"}]
     assert ckpt.read_bytes() == b"c2"
 
 
@@ -183,7 +198,7 @@ def test_about_two_tasks_per_cpu_are_submitted_at_a_time(tmp_path, monkeypatch):
     task = losing_task(lost_attempts=0, calls=[])
     RayExecutor(task=task).map_runs(jobs, tmp_path, lambda: seen.append(len(fake.submitted)))
     assert seen == [2, 3, 4, 5, 5]  # submitted so far, at each stored run
-    assert fake.submitted == [0, 1, 2, 3, 4]
+    assert fake.submitted == [[0], [1], [2], [3], [4]]
 
 
 def test_a_failing_run_is_not_submitted_again_and_the_others_are_cancelled(tmp_path, monkeypatch):
@@ -191,15 +206,15 @@ def test_a_failing_run_is_not_submitted_again_and_the_others_are_cancelled(tmp_p
     monkeypatch.setitem(sys.modules, "ray", fake)
     calls = []
 
-    def task(config, seed, checkpoint, checkpoint_every):
-        calls.append(seed)
-        yield "started", {"cycle": 0, "node": "n1"}
-        yield ValueError(f"seed {seed}: bad map")  # the run's own exception
+    def task(config, seeds, checkpoints, checkpoint_every):
+        calls.append(seeds)
+        yield "started", {"cycles": dict.fromkeys(seeds, 0), "node": "n1"}
+        yield ValueError(f"seed {seeds[0]}: bad map")  # the run's own exception
 
     jobs = [(ExperimentConfig(cycles=10), s) for s in (0, 1)]
     with pytest.raises(ValueError, match="seed 0: bad map"):
         RayExecutor(task=task).map_runs(jobs, tmp_path)
-    assert calls == [0]  # not submitted again (seed 1's fake stream never started)
+    assert calls == [[0]]  # not submitted again (seed 1's fake stream never started)
     assert fake.calls[-1] == ("cancel", {"force": True})  # seed 1's, still pending
     assert list(tmp_path.iterdir()) == []
 
@@ -219,10 +234,14 @@ def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
 
 
 def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_path):
-    args = ["--runs", "2", "--baseline-runs", "1", "--no-mlflow", *TINY]
-    local = table1.main([*args, "--workers", "1", "--out", str(tmp_path / "local")])
+    """On Ray's 2 CPUs the 3 growing runs are a batch of 2 and a lone run (--batch auto, the
+    default), locally one run at a time: the same numbers and files."""
+    args = ["--runs", "3", "--baseline-runs", "1", "--no-mlflow", *TINY]
+    local = table1.main(
+        [*args, "--workers", "1", "--batch", "off", "--out", str(tmp_path / "local")]
+    )
     on_ray = table1.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")])
-    assert on_ray["sweep"] == {"ran": 5, "skipped": 0}
+    assert on_ray["sweep"] == {"ran": 6, "skipped": 0}
     for key in ("rows", "runs", "baselines", "extra_rows", "learning", "config_hash"):
         assert json.dumps(on_ray[key]) == json.dumps(local[key]), key  # bit for bit (repr)
     # the stored runs too: same files, same records, events and networks
@@ -237,19 +256,23 @@ def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_
             stem = name.removesuffix(".json")
             files = [tmp_path / d / "runs" / f"{stem}.safetensors" for d in ("local", "ray")]
             assert files[0].read_bytes() == files[1].read_bytes()
+    wall = [json.loads((tmp_path / "ray" / "runs" / n).read_text())["wall_s"] for n in names
+            if n.endswith(".json")]  # fmt: skip
+    assert len(wall) - len(set(wall)) == 1  # the two runs of the batch ended together
 
 
 def dies_on_first_attempt(folder: Path, seed_to_kill: int):
     """A Ray task body that kills its worker process (``os._exit``) on the first attempt of
     ``seed_to_kill``; each attempt appends a line to ``folder/attempts_<seed>``."""
 
-    def task(config, seed, checkpoint, checkpoint_every):
-        attempts = folder / f"attempts_{seed}"
-        with attempts.open("a") as fh:
-            fh.write(f"{os.getpid()}\n")
-        if seed == seed_to_kill and len(attempts.read_text().splitlines()) == 1:
+    def task(config, seeds, checkpoints, checkpoint_every):
+        for seed in seeds:
+            with (folder / f"attempts_{seed}").open("a") as fh:
+                fh.write(f"{os.getpid()}\n")
+        attempts = folder / f"attempts_{seed_to_kill}"
+        if seed_to_kill in seeds and len(attempts.read_text().splitlines()) == 1:
             os._exit(1)  # the worker dies: no exception, no result
-        yield from run_task(config, seed, checkpoint, checkpoint_every)
+        yield from run_task(config, seeds, checkpoints, checkpoint_every)
 
     return task
 
@@ -351,28 +374,70 @@ def test_sweep_on_ray_against_a_real_mlflow_server(ray_address, server, tmp_path
     assert again["points"] == doc["points"]
 
 
-def test_a_run_task_sends_checkpoints_and_continues_from_one_bit_identically(tmp_path):
-    """The task body alone (no Ray): the messages it sends, and a run continued from the
-    bytes of its first checkpoint ends with the same stored files as the run that never
-    stopped (the JSON's wall time aside)."""
-    config = ExperimentConfig(cycles=300).to_dict()
-    whole = list(run_task(config, 3, None, 100))
-    kinds = [kind for kind, _ in whole]
-    assert kinds[0] == "started" and whole[0][1]["cycle"] == 0
-    assert kinds[-1] == "result" and set(kinds[1:-1]) == {"checkpoint"} and len(kinds) >= 3
-    first = whole[1][1]
-    cycle = resume.read(first)[0]["cycle"]
-    assert 100 <= cycle < 300
-    continued = list(run_task(config, 3, first, 100))
-    assert continued[0][0] == "started" and continued[0][1]["cycle"] == cycle
-    files = [dict(msgs[-1][1]) for msgs in (whole, continued)]
-    assert sorted(files[0]) == sorted(files[1])
-    for name in sorted(files[0]):
+def assert_same_files(a: dict, b: dict) -> None:
+    """Two stored runs' files (name -> bytes) are the same but for the JSON's wall time."""
+    a, b = dict(a), dict(b)
+    assert sorted(a) == sorted(b)
+    for name in sorted(a):
         if name.endswith(".json"):
-            a, b = (json.loads(f.pop(name)) for f in files)
-            assert a.pop("wall_s") > 0 and b.pop("wall_s") > 0 and a == b
+            x, y = json.loads(a.pop(name)), json.loads(b.pop(name))
+            assert x.pop("wall_s") > 0 and y.pop("wall_s") > 0 and x == y
         elif name.endswith(".npz"):
-            a, b = (np.load(io.BytesIO(f.pop(name))) for f in files)
-            assert a.files == b.files
-            assert all(np.array_equal(a[k], b[k]) for k in a.files)
-    assert files[0] == files[1]  # network checkpoint and growth events: byte for byte
+            x, y = np.load(io.BytesIO(a.pop(name))), np.load(io.BytesIO(b.pop(name)))
+            assert x.files == y.files
+            assert all(np.array_equal(x[k], y[k]) for k in x.files)
+    assert a == b  # network checkpoint and growth events: byte for byte
+
+
+@pytest.mark.parametrize("seeds", [[3], [2, 3, 6]], ids=["one-run", "a-batch"])
+def test_a_task_sends_each_runs_checkpoints_and_continues_from_them_bit_identically(seeds):
+    """The task body alone (no Ray): the messages it sends, and runs continued from the
+    bytes of their first checkpoints (at different cycles when a robot was in contact) end
+    with the same stored files as the runs that never stopped; a batch's runs store the
+    files of their runs alone."""
+    config = ExperimentConfig(cycles=300).to_dict()
+    whole = list(run_task(config, seeds, {}, 100))
+    kinds = [kind for kind, _ in whole]
+    assert kinds[0] == "started" and whole[0][1]["cycles"] == dict.fromkeys(seeds, 0)
+    assert set(kinds[1 : -len(seeds)]) == {"checkpoint"}
+    assert kinds[-len(seeds) :] == ["result"] * len(seeds)
+    results = {p["seed"]: p["files"] for kind, p in whole if kind == "result"}
+    firsts: dict[int, bytes] = {}
+    for kind, p in whole:
+        if kind == "checkpoint":
+            firsts.setdefault(p["seed"], p["data"])
+    assert sorted(results) == sorted(firsts) == sorted(seeds)
+    cycles = {s: resume.read(data)[0]["cycle"] for s, data in firsts.items()}
+    assert all(100 <= c < 300 for c in cycles.values())
+    continued = list(run_task(config, seeds, firsts, 100))
+    assert continued[0][0] == "started" and continued[0][1]["cycles"] == cycles
+    for kind, p in continued:
+        if kind == "result":
+            assert_same_files(p["files"], results[p["seed"]])
+    if len(seeds) > 1:
+        for seed in seeds:
+            (alone,) = [p for kind, p in run_task(config, [seed], {}, 0) if kind == "result"]
+            assert_same_files(alone["files"], results[seed])
+
+
+def test_a_lost_batch_sends_only_its_unfinished_runs_again(tmp_path, monkeypatch, capsys):
+    """A batch task of 4 runs loses its node after 3 results and a checkpoint of the 4th:
+    only the 4th is submitted again, with that checkpoint; each run is stored once."""
+    monkeypatch.setitem(sys.modules, "ray", FakeRay(initialized=True))
+    config = ExperimentConfig(cycles=10)
+    calls, done = [], []
+    task = losing_task(lost_attempts=1, calls=calls)
+    executor = RayExecutor(max_retries=1, task=task, checkpoint_every=100, batch=True)
+    executor.map_runs([(config, s) for s in range(4)], tmp_path, lambda: done.append(1))
+    assert calls == [([0, 1, 2, 3], {}, 100), ([0], {0: b"c1"}, 100)]
+    assert len(done) == 4
+    stems = [f"{config.config_hash()}_{s}" for s in range(4)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f"{stem}.{ext}" for stem in stems for ext in ("json", "npz")
+    )
+    err = capsys.readouterr().err.splitlines()
+    label = f"(config {config.config_hash()[:12]})"
+    assert err == [  # the line names the runs submitted again
+        f"run growsnn seed 0 {label}: node lost (NodeDiedError); retry 1 of 1",
+        f"run growsnn seed 0 {label}: continues from cycle 100 on node n1",
+    ]
