@@ -340,7 +340,7 @@ def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
     batched = ex["batch"] == "auto"
     if ex["name"] == "ray":
         where = ex["address"] or f"a local Ray instance of {ex['workers']} CPUs"
-        unit = "a batch of a config's runs" if batched else "run"
+        unit = "batch of a config's runs" if batched else "run"
         lines.append(f"  executor: Ray ({where}), one task per {unit}")
     else:
         w = ex["workers"]
