@@ -9,12 +9,12 @@ skipped runs alike), so results depend neither on the number of workers nor on t
 which runs finish: they come back in the order of the jobs given. Each run is deterministic
 (seeded, one torch thread), so ``--workers 1`` and ``--workers 8`` give identical numbers.
 
-Interruptions (docs/reliability.md): a run writes ``<stem>.ckpt.safetensors`` every
-``checkpoint_every`` cycles and on SIGINT/SIGTERM (reproduce/resume.py); ``resume=True``
-continues unfinished runs from it, bit-identically. The checkpoint is removed once the run's
-result is stored. Workers get SIGTERM when the parent dies (Linux ``PR_SET_PDEATHSIG``), so a
-killed sweep leaves no orphan computing on; an interrupted parent sends SIGTERM to its workers,
-which checkpoint and exit.
+Interruptions (docs/reliability.md): a run, alone or in a batch, writes
+``<stem>.ckpt.safetensors`` every ``checkpoint_every`` cycles and on SIGINT/SIGTERM
+(reproduce/resume.py); ``resume=True`` continues unfinished runs from it, bit-identically.
+The checkpoint is removed once the run's result is stored. Workers get SIGTERM when the
+parent dies (Linux ``PR_SET_PDEATHSIG``), so a killed sweep leaves no orphan computing on; an
+interrupted parent sends SIGTERM to its workers, which checkpoint and exit.
 
 The storage names (``save_result``, ``load_result``, ``is_finished``, ``result_path``,
 ``bad_checkpoints``, ``Job``) and the pool (``run_pool``, ``default_workers``) are re-exported
