@@ -187,7 +187,8 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
     if getattr(args, "reward", None) is not None:
         values["reward"] = args.reward
     try:
-        config = ExperimentConfig.from_dict(values | fixed).with_overrides(args.set)
+        default = ExperimentConfig().to_dict()  # with today's value of every added key
+        config = ExperimentConfig.from_dict(default | values | fixed).with_overrides(args.set)
     except ConfigError as exc:
         parser.fail(str(exc))
     return config

@@ -68,6 +68,15 @@ ADDED_KEYS: dict[str, Any] = {"physics": "dynamic"}
 CROSSED_OUTPUT_POSITIONS = (0.6667, 0.3333, 0.0, 1.0)
 
 
+def robot_world() -> WanderConfig:
+    """The world of the robot experiment: :class:`sim.WanderConfig`'s defaults with MobileSim-like
+    kinematic physics (``physics="kinematic"``; docs/sim.md), as the paper's simulator
+    moved its robot. Table 1 under it lies in the same bands as under pybullet's dynamics
+    (docs/results.md), and a batch of its robots shares one world, so a reproduction is several
+    times faster. The simulator keeps its own default, the dynamic mode."""
+    return WanderConfig(physics="kinematic")
+
+
 def robot_network() -> NetworkConfig:
     """The network of the robot experiment: the library's defaults (the paper's rule) plus
     delayed punishment (docs/model.md, deviation 27), which lets a collision's −1 reach the
@@ -97,7 +106,7 @@ class ExperimentConfig:
     """``growsnn`` (the paper's network), or a baseline: ``random``, ``braitenberg``,
     ``handwired`` (the paper's network wired by hand as an avoider, no learning) or
     ``handwired_learning`` (the same wiring as the start of the paper's learning and growth)."""
-    env: WanderConfig = field(default_factory=WanderConfig)
+    env: WanderConfig = field(default_factory=robot_world)
     """The simulated world, robot and reward: the :class:`sim.WanderConfig` the run's
     environment is built from (docs/sim.md); its ``max_cycles`` is always ``cycles``. Its
     fields are top-level keys of the stored form (``world=…``, ``reward_config.<field>=…``)."""
@@ -207,7 +216,7 @@ class ExperimentConfig:
             if key not in known:
                 raise ConfigError(f"unknown config key {key!r}; expected one of {known}")
         values: dict[str, Any] = {k: v for k, v in data.items() if k in own}
-        defaults = _plain_fields(WanderConfig())
+        defaults = _plain_fields(robot_world())
         absent = {k: v for k, v in ADDED_KEYS.items() if "." not in k}
         values["env"] = {k: data.get(k, absent.get(k, defaults.get(k))) for k in ENV_KEYS}
         for key, value in ADDED_KEYS.items():

@@ -46,7 +46,9 @@ def test_round_trip_and_hash():
     assert back.config_hash() == c.config_hash()
     assert len(c.config_hash()) == 64
     assert c.replace(cycles=301).config_hash() != c.config_hash()
-    assert ExperimentConfig.from_dict({}) == ExperimentConfig()
+    assert ExperimentConfig.from_dict(ExperimentConfig().to_dict()) == ExperimentConfig()
+    # an empty stored form is one from before any added key: those keys read as their absence
+    assert ExperimentConfig.from_dict({}) == ExperimentConfig().replace(physics="dynamic")
 
 
 @pytest.mark.parametrize(
@@ -207,6 +209,16 @@ def test_a_key_added_later_is_left_out_at_the_value_its_absence_means():
     stored = dynamic.to_dict()
     assert ExperimentConfig.from_dict(stored).env.physics == "dynamic"
     assert kinematic.replace(physics="dynamic") == dynamic
+    assert ExperimentConfig().env.physics == "kinematic"  # the robot experiment's default
+
+
+def test_the_scripts_build_on_the_experiments_defaults():
+    """What a script runs without flags is :class:`ExperimentConfig`'s default (kinematic
+    physics), not a stored form's reading of the keys it leaves out."""
+    from reproduce import cli, table1
+
+    parser, args = cli.parse_args(table1.Args, ["--no-mlflow"], "table1.py", "doc")
+    assert cli.experiment_config(parser, args) == ExperimentConfig()
 
 
 def test_a_generated_office_is_a_world_the_experiments_accept():
