@@ -50,6 +50,7 @@ def test_full_reference_is_the_paper_protocol() -> None:
     assert len(doc["runs"]) == paper.TABLE1_RUNS
     assert doc["config"]["cycles"] == paper.TABLE1_CYCLES
     assert doc["config"]["controller"] == "growsnn" and doc["config"]["reward"] == "run3"
+    assert doc["config"]["physics"] == "kinematic"  # the robot experiment's world
 
 
 @pytest.mark.parametrize("row", TABLE1_ROWS)
@@ -80,7 +81,7 @@ def test_full_reference_shows_learning_against_the_random_baseline() -> None:
     random_avg = doc["baselines"]["random"]["rows"]["average_reward"]["avg"]
     assert ours > random_avg
     beat = sum(r["average_reward"] > random_avg for r in runs)
-    assert beat >= 0.95 * len(runs), f"only {beat}/{len(runs)} runs beat the random controller"
+    assert beat >= 0.9 * len(runs), f"only {beat}/{len(runs)} runs beat the random controller"
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     quoted = f"{beat} of the 50 runs' average reward is above the random controller's"
     assert quoted in " ".join(results.split())
@@ -89,12 +90,12 @@ def test_full_reference_shows_learning_against_the_random_baseline() -> None:
 def test_full_reference_crashes_and_docs_quote_them() -> None:
     """docs/results.md and README: delayed punishment took the crashes from 117 to 38.7, class
     axons where punished from there to the stored figure, and the crash rate falls within a
-    run in most runs."""
+    run in about half the runs."""
     doc = _load("table1.json")
     crashes = doc["rows"]["crashes"]["avg"]
     fell = doc["learning"]["crash_rate_fell"]
     assert crashes < 0.8 * 38.70  # the table with delayed punishment alone had 38.70
-    assert fell > len(doc["runs"]) / 2
+    assert 0.4 * len(doc["runs"]) <= fell <= 0.6 * len(doc["runs"])
     readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     for text in (readme, results):
@@ -114,40 +115,40 @@ def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> N
     assert quoted in " ".join(results.split()), f"docs/results.md does not say {quoted!r}"
 
 
-def test_stored_fig6_supports_the_papers_claim_and_docs_quote_its_test() -> None:
-    """docs/results.md: Fig. 6 (local inhibition beats none) holds over 5 seeds at p < 0.05
-    by Welch's test and by the rank test in the stored full-size data, and every robot
-    without local inhibition ends low. The paper's stronger claim (no phase of significant
-    positive feedback at all without it) fails for two seeds, whose first quarter is positive
-    (the crossed layout's start, taken apart later): the docs say so and name them."""
+def test_stored_fig6_favours_local_inhibition_without_significance_and_docs_say_so() -> None:
+    """docs/results.md: in the kinematic world Fig. 6 (local inhibition beats none) holds in
+    the mean over 5 seeds but not at 5 % by Welch's test or the rank test. The paper's
+    stronger claim (no phase of significant positive feedback at all without it) fails for
+    two seeds, whose first quarter is positive (the crossed layout's start): the docs say so
+    and name them."""
     better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
     doc = _load("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
-    assert test["welch_p"] < 0.05 and test["mannwhitney_p"] < 0.05
-    assert max(doc["late_reward"][worse]["per_seed"]) < 0.1
+    assert test["welch_p"] > 0.05 and test["mannwhitney_p"] > 0.05
     good_start = [r["seed"] for r in doc["runs"][worse] if r["extra"]["reward_first_quarter"] > 0.2]
-    assert good_start == [0, 1]
-    results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
+    assert good_start == [1, 4]
+    results = " ".join((REFERENCE.parent.parent / "docs" / "results.md").read_text().split())
     assert f"Welch p = **{test['welch_p']:.2g}**" in results
     assert f"(Mann–Whitney p = {test['mannwhitney_p']:.3f}" in results
-    assert "**no longer holds for every seed**: two of the five robots" in " ".join(results.split())
+    assert "**does not hold for every seed**: two of the five robots" in results
+    assert "(seeds 1 and 4:" in results
     assert {better, worse} <= set(doc["runs"]) and all(
         len(doc["runs"][g]) == 5 for g in (better, worse)
     )
 
 
-def test_stored_fig5_orders_the_reward_variants_as_the_paper_and_docs_quote_its_test() -> None:
-    """docs/results.md: in Fig. 5's stored data the late reward rises from Run 1 to Run 2 to
-    Run 3 (the paper's order), and over 5 seeds Run 3 beats Run 1 at p < 0.05 (Welch);
-    the p-value the docs quote is the stored one."""
+def test_stored_fig5_ranks_run3_first_and_docs_quote_its_test() -> None:
+    """docs/results.md: in Fig. 5's stored data Run 3 ends with the highest late reward, as in
+    the paper, but Run 1 is above Run 2 and Run 3 against Run 1 is not significant over 5
+    seeds (Welch); the p-value the docs quote is the stored one."""
     doc = _load("fig5.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
-    assert late["Run 3 (run3)"] > late["Run 2 (run2)"] > late["Run 1 (run1)"]
+    assert late["Run 3 (run3)"] > late["Run 1 (run1)"] > late["Run 2 (run2)"]
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [5, 5]
-    assert test["difference"] > 0 and test["welch_p"] < 0.05
+    assert test["difference"] > 0 and test["welch_p"] > 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     assert f"p = **{test['welch_p']:.3f}**" in results, "docs/results.md quotes another p"
 
@@ -156,7 +157,6 @@ AMROFFICE_IN_BAND = {
     "max_speed",
     "average_speed",
     "neurons",
-    "excitatory_axons",
     "excitatory_dendrites",
     "inhibitory_axons",
 }
@@ -177,17 +177,17 @@ def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
     assert f"only {len(AMROFFICE_IN_BAND)} of 9 rows are in band" in " ".join(readme.split())
 
 
-def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
-    """docs/results.md: in AMROffice the reward rises in most runs but stays near zero, above
-    the random controller's; the crash rate falls in about half of them, and the crashes stay
-    far outside the paper's band."""
+def test_stored_amroffice_table_does_not_learn_and_docs_say_so() -> None:
+    """docs/results.md: in AMROffice the reward rises in about half the runs but stays below
+    zero, just above the random controller's; the crash rate falls in a third of them, and
+    the crashes stay far outside the paper's band."""
     doc = _load("table1_amroffice.json")
     learning = doc["learning"]
-    assert learning["reward_improved"] > len(doc["runs"]) / 2
-    assert 0.4 * len(doc["runs"]) <= learning["crash_rate_fell"] <= 0.6 * len(doc["runs"])
+    assert 0.4 * len(doc["runs"]) <= learning["reward_improved"] <= 0.6 * len(doc["runs"])
+    assert 0.2 * len(doc["runs"]) <= learning["crash_rate_fell"] <= 0.4 * len(doc["runs"])
     assert doc["rows"]["crashes"]["avg"] > 3 * paper.TABLE1["crashes"][1]
     ours = doc["rows"]["average_reward"]["avg"]
-    assert doc["baselines"]["random"]["rows"]["average_reward"]["avg"] < ours < 0.03
+    assert doc["baselines"]["random"]["rows"]["average_reward"]["avg"] < ours < 0.0
     n, fell = learning["reward_improved"], learning["crash_rate_fell"]
     readme = (REFERENCE.parent.parent / "README.md").read_text(encoding="utf-8")
     assert f"reward improving in {n}/50 runs" in readme
@@ -199,7 +199,7 @@ def test_stored_amroffice_table_barely_learns_and_docs_say_so() -> None:
 def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> None:
     """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) and at 20
     (first run post hoc, after a 10-seed test had failed, and said so) Run 3 ends with the
-    highest late reward, and Run 3 vs Run 1 is significant at 5 % (Welch) at both sizes."""
+    highest late reward, and Run 3 vs Run 1 is not significant at 5 % (Welch) at either size."""
     doc = _load("fig5_10seeds.json")
     five = _load("fig5.json")
     twenty = _load("fig5_20seeds.json")
@@ -207,7 +207,7 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
     assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
     assert test["groups"] == ["Run 3 (run3)", "Run 1 (run1)"] and test["n"] == [10, 10]
-    assert test["difference"] > 0 and test["welch_p"] < 0.05
+    assert test["difference"] > 0 and test["welch_p"] > 0.05
     for group, late5 in five["late_reward"].items():  # the first 5 seeds are the stored ones
         assert doc["late_reward"][group]["per_seed"][:5] == late5["per_seed"]
         assert (
@@ -215,7 +215,7 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
         )
     late20 = {g: v["mean"] for g, v in twenty["late_reward"].items()}
     assert late20["Run 3 (run3)"] > max(late20["Run 2 (run2)"], late20["Run 1 (run1)"])
-    assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] < 0.05
+    assert twenty["test"]["n"] == [20, 20] and twenty["test"]["welch_p"] > 0.05
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     results = " ".join(results.split())
     # "most stable": Run 3 spends the largest share of its last quarter in positive feedback
@@ -228,14 +228,14 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
         assert quoted in results, f"docs/results.md does not quote the positive shares {quoted}"
     assert f"Welch p = **{test['welch_p']:.2g}**" in results, "docs/results.md quotes another p"
     assert f"Welch p = **{twenty['test']['welch_p']:.2g}**" in results
-    assert "significant at 10 seeds too" in results and "post hoc" in results
+    assert "not significant at 10 seeds either" in results and "post hoc" in results
 
 
-def test_stored_handwired_learning_keeps_the_crash_band_not_the_reward_and_docs_say_so() -> None:
+def test_stored_handwired_learning_loses_its_reward_to_class_axons_and_docs_say_so() -> None:
     """docs/results.md, "What the learning does to a good controller": the hand-wired SNN is in
-    the paper's crash band; started from it, learning without class axons keeps it; at the
-    default class-axon rate (class axons where punished) the crashes stay in the paper's band
-    but the reward falls to under 60 % of the hand wiring's."""
+    the paper's crash band; started from it, learning without class axons nearly keeps it; at
+    the default class-axon rate (class axons where punished) the crashes leave the paper's band
+    and the reward falls to under 60 % of the hand wiring's."""
     hand = _load("table1.json")["baselines"]["handwired"]["rows"]
     lo, hi, _ = paper.TABLE1["crashes"]
     assert lo <= hand["crashes"]["avg"] <= hi
@@ -245,9 +245,9 @@ def test_stored_handwired_learning_keeps_the_crash_band_not_the_reward_and_docs_
     by_rate = {float(p["values"]["network.class_axon_rate"]): p["summary"] for p in doc["points"]}
     default_rate = _load("table1.json")["config"]["network"]["class_axon_rate"]
     kept, learned = by_rate[0.0], by_rate[default_rate]
-    assert kept["crashes"]["mean"] <= 2 * hand["crashes"]["avg"]
+    assert kept["crashes"]["mean"] <= max(2, 2 * hand["crashes"]["avg"])
     assert kept["average_reward"]["mean"] > 0.9 * hand["average_reward"]["avg"]
-    assert lo <= learned["crashes"]["mean"] <= hi
+    assert learned["crashes"]["mean"] > hi
     assert learned["average_reward"]["mean"] < 0.6 * hand["average_reward"]["avg"]
     results = (REFERENCE.parent.parent / "docs" / "results.md").read_text(encoding="utf-8")
     kept_row = f"**{kept['average_reward']['mean']:.3f}** | **{kept['crashes']['mean']:.0f}**"
