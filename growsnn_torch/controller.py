@@ -32,6 +32,17 @@ class ControllerConfig:
     motor_gain: float = 1.5
     """Command = gain × (forward rate − backward rate), clipped to [-1, 1]."""
 
+    def encoder(self) -> PairedRateEncoder:
+        """The paired rate encoder of these sensors (Sect. 6)."""
+        return PairedRateEncoder(
+            self.num_sensors, self.sensor_low, self.sensor_saturation, self.sensor_near_range
+        )
+
+    def decoder(self, output_pairs: tuple[tuple[int, int], ...]) -> DifferenceRateDecoder:
+        """The difference rate decoder of the motors, ``output_pairs[m]`` = (forward,
+        backward) output of motor ``m`` (Sect. 6)."""
+        return DifferenceRateDecoder(output_pairs, self.rate_decay, self.motor_gain)
+
 
 class SpikingController:
     """The paper's controller: a network grown from reward while it acts.
@@ -53,10 +64,8 @@ class SpikingController:
             raise ValueError(
                 f"n_inputs={nc.n_inputs}: expected 2 per sensor = {2 * cc.num_sensors}"
             )
-        self.encoder = PairedRateEncoder(
-            cc.num_sensors, cc.sensor_low, cc.sensor_saturation, cc.sensor_near_range
-        )
-        self.decoder = DifferenceRateDecoder(nc.output_pairs, cc.rate_decay, cc.motor_gain)
+        self.encoder = cc.encoder()
+        self.decoder = cc.decoder(nc.output_pairs)
         self.network = Network.initial(nc, seed=seed)
         self._current = torch.empty(self.encoder.num_inputs, dtype=torch.float32)
         self._current_np = self._current.numpy()  # the same memory

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import sim
-from growsnn_torch import ControllerConfig, DifferenceRateDecoder, NetworkConfig, PairedRateEncoder
+from growsnn_torch import ControllerConfig, NetworkConfig
 from growsnn_torch import config as netconfig
 from growsnn_torch.config import ConfigError, coerce
 from sim import WanderConfig, resolve_world
@@ -151,15 +151,8 @@ class ExperimentConfig:
                 f"{self.network.output_pairs}: expected 4 outputs in 2 pairs (2 per motor)"
             )
         try:  # the coding's own checks (the controller would raise them at its start)
-            PairedRateEncoder(
-                self.coding.num_sensors,
-                self.coding.sensor_low,
-                self.coding.sensor_saturation,
-                self.coding.sensor_near_range,
-            )
-            DifferenceRateDecoder(
-                self.network.output_pairs, self.coding.rate_decay, self.coding.motor_gain
-            )
+            self.coding.encoder()
+            self.coding.decoder(self.network.output_pairs)
         except ValueError as exc:
             raise ConfigError(f"coding.{_one_line(exc)}") from None
         if any(f.sonar >= NUM_SONARS for f in self.env.faults):
