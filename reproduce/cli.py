@@ -35,7 +35,9 @@ class Parser(argparse.ArgumentParser):
         self.error(message)
 
 
-def _bounded_int(low: int):
+def bounded_int(low: int):
+    """An argparse type: an integer of at least ``low``."""
+
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -49,8 +51,8 @@ def _bounded_int(low: int):
     return parse
 
 
-positive_int = _bounded_int(1)
-non_negative_int = _bounded_int(0)
+positive_int = bounded_int(1)
+non_negative_int = bounded_int(0)
 
 
 def name_text(text: str) -> str:
@@ -70,10 +72,9 @@ def flag(default: Any, help: str, type: Any = None, choices: Any = None, metavar
 
 
 @dataclass(frozen=True)
-class CommonArgs:
-    """Flags every script has."""
+class BaseArgs:
+    """Flags of every script: seeds, output folder, world, tracking, the plan."""
 
-    cycles: int = flag(20000, "control cycles per run", type=positive_int)
     workers: int | None = flag(None, "worker processes (default: all cores)", type=positive_int)
     seed: int = flag(0, "first seed; runs use seed, seed+1, ...", type=non_negative_int)
     out: Path = flag(Path("out"), "output folder; runs are stored in OUT/runs", type=Path)
@@ -99,6 +100,18 @@ class CommonArgs:
     )
     no_progress: bool = flag(False, "no progress bar")
     set: tuple[str, ...] = flag((), "config overrides, e.g. network.eta_a=0.02 coding.motor_gain=1")
+    dry_run: bool = flag(
+        False,
+        "print the resolved configuration (JSON) and the plan, then exit without running or "
+        "writing anything",
+    )
+
+
+@dataclass(frozen=True)
+class CommonArgs(BaseArgs):
+    """Flags every script of closed-loop runs has (:class:`BaseArgs` and how the runs run)."""
+
+    cycles: int = flag(20000, "control cycles per run", type=positive_int)
     executor: str = flag(
         "local", "where runs execute: local process pool or Ray tasks", choices=EXECUTORS
     )
@@ -113,11 +126,6 @@ class CommonArgs:
         type=non_negative_int,
     )
     resume: bool = flag(False, "continue unfinished runs from their checkpoints in OUT/runs")
-    dry_run: bool = flag(
-        False,
-        "print the resolved configuration (JSON) and the plan, then exit without running or "
-        "writing anything",
-    )
     batch: str = flag(
         "off",
         "off: one run at a time; auto: each worker steps its share of the runs of one config "
@@ -126,7 +134,7 @@ class CommonArgs:
     )
 
 
-A = TypeVar("A", bound=CommonArgs)
+A = TypeVar("A", bound=BaseArgs)
 
 
 def parse_args(cls: type[A], argv: Sequence[str] | None, prog: str, doc: str) -> tuple[Parser, A]:
@@ -166,6 +174,24 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
         parser.fail(f"--executor ray: Ray is not installed; {RAY_INSTALL_HINT}")
     if args.ray_address is not None and args.executor != "ray":
         parser.fail("--ray-address is for --executor ray")
+    values: dict[str, Any] = {"cycles": args.cycles, "world": world_of(parser, args)}
+    if getattr(args, "reward", None) is not None:
+        values["reward"] = args.reward
+    return config_of(parser, values | fixed, args.set)
+
+
+def config_of(parser: Parser, values: dict[str, Any], overrides: Sequence[str]) -> ExperimentConfig:
+    """``ExperimentConfig.from_dict(values)`` with the ``--set`` ``overrides`` applied; exits
+    2 with one line on any mistake."""
+    try:
+        return ExperimentConfig.from_dict(values).with_overrides(overrides)
+    except ConfigError as exc:
+        parser.fail(str(exc))
+
+
+def world_of(parser: Parser, args: BaseArgs) -> str:
+    """The world ``--map`` or ``--world`` names (checked now: a .map is parsed in full), else
+    the built-in office; exits 2 with one line on a bad one."""
     world = OFFICE
     if args.map is not None and args.world is not None:
         parser.fail("--map and --world: expected at most one of them")
@@ -183,14 +209,7 @@ def experiment_config(parser: Parser, args: CommonArgs, **fixed: Any) -> Experim
             check_world(world)
         except ConfigError as exc:
             parser.fail(f"--world {world!r}: {exc}")
-    values: dict[str, Any] = {"cycles": args.cycles, "world": world}
-    if getattr(args, "reward", None) is not None:
-        values["reward"] = args.reward
-    try:
-        config = ExperimentConfig.from_dict(values | fixed).with_overrides(args.set)
-    except ConfigError as exc:
-        parser.fail(str(exc))
-    return config
+    return world
 
 
 def check_out(parser: Parser, out: Path) -> None:
@@ -243,6 +262,9 @@ class NullTracker:
     def log_result(self, *args: Any, **kwargs: Any) -> None:
         return None
 
+    def log_nested(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
     def log_summary(self, *args: Any, **kwargs: Any) -> None:
         return None
 
@@ -285,7 +307,7 @@ def open_tracker(args: Any, experiment: str, paper: str, prog: str | None = None
     )
 
 
-def args_dict(args: CommonArgs) -> dict[str, Any]:
+def args_dict(args: BaseArgs) -> dict[str, Any]:
     """The parsed flags as plain data (paths as strings, tuples as lists), for params and JSON."""
     out = {}
     for f in fields(args):
@@ -301,10 +323,13 @@ def seeds(first: int, count: int) -> list[int]:
 __all__ = [
     "NullTracker",
     "Parser",
+    "BaseArgs",
     "CommonArgs",
     "args_dict",
+    "bounded_int",
     "check_out",
     "check_resume",
+    "config_of",
     "executor",
     "experiment_config",
     "non_negative_int",
@@ -314,5 +339,6 @@ __all__ = [
     "positive_int",
     "seeds",
     "tracking_target",
+    "world_of",
     "write_json",
 ]

@@ -89,7 +89,15 @@ def curve(
     n = min(len(r) for r in rewards)
     idx = np.unique(np.linspace(0, n - 1, min(points, n)).round().astype(int))
     per_seed = [smooth(r[:n], window)[idx] for r in rewards]
-    stack = np.vstack(per_seed)
+    return band(idx + 1, per_seed)
+
+
+def band(cycles: np.ndarray, per_seed: Sequence[np.ndarray]) -> Curve:
+    """The mean over seeds of curves sampled at the same ``cycles`` and the 95% Student-t
+    band of that mean (no band for a single seed: lo = hi = mean)."""
+    if not per_seed:
+        raise ValueError("band: no runs")
+    stack = np.vstack(per_seed).astype(np.float64)
     mean = stack.mean(axis=0)
     if len(per_seed) > 1:
         from scipy import stats
@@ -98,7 +106,7 @@ def curve(
         half = stats.t.ppf(0.975, len(per_seed) - 1) * sem
     else:
         half = np.zeros_like(mean)
-    return Curve(idx + 1, mean, mean - half, mean + half, per_seed)
+    return Curve(np.asarray(cycles), mean, mean - half, mean + half, list(per_seed))
 
 
 def compare(a: Sequence[float], b: Sequence[float], label_a: str, label_b: str) -> dict[str, Any]:
@@ -164,6 +172,7 @@ __all__ = [
     "LATE_FRACTION",
     "POSITIVE_LEVEL",
     "SMOOTH_WINDOW",
+    "band",
     "compare",
     "curve",
     "describe_test",

@@ -34,8 +34,8 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +67,9 @@ def default_workers() -> int:
 
 
 # ---------------------------------------------------------------------- the pool
-def _init_worker(parent: int | None = None) -> None:
+def init_worker(parent: int | None = None) -> None:
+    """A pool worker's start: one torch thread (numbers as in this process), and SIGTERM
+    when the parent ``parent`` dies (Linux), so that a killed script leaves no orphan."""
     torch.set_num_threads(1)
     if parent is not None and sys.platform.startswith("linux"):
         # SIGTERM (checkpoint, then exit) when the parent dies, even by SIGKILL
@@ -136,7 +138,18 @@ def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
     return sorted(tasks, key=lambda t: -len(t[1]))
 
 
-def _raise_on_sigterm(signum: int, frame: object) -> None:
+def stop_pool(pool: ProcessPoolExecutor, futures: Iterable[Future[Any]]) -> None:
+    """After a failure or a signal: the tasks not started yet are cancelled (finished ones
+    stay stored), the running ones get SIGTERM (a run writes its checkpoint and exits)."""
+    for f in futures:
+        f.cancel()
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        if proc.is_alive():
+            os.kill(proc.pid, signal.SIGTERM)
+
+
+def raise_on_sigterm(signum: int, frame: object) -> None:
+    """A SIGTERM handler: ``SystemExit(143)`` in the main thread, which unwinds like Ctrl-C."""
     raise SystemExit(128 + signum)
 
 
@@ -181,11 +194,11 @@ def run_pool(
             torch.set_num_threads(threads)
         return
     main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _raise_on_sigterm) if main else None
+    previous = signal.signal(signal.SIGTERM, raise_on_sigterm) if main else None
     ctx = mp.get_context("spawn")
     init = (os.getpid(),)
     try:
-        with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=init) as pool:
+        with ProcessPoolExecutor(workers, ctx, initializer=init_worker, initargs=init) as pool:
             futures = {pool.submit(_run_task, t, str(runs_dir), extra, True) for t in tasks}
             try:
                 while futures:
@@ -194,12 +207,7 @@ def run_pool(
                         for _ in range(f.result()):  # (re-raises a worker's exception)
                             on_done()
             except BaseException:
-                for f in futures:  # runs not started yet; finished ones stay stored
-                    f.cancel()
-                # running ones: SIGTERM makes them write their checkpoint and exit
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    if proc.is_alive():
-                        os.kill(proc.pid, signal.SIGTERM)
+                stop_pool(pool, futures)
                 raise
     finally:
         if main:
@@ -361,10 +369,13 @@ __all__ = [
     "RunFiles",
     "Task",
     "default_workers",
+    "init_worker",
     "make_executor",
+    "raise_on_sigterm",
     "ray_available",
     "run_pool",
     "run_task",
+    "stop_pool",
     "store_files",
     "tasks_of",
 ]

@@ -11,6 +11,8 @@ tracker (a parent run; with ``Plan.keyed`` it is found again and resumed by its
 stored run logged as a nested run as soon as it is stored, the script's ``build`` (its
 document, its figures), ``doc["sweep"]`` (how many runs ran and how many were reused), the
 documents written atomically (:mod:`reproduce.store`), the summary metrics and the artifacts.
+A plan's :class:`OtherRuns` (runs that are not closed-loop runs: NEAT seeds) run after the
+sweep and before ``build``, each logged as a nested run as soon as it is stored.
 """
 
 from __future__ import annotations
@@ -31,7 +33,27 @@ from .executors import Executor, default_workers
 from .parallel import Sweep, run_many
 from .runner import RunResult, seed_everything
 from .store import Job, write_json, write_text
-from .tracking import experiment_name, reproduction_key
+from .tracking import NestedRun, TrackedConfig, experiment_name, reproduction_key
+
+
+@dataclass(frozen=True)
+class OtherRuns:
+    """Runs of a reproduction that are not closed-loop runs of its sweep (NEAT seeds): part
+    of its reproduction key and its printed plan; :func:`run_experiment` calls ``run(log)``
+    after the sweep and before ``build``, and ``run`` hands each stored run's nested run to
+    ``log`` (the tracker logs it at once)."""
+
+    label: str
+    """What they are, e.g. ``NEAT``."""
+    what: str
+    """What one of them is, e.g. ``50 generations x 50 genomes x 1000 cycles``."""
+    config: TrackedConfig
+    seeds: Sequence[int]
+    where: Path
+    """Where they are stored (for the plan and the interrupted line)."""
+    stored: Callable[[], int]
+    """How many of them are stored finished now."""
+    run: Callable[[Callable[[NestedRun], None]], None]
 
 
 @dataclass(frozen=True)
@@ -44,8 +66,9 @@ class Plan:
     """The paper's figure or table, the runs' ``paper`` tag, e.g. ``Table 1``."""
     run_name: str
     """Name of the parent run."""
-    base: ExperimentConfig
-    """The configuration logged as the parent run's params."""
+    base: TrackedConfig
+    """The configuration logged as the parent run's params (an ExperimentConfig; a plan of
+    other runs only may give theirs)."""
     jobs: Sequence[Job]
     """Every (config, seed) of the reproduction, in the order results come back."""
     params: Mapping[str, Any]
@@ -63,6 +86,12 @@ class Plan:
     label_of: Callable[[ExperimentConfig], str] | None = None
     """How the printed plan names the runs of a config (default: how it differs from
     ``base``)."""
+    others: Sequence[OtherRuns] = ()
+    """Further runs that are not closed-loop runs (see :class:`OtherRuns`)."""
+
+    def key_jobs(self) -> list[tuple[TrackedConfig, int]]:
+        """Every (config, seed) the reproduction is made of: its jobs and its other runs."""
+        return [*self.jobs, *((o.config, s) for o in self.others for s in o.seeds)]
 
     @classmethod
     def of_variants(
@@ -150,7 +179,7 @@ def run_experiment(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with tracker:
-        key = reproduction_key(plan.experiment, plan.jobs, out) if plan.keyed else None
+        key = reproduction_key(plan.experiment, plan.key_jobs(), out) if plan.keyed else None
         tracker.start(
             plan.base, plan.params, run_name=plan.run_name, tags=dict(plan.parent_tags) or None,
             key=key,
@@ -160,18 +189,22 @@ def run_experiment(
             tracker.log_result(result, tags=dict(plan.tags_of(result)))
 
         # each run goes to MLflow as soon as it is stored, while the others still run
-        sweep = run_many(
-            plan.jobs,
-            out,
-            workers,
-            progress=progress,
-            desc=plan.desc,
-            executor=executor,
-            on_result=log if plan.log_live else None,
-        )
+        sweep = Sweep([], 0, 0)
+        if plan.jobs:
+            sweep = run_many(
+                plan.jobs,
+                out,
+                workers,
+                progress=progress,
+                desc=plan.desc,
+                executor=executor,
+                on_result=log if plan.log_live else None,
+            )
         if not plan.log_live:
             for result in sweep.results:
                 log(result)
+        for other in plan.others:
+            other.run(tracker.log_nested)
         report = build(sweep)
         if report.doc is not None:
             report.doc["sweep"] = {"ran": sweep.ran, "skipped": sweep.skipped}
@@ -185,9 +218,11 @@ def run_experiment(
     return Outcome(sweep, report, tracker.parent_run_id)
 
 
-def run_script(plan: Plan, args: cli.CommonArgs, build: Callable[[Sweep], Report]) -> Outcome:
+def run_script(plan: Plan, args: Any, build: Callable[[Sweep], Report]) -> Outcome:
     """:func:`run_experiment` as the scripts call it: seed, output folder, executor, tracking
-    and the ``--resume`` check from the common flags.
+    and the ``--resume`` check from the common flags (``args``: a
+    :class:`reproduce.cli.CommonArgs`; a plan without closed-loop runs needs only the
+    :class:`reproduce.cli.BaseArgs` and ``resume``).
 
     Before any run: the ``--resume`` check, the tracking store probed
     (:func:`reproduce.cli.tracking_target`) and the output folder locked
@@ -213,7 +248,7 @@ def run_script(plan: Plan, args: cli.CommonArgs, build: Callable[[Sweep], Report
                 args.out,
                 build,
                 seed=args.seed,
-                executor=cli.executor(args),
+                executor=cli.executor(args) if plan.jobs else None,
                 progress=not args.no_progress,
             )
     except store.FolderInUse as exc:
@@ -235,7 +270,7 @@ def run_script(plan: Plan, args: cli.CommonArgs, build: Callable[[Sweep], Report
         raise
 
 
-def _interrupted(plan: Plan, args: cli.CommonArgs, prog: str) -> str:
+def _interrupted(plan: Plan, args: Any, prog: str) -> str:
     """The line a script ends with when a signal stopped it."""
     runs = Path(args.out) / "runs"
     stored = _reused(plan, Path(args.out))
@@ -243,9 +278,14 @@ def _interrupted(plan: Plan, args: cli.CommonArgs, prog: str) -> str:
         resume.checkpoint_path(runs, c, s).is_file() and not store.is_finished(runs, c, s)
         for c, s in plan.jobs
     )
+    parts = [f"{stored} of {len(plan.jobs)} runs stored in {runs}"] if plan.jobs else []
+    parts += [
+        f"{o.stored()} of {len(o.seeds)} {o.label} runs stored in {o.where}" for o in plan.others
+    ]
+    checkpointed = f", {saved} unfinished with a checkpoint" if plan.jobs else ""
     return (
-        f"{prog}: interrupted: {stored} of {len(plan.jobs)} runs stored in {runs}, "
-        f"{saved} unfinished with a checkpoint; the same command with --resume continues"
+        f"{prog}: interrupted: {', '.join(parts)}{checkpointed}; the same command with "
+        "--resume continues"
     )
 
 
@@ -258,7 +298,7 @@ def _groups(plan: Plan) -> list[tuple[ExperimentConfig, list[int]]]:
     return list(groups.values())
 
 
-def _differences(config: ExperimentConfig, base: ExperimentConfig) -> dict[str, Any]:
+def _differences(config: ExperimentConfig, base: TrackedConfig) -> dict[str, Any]:
     """The flattened keys where ``config`` differs from ``base``, with ``config``'s values."""
     ours, theirs = flatten(config.to_dict()), flatten(base.to_dict())
     return {k: v for k, v in ours.items() if theirs.get(k, object()) != v}
@@ -279,9 +319,9 @@ def _seed_text(seeds: Sequence[int]) -> str:
     return "seeds " + ",".join(str(s) for s in seeds)
 
 
-def _workers(args: cli.CommonArgs, todo: int) -> dict[str, Any]:
+def _workers(args: Any, todo: int) -> dict[str, Any]:
     """Where the runs will execute, as the executors resolve the flags."""
-    if args.executor == "ray":
+    if getattr(args, "executor", "local") == "ray":
         address = args.ray_address or os.environ.get("RAY_ADDRESS") or None
         return {"name": "ray", "address": address, "workers": args.workers or default_workers()}
     workers = max(1, min(args.workers or default_workers(), todo or 1))
@@ -293,11 +333,25 @@ def _reused(plan: Plan, out: Path) -> int:
     return sum(store.is_finished(runs, c, s) for c, s in plan.jobs)
 
 
-def plan_doc(plan: Plan, args: cli.CommonArgs, uri: str | None) -> dict[str, Any]:
+def plan_doc(plan: Plan, args: Any, uri: str | None) -> dict[str, Any]:
     """What ``--dry-run`` prints: the resolved base configuration in its full stored form,
     every config of the plan (its label, hash, seeds and how it differs from the base), the
-    run counts, the executor, where results and tracking go, and the flags."""
+    run counts, the plan's other runs (label, what, hash, seeds, how many are stored, where,
+    their full configuration), the executor, where results and tracking go, and the flags."""
     reused = _reused(plan, Path(args.out))
+    others = [
+        {
+            "label": o.label,
+            "what": o.what,
+            "config_hash": o.config.config_hash(),
+            "seeds": list(o.seeds),
+            "reused": o.stored(),
+            "where": str(o.where),
+            "config": o.config.to_dict(),
+        }
+        for o in plan.others
+    ]
+    todo = max([len(plan.jobs) - reused] + [len(o["seeds"]) - o["reused"] for o in others])
     return {
         "script": f"{plan.experiment}.py",
         "config": plan.base.to_dict(),
@@ -314,7 +368,8 @@ def plan_doc(plan: Plan, args: cli.CommonArgs, uri: str | None) -> dict[str, Any
         "runs": len(plan.jobs),
         "reused": reused,
         "cycles": sorted({c.cycles for c, _ in plan.jobs}),
-        "executor": _workers(args, len(plan.jobs) - reused),
+        "others": others,
+        "executor": _workers(args, todo),
         "out": str(args.out),
         "tracking": None
         if uri is None
@@ -323,17 +378,28 @@ def plan_doc(plan: Plan, args: cli.CommonArgs, uri: str | None) -> dict[str, Any
     }
 
 
-def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
+def plan_lines(plan: Plan, args: Any, uri: str | None) -> list[str]:
     """The plan in a few lines: how many runs of how many cycles, by config and seeds, how
     many are reused from ``OUT/runs``, the executor, where results and tracking go."""
     doc = plan_doc(plan, args, uri)
-    n, reused = doc["runs"], doc["reused"]
-    cycles = " / ".join(str(c) for c in doc["cycles"])
-    head = f"{doc['script']}: {n} run{'s' * (n != 1)} of {cycles} cycles"
-    head += f" ({n - reused} to run, {reused} reused from {Path(args.out) / 'runs'})"
+    parts = []
+    if plan.jobs:
+        n, reused = doc["runs"], doc["reused"]
+        cycles = " / ".join(str(c) for c in doc["cycles"])
+        parts.append(
+            f"{n} run{'s' * (n != 1)} of {cycles} cycles ({n - reused} to run, {reused} "
+            f"reused from {Path(args.out) / 'runs'})"
+        )
+    for o in doc["others"]:
+        n, reused = len(o["seeds"]), o["reused"]
+        parts.append(
+            f"{n} {o['label']} run{'s' * (n != 1)} of {o['what']} ({n - reused} to run, "
+            f"{reused} reused from {o['where']})"
+        )
     rows = [(v["label"], _seed_text(v["seeds"]), len(v["seeds"])) for v in doc["variants"]]
+    rows += [(o["label"], _seed_text(o["seeds"]), len(o["seeds"])) for o in doc["others"]]
     width = [max(len(r[i]) for r in rows) for i in (0, 1)]
-    lines = [head]
+    lines = [f"{doc['script']}: {'; '.join(parts)}"]
     lines += [f"  {a:<{width[0]}}  {b:<{width[1]}}  {k} run{'s' * (k != 1)}" for a, b, k in rows]
     ex = doc["executor"]
     if ex["name"] == "ray":
@@ -342,7 +408,9 @@ def plan_lines(plan: Plan, args: cli.CommonArgs, uri: str | None) -> list[str]:
     else:
         w = ex["workers"]
         lines.append(f"  executor: local, {w} worker process{'es' * (w != 1)}")
-    lines.append(f"  results: {args.out} (runs in {Path(args.out) / 'runs'})")
+    where = [f"runs in {Path(args.out) / 'runs'}"] if plan.jobs else []
+    where += [f"{o['label']} runs in {o['where']}" for o in doc["others"]]
+    lines.append(f"  results: {args.out} ({', '.join(where)})")
     if uri is None:
         lines.append("  tracking: off (--no-mlflow)")
     else:

@@ -62,6 +62,18 @@ def plot_trajectory(result: RunResult, path: str | os.PathLike[str] | None = Non
     return ax.figure
 
 
+def draw_curves(ax: Any, curves: Mapping[str, Curve]) -> None:
+    """On ``ax``: per curve its mean (labelled with the number of seeds), its 95% band and
+    thin per-seed lines, colour C0, C1, ... in order."""
+    for i, (label, c) in enumerate(curves.items()):
+        colour = f"C{i}"
+        for seed_curve in c.per_seed:
+            ax.plot(c.cycles, seed_curve, color=colour, lw=0.5, alpha=0.25)
+        ax.plot(c.cycles, c.mean, color=colour, lw=1.8, label=f"{label} (n={len(c.per_seed)})")
+        if len(c.per_seed) > 1:
+            ax.fill_between(c.cycles, c.lo, c.hi, color=colour, alpha=0.2, lw=0)
+
+
 def plot_curves(
     curves: Mapping[str, Curve],
     title: str,
@@ -73,13 +85,7 @@ def plot_curves(
 
     fig = Figure(figsize=(9, 4.8))
     ax = fig.add_subplot()
-    for i, (label, c) in enumerate(curves.items()):
-        colour = f"C{i}"
-        for seed_curve in c.per_seed:
-            ax.plot(c.cycles, seed_curve, color=colour, lw=0.5, alpha=0.25)
-        ax.plot(c.cycles, c.mean, color=colour, lw=1.8, label=f"{label} (n={len(c.per_seed)})")
-        if len(c.per_seed) > 1:
-            ax.fill_between(c.cycles, c.lo, c.hi, color=colour, alpha=0.2, lw=0)
+    draw_curves(ax, curves)
     ax.axhline(0.0, color="0.3", lw=0.6)
     ax.set_xlabel("control cycle")
     ax.set_ylabel(ylabel)
@@ -87,6 +93,33 @@ def plot_curves(
     ax.legend(loc="lower right", fontsize="small")
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
+def plot_cycle_curves(
+    panels: Mapping[str, Mapping[str, Curve]],
+    title: str,
+    path: str | Path | None = None,
+    levels: Mapping[str, Sequence[float]] | None = None,
+) -> Figure:
+    """Curves against robot-cycles of experience, on a log axis: one panel per entry of
+    ``panels`` (its y label → label → curve: mean line, 95% band, thin per-seed lines),
+    dashed horizontal lines at ``levels[ylabel]``."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 3.6 * len(panels)), layout="constrained")
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (ylabel, curves) in zip(axes, panels.items(), strict=True):
+        draw_curves(ax, curves)
+        for level in (levels or {}).get(ylabel, ()):
+            ax.axhline(level, color="0.4", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_ylabel(ylabel)
+        ax.legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("robot-cycles of experience (100 ms each)")
+    axes[0].set_title(title, fontsize="medium")
+    if path is not None:
+        fig.savefig(path, dpi=110)
     return fig
 
 
@@ -136,4 +169,12 @@ def plot_table1(
     return fig
 
 
-__all__ = ["import_matplotlib", "plot_curves", "plot_network", "plot_table1", "plot_trajectory"]
+__all__ = [
+    "draw_curves",
+    "import_matplotlib",
+    "plot_curves",
+    "plot_cycle_curves",
+    "plot_network",
+    "plot_table1",
+    "plot_trajectory",
+]

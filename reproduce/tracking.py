@@ -25,6 +25,10 @@ one nested run per (config, seed). How to read them in the UI: docs/mlflow.md.
   changes (see :class:`_StepSeries`); the run's Table 1 values (``table1.*``) at the last cycle;
   artifacts = ``network.safetensors``, ``network.png``, ``events.jsonl``, ``trajectory.png``,
   ``run.json``.
+* A nested run of something else than a closed-loop run (one NEAT seed: reproduce/evolution.py)
+  is a :class:`NestedRun`, logged by :meth:`Tracker.log_nested`: params = its configuration
+  (any :class:`TrackedConfig`) and seed, tags as above, metrics at its own steps (a NEAT seed's
+  generations), its files as artifacts.
 
 Everything is logged from the parent process (workers only compute and store), so a sqlite
 store never sees two writers. :class:`MlflowReporter` is a :class:`reproduce.runner.Reporter`:
@@ -45,9 +49,10 @@ import shutil
 import tempfile
 import time
 import unicodedata
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -75,6 +80,30 @@ _SIZE_METRICS = (
     "inhibitory_axons_local",
     "inhibitory_axons_learned",
 )
+
+
+class TrackedConfig(Protocol):
+    """What a run is configured by, as tracking sees it: its full stored form (the params)
+    and the hash that names it. :class:`reproduce.config.ExperimentConfig` is one; a NEAT
+    run's configuration (reproduce/evolution.py) another."""
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+    def config_hash(self) -> str: ...
+
+
+@dataclass
+class NestedRun:
+    """A nested run that is not one closed-loop run of :mod:`reproduce.runner` (one NEAT
+    seed, say): its configuration and seed (params, and with them its identity under the
+    parent), tags, metric points ``(name, value, step)`` and files to attach."""
+
+    name: str
+    config: TrackedConfig
+    seed: int
+    tags: Mapping[str, str] = field(default_factory=dict)
+    metrics: Sequence[tuple[str, float, int]] = ()
+    artifacts: Sequence[Path] = ()
 
 
 def tracking_uri(uri: str | None = None) -> str:
@@ -556,7 +585,7 @@ class Tracker(_Logger):
 
     def start(
         self,
-        config: ExperimentConfig,
+        config: TrackedConfig,
         args: Mapping[str, Any],
         run_name: str | None = None,
         tags: Mapping[str, str] | None = None,
@@ -647,6 +676,35 @@ class Tracker(_Logger):
         self._new += 1
         return reporter.run_id
 
+    def log_nested(self, run: NestedRun) -> str:
+        """Log ``run`` as a nested run of the parent; returns its run id. As
+        :meth:`log_result`, a run the parent already holds as FINISHED (same config hash and
+        seed) is not logged again. Params: its full config (flattened) and seed; tags: the
+        standard ones, seed, config hash, paper and ``run.tags``."""
+        assert self.parent_run_id is not None, "start() first"
+        job = (run.config.config_hash(), str(run.seed))
+        done = self._logged.get(job)
+        if done is not None:
+            return done
+        tags = {
+            **standard_tags(),
+            "seed": str(run.seed),
+            "config_hash": job[0],
+            "paper": self.paper,
+            **run.tags,
+            "mlflow.parentRunId": self.parent_run_id,
+        }
+        created = self.client.create_run(self.experiment_id, tags=tags, run_name=run.name)
+        run_id = created.info.run_id
+        self.log_params(run_id, {**flatten(run.config.to_dict()), "seed": run.seed})
+        self.log_metrics(run_id, list(run.metrics))
+        for path in run.artifacts:
+            self.client.log_artifact(run_id, str(path))
+        terminate(self.client, run_id, "FINISHED")
+        self._logged[job] = run_id
+        self._new += 1
+        return run_id
+
     def log_summary(self, values: Mapping[str, float | None]) -> None:
         """Summary metrics of the parent run (step 0), named by :func:`metric_name`; None
         and non-finite values are skipped, and so are values the (reused) parent already
@@ -671,9 +729,7 @@ class Tracker(_Logger):
             self.client.log_artifact(self.parent_run_id, str(p), artifact_path)
 
 
-def reproduction_key(
-    experiment: str, jobs: Iterable[tuple[ExperimentConfig, int]], out: Any
-) -> str:
+def reproduction_key(experiment: str, jobs: Iterable[tuple[TrackedConfig, int]], out: Any) -> str:
     """What makes two invocations the same reproduction: the experiment, the (config hash,
     seed) of every job, and the output folder (resolved). Workers, executor, progress and
     checkpoint flags do not change the results, so they are not part of it."""
@@ -712,7 +768,9 @@ __all__ = [
     "EXPERIMENT_KIND_TAG",
     "METRIC_POINTS",
     "MlflowReporter",
+    "NestedRun",
     "PROBE_TIMEOUT_S",
+    "TrackedConfig",
     "Tracker",
     "TrackingUnavailable",
     "artifact_location",
