@@ -7,9 +7,11 @@ is written or run (argparse's usage block is left out: ``--help`` shows it).
 from __future__ import annotations
 
 import argparse
+import importlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from types import ModuleType
 from typing import Any, NoReturn, TypeVar
 
 from .config import GENERATED, OFFICE, ConfigError, ExperimentConfig, check_world
@@ -53,6 +55,21 @@ def bounded_int(low: int):
 
 positive_int = bounded_int(1)
 non_negative_int = bounded_int(0)
+
+
+#: How to install neat-python, which the NEAT scripts need (an optional extra).
+NEAT_INSTALL_HINT = 'pip install -c constraints.txt -e ".[neat]"'
+
+
+def import_extra(prog: str, module: str, needs: str, hint: str) -> ModuleType:
+    """``import module``; if the optional package ``needs`` is missing, exit 2 with one line
+    saying how to install it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        if exc.name != needs:
+            raise
+        Parser(prog=prog).fail(f"{needs} is not installed; {hint}")
 
 
 def name_text(text: str) -> str:
@@ -325,6 +342,7 @@ __all__ = [
     "Parser",
     "BaseArgs",
     "CommonArgs",
+    "NEAT_INSTALL_HINT",
     "args_dict",
     "bounded_int",
     "check_out",
@@ -334,6 +352,7 @@ __all__ = [
     "experiment_config",
     "non_negative_int",
     "flag",
+    "import_extra",
     "open_tracker",
     "parse_args",
     "positive_int",

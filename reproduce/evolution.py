@@ -98,7 +98,6 @@ NEAT_SECTIONS = (
     "DefaultStagnation",
     "DefaultReproduction",
 )
-NEAT_INSTALL_HINT = 'pip install -c constraints.txt -e ".[neat]"'
 
 
 # ---------------------------------------------------------------------- configuration
@@ -906,7 +905,6 @@ __all__ = [
     "GENERATIONS",
     "GENERATIONS_FILE",
     "NEAT_CONFIG",
-    "NEAT_INSTALL_HINT",
     "EvolutionConfig",
     "EvolutionRun",
     "Evolutions",

@@ -33,14 +33,7 @@ PAPER = "Sect. 2 (evolution, offline)"
 #: ``--set`` keys that mean nothing to a genome (it is no growing network, E has its flag).
 NOT_FOR_NEAT = ("cycles", "controller", "record_every")
 
-try:
-    from reproduce import evolution as evo
-except ImportError as exc:  # neat-python is an optional extra
-    if exc.name != "neat":
-        raise
-    cli.Parser(prog=PROG).fail(
-        'neat-python is not installed; pip install -c constraints.txt -e ".[neat]"'
-    )
+evo = cli.import_extra(PROG, "reproduce.evolution", "neat", cli.NEAT_INSTALL_HINT)
 
 
 @dataclass(frozen=True)

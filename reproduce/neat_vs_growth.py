@@ -51,14 +51,7 @@ LEVELS = (0.2, 0.3)
 CURVE_POINTS = 300
 TESTS = ("validation_world", "broken_sonar")
 
-try:
-    from reproduce import evolution as evo
-except ImportError as exc:  # neat-python is an optional extra
-    if exc.name != "neat":
-        raise
-    cli.Parser(prog=PROG).fail(
-        'neat-python is not installed; pip install -c constraints.txt -e ".[neat]"'
-    )
+evo = cli.import_extra(PROG, "reproduce.evolution", "neat", cli.NEAT_INSTALL_HINT)
 
 
 @dataclass(frozen=True)
