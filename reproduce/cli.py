@@ -61,15 +61,15 @@ non_negative_int = bounded_int(0)
 NEAT_INSTALL_HINT = 'pip install -c constraints.txt -e ".[neat]"'
 
 
-def import_extra(prog: str, module: str, needs: str, hint: str) -> ModuleType:
-    """``import module``; if the optional package ``needs`` is missing, exit 2 with one line
-    saying how to install it."""
+def import_extra(prog: str, module: str, needs: str, package: str, hint: str) -> ModuleType:
+    """``import module``; if the module ``needs`` it imports is missing (the optional
+    ``package``), exit 2 with one line saying how to install it."""
     try:
         return importlib.import_module(module)
     except ImportError as exc:
         if exc.name != needs:
             raise
-        Parser(prog=prog).fail(f"{needs} is not installed; {hint}")
+        Parser(prog=prog).fail(f"{package} is not installed; {hint}")
 
 
 def name_text(text: str) -> str:

@@ -801,6 +801,12 @@ def evolution_of(
 ) -> EvolutionConfig:
     """The NEAT runs' configuration from the flags, each genome evaluated as ``evaluation``
     with ``--evaluation-cycles`` cycles; exits 2 with one line on a bad file or value."""
+    if evaluation.env.physics != "kinematic":
+        parser.fail(
+            f"physics={evaluation.env.physics!r}: NEAT evaluates a generation in one kinematic "
+            "vector env, and what it is compared with runs in the same physics; expected "
+            "'kinematic'"
+        )
     try:
         values = read_neat_file(args.neat_config)
         if args.population is not None:

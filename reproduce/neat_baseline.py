@@ -33,7 +33,7 @@ PAPER = "Sect. 2 (evolution, offline)"
 #: ``--set`` keys that mean nothing to a genome (it is no growing network, E has its flag).
 NOT_FOR_NEAT = ("cycles", "controller", "record_every")
 
-evo = cli.import_extra(PROG, "reproduce.evolution", "neat", cli.NEAT_INSTALL_HINT)
+evo = cli.import_extra(PROG, "reproduce.evolution", "neat", "neat-python", cli.NEAT_INSTALL_HINT)
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,7 @@ LEVELS = (0.2, 0.3)
 CURVE_POINTS = 300
 TESTS = ("validation_world", "broken_sonar")
 
-evo = cli.import_extra(PROG, "reproduce.evolution", "neat", cli.NEAT_INSTALL_HINT)
+evo = cli.import_extra(PROG, "reproduce.evolution", "neat", "neat-python", cli.NEAT_INSTALL_HINT)
 
 
 @dataclass(frozen=True)
@@ -268,11 +268,6 @@ def summary_metrics(doc: dict[str, Any]) -> dict[str, float | None]:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser, args = cli.parse_args(Args, argv, PROG, __doc__)
     config = cli.experiment_config(parser, args, controller="growsnn", physics="kinematic")
-    if config.env.physics != "kinematic":
-        parser.fail(
-            f"physics={config.env.physics!r}: NEAT is evaluated in one kinematic vector env "
-            "and the comparison needs the same physics; expected 'kinematic'"
-        )
     evolution = evo.evolution_of(parser, args, config)
     seeds = cli.seeds(args.seed, args.seeds)
     try:
