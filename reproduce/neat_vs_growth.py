@@ -25,18 +25,24 @@ neat_baseline.py) wrote into an OUT that nobody else can write.
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 import growsnn_torch
-from growsnn_torch import SpikingController
+from growsnn_torch import ControllerConfig, SpikingController
 from reproduce import cli
 from reproduce.baselines import Controller, frozen
 from reproduce.config import ConfigError, ExperimentConfig
 from reproduce.curves import Curve, band, smooth
+from reproduce.executors import default_workers, init_worker
 from reproduce.experiment import Plan, Report, run_script
 from reproduce.parallel import Sweep
 from reproduce.resume import LoopState
@@ -105,14 +111,50 @@ def drive_frozen(controller: Controller, config: ExperimentConfig, seed: int) ->
     }
 
 
-def frozen_network(result: RunResult) -> SpikingController:
+def frozen_network(path: Path, coding: ControllerConfig, seed: int) -> SpikingController:
     """The final network of a growing run, read from its stored file, with every
     adaptation off (:func:`reproduce.baselines.frozen`), as a controller."""
-    network = growsnn_torch.load(result.files["network"])
+    network = growsnn_torch.load(path)
     network.config = frozen(network.config)
-    controller = SpikingController(network.config, result.config.coding, seed=result.seed)
+    controller = SpikingController(network.config, coding, seed=seed)
     controller.network = network
     return controller
+
+
+@dataclass(frozen=True)
+class FrozenTest:
+    """One final controller in one test: a grown network's file, or a NEAT genome."""
+
+    test: str
+    config: ExperimentConfig
+    seed: int
+    network: Path | None = None
+    genome: Mapping[str, Any] | None = None
+    evolution: evo.EvolutionConfig | None = None
+
+    def run(self) -> dict[str, Any]:
+        if self.network is not None:
+            controller: Controller = frozen_network(self.network, self.config.coding, self.seed)
+        else:
+            assert self.genome is not None and self.evolution is not None
+            controller = evo.genome_controller(self.genome, self.evolution)
+        return drive_frozen(controller, self.config, self.seed)
+
+
+def run_frozen_tests(tests: Sequence[FrozenTest], workers: int | None) -> list[dict[str, Any]]:
+    """Every test, on a spawn process pool of ``workers`` (default: all cores; 1: in this
+    process, with one torch thread as in a worker), results in the order given."""
+    workers = max(1, min(workers or default_workers(), len(tests)))
+    if workers == 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return [t.run() for t in tests]
+        finally:
+            torch.set_num_threads(threads)
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(workers, ctx, initializer=init_worker, initargs=(os.getpid(),)) as p:
+        return list(p.map(FrozenTest.run, tests))
 
 
 # ---------------------------------------------------------------------- the comparison
@@ -294,15 +336,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     def build(sweep: Sweep) -> Report:
         growth, neat = sweep.results, done[0].runs
-        g_runs, n_runs = [], []
+        todo = []
         for k, (result, run) in enumerate(zip(growth, neat, strict=True)):
-            g_tests, n_tests = {}, {}
             for name, test in tests[k].items():
-                g_tests[name] = drive_frozen(frozen_network(result), test, result.seed)
-                ctl = evo.genome_controller(run.best["best_genome"], evolution)
-                n_tests[name] = drive_frozen(ctl, test, run.seed)
-            g_runs.append(growth_run(result, e, g_tests))
-            n_runs.append(neat_run(run, e, n_tests))
+                todo.append(FrozenTest(name, test, result.seed, network=result.files["network"]))
+                todo.append(FrozenTest(name, test, run.seed, genome=run.best["best_genome"],
+                                       evolution=evolution))  # fmt: skip
+        outcomes = iter(run_frozen_tests(todo, args.workers))
+        g_tests: list[dict[str, Any]] = [{} for _ in seeds]
+        n_tests: list[dict[str, Any]] = [{} for _ in seeds]
+        for k in range(len(seeds)):
+            for name in tests[k]:
+                g_tests[k][name], n_tests[k][name] = next(outcomes), next(outcomes)
+        g_runs = [growth_run(r, e, t) for r, t in zip(growth, g_tests, strict=True)]
+        n_runs = [neat_run(r, e, t) for r, t in zip(neat, n_tests, strict=True)]
         g_curves, n_curves = growth_curves(growth, e), evo.neat_curves(neat)
         doc = {
             "config": config.to_dict(),
