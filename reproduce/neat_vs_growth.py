@@ -65,6 +65,11 @@ class Args(evo.NeatArgs, cli.CommonArgs):
     """Flags of this script: the common ones (``--cycles``: a growing run's length), the
     NEAT ones, and the frozen tests."""
 
+    resume: bool = cli.flag(
+        False,
+        "continue unfinished runs from their checkpoints in OUT/runs and OUT/neat (NEAT's are "
+        "pickles: only ones written by these scripts into an OUT nobody else can write)",
+    )
     test_cycles: int = cli.flag(20000, "cycles of each frozen test", cli.positive_int)
     fault_sonar: int = cli.flag(
         1,
