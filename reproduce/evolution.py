@@ -713,8 +713,8 @@ def run_seeds(
     each run as soon as it is stored, then the reused ones in seed order (as
     :func:`reproduce.parallel.run_many` does). Results do not depend on ``workers``.
 
-    SIGTERM, Ctrl-C or a failure stops the running workers (SIGTERM): each keeps its newest
-    checkpoint for ``resume``."""
+    SIGTERM (``SystemExit(143)`` in the main thread), Ctrl-C or a failure stops the runs,
+    the workers' by SIGTERM: each keeps its newest checkpoint for ``resume``."""
     folders = {s: run_folder(out, evolution, s) for s in seeds}
     todo = [s for s in seeds if not is_finished(folders[s], evolution, s)]
     delivered: set[int] = set()
@@ -725,12 +725,18 @@ def run_seeds(
         delivered.add(seed)
 
     workers = max(1, min(workers or default_workers(), len(todo) or 1))
-    if workers == 1:
-        for s in todo:
-            run_seed(evolution, s, folders[s], resume=resume, progress=progress)
-            stored(s)
-    else:
-        _run_pool(evolution, todo, folders, workers, resume, progress, stored)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, raise_on_sigterm) if main else None
+    try:
+        if workers == 1:
+            for s in todo:
+                run_seed(evolution, s, folders[s], resume=resume, progress=progress)
+                stored(s)
+        else:
+            _run_pool(evolution, todo, folders, workers, resume, progress, stored)
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
     for s in seeds:
         if s not in delivered:
             stored(s)
@@ -746,28 +752,22 @@ def _run_pool(
     progress: bool,
     stored: Callable[[int], None],
 ) -> None:
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, raise_on_sigterm) if main else None
     ctx = mp.get_context("spawn")
-    try:
-        with ProcessPoolExecutor(
-            workers, ctx, initializer=init_worker, initargs=(os.getpid(),)
-        ) as pool:
-            futures = {
-                pool.submit(_run_seed_task, evolution, s, str(folders[s]), resume, progress)
-                for s in todo
-            }
-            try:
-                while futures:
-                    done, futures = wait(futures, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        stored(f.result())
-            except BaseException:
-                stop_pool(pool, futures)  # a worker's newest checkpoint stays for --resume
-                raise
-    finally:
-        if main:
-            signal.signal(signal.SIGTERM, previous)
+    with ProcessPoolExecutor(
+        workers, ctx, initializer=init_worker, initargs=(os.getpid(),)
+    ) as pool:
+        futures = {
+            pool.submit(_run_seed_task, evolution, s, str(folders[s]), resume, progress)
+            for s in todo
+        }
+        try:
+            while futures:
+                done, futures = wait(futures, return_when=FIRST_COMPLETED)
+                for f in done:
+                    stored(f.result())
+        except BaseException:
+            stop_pool(pool, futures)  # a worker's newest checkpoint stays for --resume
+            raise
 
 
 # ---------------------------------------------------------------------- the scripts' parts
