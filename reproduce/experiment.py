@@ -326,7 +326,8 @@ def _workers(args: Any, todo: int) -> dict[str, Any]:
         workers = args.workers or default_workers()
         return {"name": "ray", "address": address, "workers": workers, "batch": args.batch}
     workers = max(1, min(args.workers or default_workers(), todo or 1))
-    return {"name": "local", "workers": workers, "batch": args.batch}
+    # (a script without closed-loop runs has no --batch)
+    return {"name": "local", "workers": workers, "batch": getattr(args, "batch", None)}
 
 
 def _reused(plan: Plan, out: Path) -> int:
@@ -410,8 +411,10 @@ def plan_lines(plan: Plan, args: Any, uri: str | None) -> list[str]:
         lines.append(f"  executor: Ray ({where}), one task per {unit}")
     else:
         w = ex["workers"]
-        how = "runs of one config batched" if batched else "one run at a time"
-        lines.append(f"  executor: local, {w} worker process{'es' * (w != 1)}, {how}")
+        how = {"auto": ", runs of one config batched", "off": ", one run at a time"}
+        lines.append(
+            f"  executor: local, {w} worker process{'es' * (w != 1)}{how.get(ex['batch'], '')}"
+        )
     where = [f"runs in {Path(args.out) / 'runs'}"] if plan.jobs else []
     where += [f"{o['label']} runs in {o['where']}" for o in doc["others"]]
     lines.append(f"  results: {args.out} ({', '.join(where)})")
