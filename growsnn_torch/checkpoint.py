@@ -29,13 +29,14 @@ from .network import Network
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 FORMAT = "growsnn-torch-network"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 """2 added the eligibility column of dendrites and axons and the ``punishment_*`` config keys;
 a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither).
 3 added the ``class_axon*`` keys of ``class_axons_where_punished`` and the running mean reward;
 a version-2 checkpoint loads with that rule off and a zero mean. 4 added
 ``class_axon_prefers_position`` and ``class_axon_anneal_cycles``; a version-3 checkpoint loads
-with the preference on and no annealing, as its code ran."""
+with the preference on and no annealing, as its code ran. 5 added ``prune_unfireable``; a
+version-4 checkpoint loads with it off."""
 
 #: What a version-1 checkpoint lacks, and the values that continue it as its code ran.
 _V1_COLUMNS = ("eligibility",)
@@ -44,6 +45,8 @@ _V1_CONFIG = {"punishment_trace_decay": 0.0, "punishment_trace_gain": 1.0, "puni
 _V2_CONFIG = {"class_axons_where_punished": False, "class_axon_reward_decay": 0.99}
 #: What a version-3 checkpoint lacks (and so do versions 1 and 2).
 _V3_CONFIG = {"class_axon_prefers_position": True, "class_axon_anneal_cycles": 0.0}
+#: What a version-4 checkpoint lacks (and so do versions 1 to 3).
+_V4_CONFIG = {"prune_unfireable": False}
 
 
 class CheckpointError(ValueError):
@@ -155,6 +158,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
             **(_V1_CONFIG if version == 1 else {}),
             **(_V2_CONFIG if version <= 2 else {}),
             **(_V3_CONFIG if version <= 3 else {}),
+            **(_V4_CONFIG if version <= 4 else {}),
         }
         config = from_dict({**missing, **meta["config"]})
         tables: list[Table] = []

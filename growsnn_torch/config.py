@@ -68,6 +68,14 @@ class NetworkConfig:
     """Axon weights below this are removed ("weaken and finally remove", Sect. 5)."""
     dendrite_prune_threshold: float = 0.02
     """Dendrite weights (after normalisation) below this are removed."""
+    prune_unfireable: bool = False
+    """Deviation (off: the rule before it, which leaves a dead zone). On: a neuron that its
+    excitatory axons cannot fire — not even all of them firing every cycle with no inhibition:
+    Σ_d w_d · O_d(Σ_a w_a+) ≤ θ_j (1 − δ), the most Eq. 4 can give it against what Eq. 5
+    needs — loses those axons ("weaken and finally remove", Sect. 5) and, as a neuron
+    without input, connects to a new predecessor. A lone axon is then pruned below
+    θ_d + logit(θ_j (1 − δ)) / b ≈ 0.13997 (the defaults), not only below
+    ``prune_threshold``."""
 
     reward_baseline_decay: float = 0.0
     """Deviation (off at 0): learn from the reward minus its running mean (EMA with this factor),
@@ -342,7 +350,12 @@ def _validate(c: NetworkConfig) -> None:
             f"max_neurons={c.max_neurons}: expected at least n_inputs + n_outputs "
             f"= {c.n_inputs + c.n_outputs}"
         )
-    for name in ("local_inhibition", "class_axons_where_punished", "class_axon_prefers_position"):
+    for name in (
+        "local_inhibition",
+        "class_axons_where_punished",
+        "class_axon_prefers_position",
+        "prune_unfireable",
+    ):
         if not isinstance(getattr(c, name), bool):
             raise ConfigError(f"{name}={getattr(c, name)!r}: expected true or false")
     for name, count in (("input_positions", c.n_inputs), ("output_positions", c.n_outputs)):

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from . import dynamics as eq
+from .compile import Constants
 from .config import NetworkConfig
 from .dynamics import Scalar
 from .slots import PopulationSlots
@@ -92,6 +93,40 @@ def reset(
     return out.masked_fill_(fired, rest)
 
 
+def dendrites_into_neurons(
+    constants: Constants,
+    excitatory_out: Tensor,
+    excitatory_dendrite: Tensor,
+    dendrite_in: Tensor,
+    dendrite_out: Tensor,
+    dendrite_weight: Tensor,
+    dendrite_terms: Tensor,
+    neuron_terms: Tensor,
+    neuron_term_target: Tensor,
+    neuron_in: Tensor,
+) -> Tensor:
+    """Reference: :func:`dynamics.dendrite_input` (Eq. 2), :func:`dynamics.dendrite_output`
+    (Eq. 3) and :func:`dynamics.neuron_input` (Eq. 4), into the given buffers.
+
+    The excitatory axons' ``O_a+ · w_a+`` (``excitatory_out``) are added into
+    ``dendrite_in`` (zeroed by the caller) at ``excitatory_dendrite``; Eq. 3 gives
+    ``dendrite_out``; the products ``O_d · w_d`` go to ``dendrite_terms``, the start (or the
+    whole) of ``neuron_terms``, which are added into ``neuron_in`` (zeroed by the caller) at
+    ``neuron_term_target`` (:func:`signed_neuron_input`). Returns ``neuron_in``."""
+    k = constants
+    eq.dendrite_input(excitatory_out, excitatory_dendrite, dendrite_in.numel(), out=dendrite_in)
+    eq.dendrite_output(
+        dendrite_in,
+        k.dendrite_threshold,
+        k.dendrite_steepness,
+        out=dendrite_out,
+        one=k.one,
+        minus_steepness=k.minus_dendrite_steepness,
+    )
+    dendrite_term(dendrite_out, dendrite_weight, out=dendrite_terms)
+    return signed_neuron_input(neuron_terms, neuron_term_target, out=neuron_in)
+
+
 # ---------------------------------------------------------------------- one cycle
 def propagate(
     slots: PopulationSlots,
@@ -144,19 +179,18 @@ def propagate(
     for li in s.layers:
         torch.index_select(s.spike, 0, li.axon_source_packed, out=li.axon_out)
         eq.axon_output(li.axon_out, li.axon_weight, out=li.axon_out)
-        eq.dendrite_input(
-            li.exc_out, li.exc_dendrite_local, li.dendrite_in.numel(), out=li.dendrite_in
-        )
-        eq.dendrite_output(
+        dendrites_into_neurons(
+            k,
+            li.exc_out,
+            li.exc_dendrite_local,
             li.dendrite_in,
-            k.dendrite_threshold,
-            k.dendrite_steepness,
-            out=li.dendrite_out,
-            one=k.one,
-            minus_steepness=k.minus_dendrite_steepness,
+            li.dendrite_out,
+            li.dendrite_weight,
+            li.dendrite_terms,
+            li.neuron_terms,
+            li.neuron_term_target,
+            li.neuron_in,
         )
-        dendrite_term(li.dendrite_out, li.dendrite_weight, out=li.dendrite_terms)
-        signed_neuron_input(li.neuron_terms, li.neuron_term_target, out=li.neuron_in)
         if noise:
             li.neuron_in.add_(li.noise)
         fire(li.potential, li.neuron_in, li.threshold, out=li.potential, spike_out=li.spike)
@@ -266,6 +300,8 @@ def learn(
     at.weight.scatter_(0, s.learned_axon_rows, s.learned_axon_weight)
     dt.weight.scatter_(0, s.rows_dendrites, s.dendrite_weight)
     torch.lt(s.weight, s.synapse_prune_below, out=s.weak)
+    if c.prune_unfireable:
+        unfireable(s)
     # Eq. 10: reward potential.
     rows = s.non_input_rows
     torch.index_select(nt.reward_potential, 0, rows, out=s.reward_potential)
@@ -289,6 +325,35 @@ def learn(
     torch.ge(s.reward_potential, k.theta_R_positive, out=s.grow)
     torch.le(s.reward_potential, k.minus_theta_R_negative, out=s.grow_negative)
     s.grow.logical_or_(s.grow_negative)
+
+
+def unfireable(slots: PopulationSlots) -> None:
+    """Reference: :func:`dynamics.input_ceiling`, :func:`dynamics.cannot_fire` (and
+    :func:`dynamics.firing_input`, compiled into the slots), as ``growth.unfireable_neurons``
+    runs them on the tables.
+
+    ``NetworkConfig.prune_unfireable``: after this cycle's learning, mark in
+    ``slots.unfireable`` (a part of ``slots.due``) the storage rows of the neurons whose
+    excitatory axons cannot fire them, all firing at once with no inhibition. A learned
+    inhibitory axon and a padding entry add into a sink dendrite, and the sink and padding
+    dendrites into the dummy row, whose firing input is −∞ as that of every row without a
+    dendrite (never marked). Each neuron's terms are added in the order of its rows, as in
+    the reference."""
+    s = slots
+    s.ceiling_sums.zero_()
+    dendrites_into_neurons(
+        s.constants,
+        s.learned_axon_weight,  # (every axon firing: O_a+ · w_a+ = w_a+)
+        s.learned_axon_dendrite,
+        s.dendrite_ceiling_in,
+        s.dendrite_ceiling_out,
+        s.dendrite_weight,
+        s.ceiling_terms,
+        s.ceiling_terms,
+        s.dendrite_owner,
+        s.neuron_ceiling,
+    )
+    eq.cannot_fire(s.neuron_ceiling, s.firing_input, out=s.unfireable)
 
 
 def delayed_punishment(
@@ -329,10 +394,12 @@ __all__ = [
     "baseline_corrected_reward",
     "delayed_punishment",
     "dendrite_term",
+    "dendrites_into_neurons",
     "fire",
     "leak",
     "learn",
     "propagate",
     "reset",
     "signed_neuron_input",
+    "unfireable",
 ]

@@ -106,6 +106,48 @@ def integrate_and_fire(
     return p.masked_fill(spike.bool(), 0.0), spike
 
 
+def input_ceiling(
+    axon_weight: Tensor,
+    axon_dendrite: Tensor,
+    dendrite_weight: Tensor,
+    dendrite_owner: Tensor,
+    num_neurons: int,
+    threshold: Scalar,
+    steepness: Scalar,
+) -> Tensor:
+    """The most Eq. 4 can give each neuron: ``I_j`` with every excitatory axon firing
+    (``O_a+ = 1`` in Eq. 2, so ``I_d = Σ w_a+``) and no inhibitory axon firing, i.e.
+    ``Σ_d w_d · O_d(Σ_a w_a+)`` (Eq. 3 is increasing in ``I_d``, so no input gives more).
+
+    ``axon_weight`` and ``axon_dendrite`` are the excitatory axons' weights and target
+    dendrites (indices into ``dendrite_weight``), ``dendrite_owner`` each dendrite's neuron
+    in ``[0, num_neurons)``. The sums run in the order of the arguments (:func:`dendrite_input`,
+    :func:`neuron_input`)."""
+    dendrite_in = dendrite_input(axon_weight, axon_dendrite, dendrite_weight.numel())
+    none = torch.zeros(0, dtype=dendrite_weight.dtype)
+    return neuron_input(
+        dendrite_output(dendrite_in, threshold, steepness),
+        dendrite_weight,
+        dendrite_owner,
+        none,
+        none.long(),
+        num_neurons,
+    )
+
+
+def firing_input(threshold: Tensor, decay: Tensor) -> Tensor:
+    """Eq. 5: ``θ_j (1 − δ)``, the input a neuron must get in every cycle to ever fire. From
+    any potential below θ_j, inputs ``I_j ≤ θ_j (1 − δ)`` keep ``P_j(t+1) = δ P_j(t) + I_j``
+    below θ_j; a constant input above it fires the neuron within finitely many cycles."""
+    return torch.mul(threshold, torch.rsub(decay, 1.0))
+
+
+def cannot_fire(ceiling: Tensor, firing: Tensor, *, out: Tensor | None = None) -> Tensor:
+    """Whether a neuron's inputs cannot fire it: :func:`input_ceiling` ≤ :func:`firing_input`
+    (bool)."""
+    return torch.le(ceiling, firing, out=out)
+
+
 def integrate_and_fire_input(
     potential: Tensor,
     current: Tensor,
@@ -310,13 +352,16 @@ def reward_potential(
 __all__ = [
     "axon_output",
     "backpropagate_reward",
+    "cannot_fire",
     "dendrite_change",
     "dendrite_input",
     "dendrite_output",
     "eligibility_trace",
     "equal_shares",
     "excitatory_axon_change",
+    "firing_input",
     "inhibitory_axon_change",
+    "input_ceiling",
     "integrate_and_fire",
     "input_remainder_cap",
     "integrate_and_fire_input",

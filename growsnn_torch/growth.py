@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from . import dynamics as eq
 from .edit import (
     Editable,
     add_dendrite,
@@ -297,17 +298,57 @@ def create_combination_neuron(
 
 
 # ---------------------------------------------------------------------- pruning
+def input_ceiling(net: Growing) -> Tensor:
+    """:func:`dynamics.input_ceiling` of every neuron row (0 for a row without a dendrite):
+    the most Eq. 4 can give it, every excitatory axon firing and no inhibition. The sums run
+    over the live rows in ascending order, the order of the batched cycle's copy
+    (``cycle.unfireable``), so both give the same bits."""
+    c = net.config
+    nt, dt, at = net.neurons, net.dendrites, net.axons
+    dens = np.flatnonzero(dt.view("alive"))
+    exc = np.flatnonzero(at.view("alive") & ~at.view("inhibitory"))
+    position = np.full(dt.n, -1, dtype=np.int64)  # dendrite row -> index into dens
+    position[dens] = np.arange(dens.size)
+    t = torch.from_numpy
+    return eq.input_ceiling(
+        at.weight[t(exc)],
+        t(position[at.view("target_dendrite")[exc]]),
+        dt.weight[t(dens)],
+        t(dt.view("owner")[dens]),
+        nt.n,
+        c.dendrite_threshold,
+        c.dendrite_steepness,
+    )
+
+
+def unfireable_neurons(net: Growing) -> np.ndarray:
+    """The rows of the neurons that their inputs cannot fire, ascending: neurons with a
+    dendrite whose :func:`input_ceiling` is at most :func:`dynamics.firing_input` (Eq. 5's
+    θ_j (1 − δ)), :func:`dynamics.cannot_fire`."""
+    nt, dt = net.neurons, net.dendrites
+    rows = torch.from_numpy(np.unique(dt.view("owner")[dt.view("alive")]))
+    firing = eq.firing_input(nt.threshold[rows], nt.decay[rows])
+    return rows.numpy()[eq.cannot_fire(input_ceiling(net)[rows], firing).numpy()]
+
+
 def prune(net: Growing) -> None:
     """Sect. 5: remove connections that learning weakened below the thresholds, then what
     they leave useless (dendrites without axons, hidden neurons without any output), so that
-    no index dangles. Neurons left without input reconnect in ``connect_inputless``."""
+    no index dangles. With ``prune_unfireable``, also the other excitatory axons of every
+    neuron that its inputs could not fire after learning (:func:`unfireable_neurons`).
+    Neurons left without input reconnect in ``connect_inputless``."""
     c = net.config
     nt, dt, at = net.neurons, net.dendrites, net.axons
+    # (found on the weights learning left, as the batched cycle's test found them)
+    dead = unfireable_neurons(net) if c.prune_unfireable else None
     a_alive = at.alive[: at.n]
     weak = a_alive & ~at.local[: at.n] & (at.weight[: at.n] < c.prune_threshold)
     remove_axons(net, torch.nonzero(weak).flatten(), "weak_weight")
     weak_d = dt.alive[: dt.n] & (dt.weight[: dt.n] < c.dendrite_prune_threshold)
     remove_dendrites(net, torch.nonzero(weak_d).flatten(), "weak_weight")
+    if dead is not None and dead.size:  # the axons of those neurons that are not weak
+        into = at.view("alive") & ~at.view("inhibitory") & np.isin(at.view("target_neuron"), dead)
+        remove_axons(net, torch.from_numpy(np.flatnonzero(into)), "neuron_cannot_fire")
     while True:  # (row logic on numpy views, as in the growth rules)
         # dendrites that lost all axons
         fed = np.zeros(dt.n, dtype=bool)
@@ -331,5 +372,7 @@ __all__ = [
     "connect_inputless",
     "create_combination_neuron",
     "grow_from_reward_potential",
+    "input_ceiling",
     "prune",
+    "unfireable_neurons",
 ]

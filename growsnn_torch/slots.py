@@ -218,6 +218,10 @@ class PopulationSlots:
         self.term_target_np, self.neuron_term_target = ints(int((self.d_size + self.h_size).sum()))
         self.learned_rows_np, self.learned_axon_rows = ints(nla)
         self.learned_source_np, self.learned_axon_source = ints(nla)
+        # the packed dendrite of each learned excitatory axon; the others' is the sink of
+        # the first layer's block (whose owner is the dummy row)
+        self.dendrite_sink = int(self.d_block[0] + self.d_size[0] - 1)
+        self.learned_dendrite_np, self.learned_axon_dendrite = ints(nla, self.dendrite_sink)
         self.synapse_post_np, self.synapse_post = ints(nsyn)
         self.synapse_rate_np, self.synapse_rate = floats(nsyn)
         self.frozen_below_np, self.synapse_frozen_below = floats(nsyn, -math.inf)
@@ -228,6 +232,8 @@ class PopulationSlots:
         self.ni_run_np, self.non_input_run = ints(nni)
         self.ni_local_row = np.full(nni, -1, dtype=np.int64)  # the run's own row (growth)
         self.gain_rows_np, self.reward_gain = floats(S)
+        # θ_j (1 − δ) of each row of a neuron with a dendrite, else −∞ (prune_unfireable)
+        self.firing_input_np, self.firing_input = floats(S, -math.inf)
         self.row_run_np, self.row_run = ints(S)
         self.output_rows_np, self.output_rows = ints(N * self.n_out)
         self.learned_inh_count = np.zeros(N, dtype=np.int64)
@@ -248,10 +254,11 @@ class PopulationSlots:
             reward_potential=nni, activity=nni, growth_reward=nni,
             input_scratch=n_inputs, output=N * self.n_out,
             learning_reward=N, growth_reward_run=N,
+            ceiling_sums=nd + S, dendrite_ceiling_out=nd, ceiling_terms=nd,
         )  # fmt: skip
         b = _carve(
             torch.bool,
-            frozen=nsyn, due=nsyn + nni, grow_negative=nni, input_fired=n_inputs,
+            frozen=nsyn, due=nsyn + nni + S, grow_negative=nni, input_fired=n_inputs,
             hidden_fired=nn - n_inputs, phi_below_pivot=S, normalise_has_weight=nd,
             punished_synapse=nsyn, punished_run=N,
         )  # fmt: skip
@@ -269,7 +276,11 @@ class PopulationSlots:
         self.dendrite_owner = self.synapse_post[nla:]  # storage row of each dendrite's owner
         self.axon_eligibility = self.eligibility[:nla]
         self.dendrite_eligibility = self.eligibility[nla:]
-        self.weak, self.grow = self.due[:nsyn], self.due[nsyn:]
+        self.weak, self.grow = self.due[:nsyn], self.due[nsyn : nsyn + nni]
+        self.unfireable = self.due[nsyn + nni :]  # per storage row (prune_unfireable)
+        # the input ceiling's sums: per dendrite, then per storage row
+        self.dendrite_ceiling_in = self.ceiling_sums[:nd]
+        self.neuron_ceiling = self.ceiling_sums[nd:]
         self.learning_reward_np = self.learning_reward.numpy()
         self.growth_reward_run_np = self.growth_reward_run.numpy()
         self.punished_run_np = self.punished_run.numpy()
@@ -391,7 +402,14 @@ class PopulationSlots:
         n_rows = topo.reward_gain.numel()
         self.gain_rows_np[bn : bn + row_capacity] = 0.0
         self.gain_rows_np[bn : bn + n_rows] = topo.reward_gain.numpy()
+        # (every row of the run, and rows it held before it moved: none is marked unfireable)
+        self.firing_input_np[self.row_run_np == r] = -math.inf
         self.row_run_np[bn : bn + row_capacity] = r
+        self.firing_input_np[bn : bn + row_capacity] = -math.inf
+        fed = bn + np.unique(topo.dendrite_owner.numpy())  # the rows of neurons with a dendrite
+        self.firing_input_np[fed] = eq.firing_input(
+            torch.from_numpy(threshold[fed]), torch.from_numpy(decay[fed])
+        ).numpy()
         self.output_rows_np[r * n_out : (r + 1) * n_out] = bn + n_in + np.arange(n_out)
         # inputs: rows [0, n_in), packed run by run
         packed_of_row = np.full(n_rows, -1, dtype=np.int64)
@@ -414,6 +432,7 @@ class PopulationSlots:
             self.threshold_np[ns] = threshold[bn + rows]
             packed_of_row[rows] = np.arange(ns.start, ns.stop)
         dendrite_at = 0  # the run's dendrites in topology order (equal shares)
+        exc_dendrite = []  # packed dendrite of each excitatory axon, in topology order
         shares = topo.dendrite_equal_share.numpy()
         for k, li in enumerate(topo.layers):
             e0 = int(self.e_size[:k].sum())
@@ -449,6 +468,7 @@ class PopulationSlots:
             self.source_packed_np[fe] = packed_of_row[li.exc_source.numpy()]
             self.forward_sign_np[fe] = 1.0
             self.exc_local_np[e0 + x0 : e0 + x0 + exc.size] = d0 + li.exc_dendrite_local.numpy()
+            exc_dendrite.append(ds.start + li.exc_dendrite_local.numpy())
         # learned axons: excitatory (forward order), then learned inhibitory
         la0, lac = int(self.la_slot[r]), int(self.caps["learned"][r])
         exc_rows, inh_rows = topo.exc_axons.numpy(), topo.learned_inh_axons.numpy()
@@ -456,6 +476,7 @@ class PopulationSlots:
         pad = slice(la0, la0 + lac)
         self.learned_rows_np[pad] = DUMMY_ROW
         self.learned_source_np[pad] = DUMMY_ROW
+        self.learned_dendrite_np[pad] = self.dendrite_sink
         self.synapse_post_np[pad] = DUMMY_ROW
         self.synapse_rate_np[pad] = 0.0
         self.frozen_below_np[pad] = -math.inf
@@ -466,6 +487,8 @@ class PopulationSlots:
         self.learned_rows_np[es] = ba + exc_rows
         self.learned_rows_np[hs] = ba + inh_rows
         self.learned_source_np[es] = bn + topo.exc_source.numpy()
+        if exc_dendrite:
+            self.learned_dendrite_np[es] = np.concatenate(exc_dendrite)
         self.learned_source_np[hs] = bn + topo.learned_inh_source.numpy()
         self.synapse_post_np[es] = bn + topo.exc_post.numpy()
         self.synapse_post_np[hs] = bn + topo.learned_inh_post.numpy()
@@ -495,13 +518,15 @@ class PopulationSlots:
         return bool(self.learned_inh_count.any())
 
     def runs_due(self) -> tuple[np.ndarray, dict[int, list[int]]]:
-        """After a cycle's learning: the runs with a weak synapse (pruning due), and per run
-        the rows of its neurons whose |R_j| reached θ_R (growth due), ascending."""
+        """After a cycle's learning: the runs with a weak synapse or a neuron its inputs
+        cannot fire (pruning due), and per run the rows of its neurons whose |R_j| reached
+        θ_R (growth due), ascending."""
         due = self.due_array
-        n_syn = self.weak.numel()
+        n_syn, n_ni = self.weak.numel(), self.grow.numel()
         weak = np.flatnonzero(due[:n_syn])
-        weak_runs = np.unique(self.synapse_run_np[weak])
-        grow = np.flatnonzero(due[n_syn:])
+        unfireable = np.flatnonzero(due[n_syn + n_ni :])
+        weak_runs = np.union1d(self.synapse_run_np[weak], self.row_run_np[unfireable])
+        grow = np.flatnonzero(due[n_syn : n_syn + n_ni])
         rows: dict[int, list[int]] = {}
         for run, row in zip(
             self.ni_run_np[grow].tolist(), self.ni_local_row[grow].tolist(), strict=True

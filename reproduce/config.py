@@ -58,7 +58,7 @@ SECTIONS = ("network", "coding", "reward_config", "drive")
 #: of the stored form, so that every run stored before the key existed keeps its configuration
 #: hash and is still found; any other value is written. Reading a stored form, a missing key
 #: takes this value, not today's default.
-ADDED_KEYS: dict[str, Any] = {"physics": "dynamic"}
+ADDED_KEYS: dict[str, Any] = {"physics": "dynamic", "network.prune_unfireable": False}
 
 
 #: Output positions of the robot's network (left forward, left backward, right forward, right

@@ -264,6 +264,22 @@ def test_a_version_3_checkpoint_loads_with_the_position_preference_and_no_anneal
     assert old.events.count("axon_created") == new.events.count("axon_created")
 
 
+def test_a_version_4_checkpoint_loads_without_pruning_unfireable_neurons() -> None:
+    """Version 4 had no ``prune_unfireable``: it loads with the rule off, as its code ran,
+    and steps like the network it was saved from."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=6)
+    grown = ck.to_bytes(net)
+    tensors, meta = _parts(grown)
+    meta["format_version"] = 4
+    del meta["config"]["prune_unfireable"]
+    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    assert old.config.prune_unfireable is False and old.config == net.config
+    new = ck.from_bytes(grown)
+    _assert_steps_alike(old, new, 300)
+    assert old.events.total == new.events.total
+
+
 def test_the_running_mean_reward_survives_a_checkpoint() -> None:
     net = Network.initial(GROWTHY.replace(class_axons_where_punished=True), seed=4)
     _drive(net, 300, seed=3)

@@ -11,17 +11,22 @@ rate below 1, the neuron stops firing before w gets there, φ_j then decays by
 weight can come to rest in [prune_threshold, 0.13997). There the neuron cannot fire whatever
 its input, so φ_j stays 0 and nothing changes it again; the axon is not weak enough to be
 pruned, and the neuron has an input, so it does not reconnect.
+
+``NetworkConfig.prune_unfireable`` removes it: a neuron that its excitatory axons cannot fire,
+all firing every cycle with no inhibition (``dynamics.input_ceiling`` ≤
+``dynamics.firing_input``), loses them, and reconnects as a neuron without input.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from netkit import wire
 
-from growsnn_torch import Network, NetworkConfig, check_invariants
+from growsnn_torch import Network, NetworkConfig, Population, check_invariants, cycle, growth
 from reproduce.config import robot_network
 
 CASES = {
@@ -66,9 +71,10 @@ def weight_of(net: Network, uid: int) -> float | None:
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_a_punished_lone_axon_settles_in_the_dead_zone_today(case: str) -> None:
-    """Today's rule: the axon stays above the prune threshold with its neuron silent for
-    1200 cycles, and even steady input cannot fire the neuron."""
+def test_without_prune_unfireable_a_punished_lone_axon_settles_in_the_dead_zone(case: str) -> None:
+    """The rule without ``prune_unfireable`` (its absence, the default): the axon stays above
+    the prune threshold with its neuron silent for 1200 cycles, and even steady input cannot
+    fire the neuron."""
     config, rate, reward = CASES[case]
     net, uid = lone_axon(config)
     c = net.config
@@ -88,3 +94,77 @@ def test_a_punished_lone_axon_settles_in_the_dead_zone_today(case: str) -> None:
         fired += int(net.step(torch.tensor([1.0, 0.0]), 0.0)[0])
     assert fired == 0 and weight_of(net, uid) == settled
     check_invariants(net)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_with_prune_unfireable_the_axon_is_pruned_and_the_neuron_reconnects(case: str) -> None:
+    """The same run with ``prune_unfireable``: in the cycle the axon can no longer fire its
+    neuron it is removed, although above the prune threshold, and the neuron connects anew
+    (Sect. 5); at the end no neuron is beyond the reach of its inputs, and steady input fires
+    output 0."""
+    config, rate, reward = CASES[case]
+    net, uid = lone_axon(config.replace(prune_unfireable=True))
+    c = net.config
+    current = torch.tensor([rate, 0.0])
+    before = None
+    for _ in range(300):
+        if weight_of(net, uid) is None:
+            break
+        before = weight_of(net, uid)
+        net.step(current, reward)
+    (removed,) = [e for e in net.events if e.kind == "axon_removed"]
+    assert (removed.reason, removed.uids[0]) == ("neuron_cannot_fire", uid)
+    assert before is not None and before >= c.prune_threshold  # not weak: kept without the key
+    (new,) = [e for e in net.events if e.kind == "axon_created" and e.reason == "no_input"]
+    assert new.cycle == removed.cycle and new.uids[2] == removed.uids[2]
+    for _ in range(1200):
+        net.step(current, reward)
+    assert growth.unfireable_neurons(net).size == 0
+    fired = sum(int(net.step(torch.tensor([1.0, 0.0]), 0.0)[0]) for _ in range(200))
+    assert fired > 0
+    check_invariants(net)
+
+
+def test_the_batched_test_finds_what_the_rule_finds_bit_for_bit(monkeypatch) -> None:
+    """In every cycle of three growing runs of one population, the batched cycle's input
+    ceilings (``cycle.unfireable``) have the bits of the reference on each run's tables
+    (``growth.input_ceiling``) and mark exactly the neurons ``growth.unfireable_neurons``
+    finds; neurons are marked, and neurons of several dendrites are compared."""
+    config = robot_network().replace(
+        prune_unfireable=True,
+        theta_R_positive=2.0,
+        theta_R_negative=2.0,
+        young_cycles=20,
+        class_axon_rate=0.05,
+    )
+    seeds = (0, 1, 2)
+    pop = Population([Network.initial(config, seed=s) for s in seeds])
+    seen = {"cycles": 0, "marked": 0, "multi_dendrite": 0}
+    original = cycle.unfireable
+
+    def checked(slots) -> None:
+        original(slots)
+        for i, net in enumerate(pop.members):
+            b, n = pop.starts["neurons"][i], net.neurons.n
+            ceiling = slots.neuron_ceiling[b : b + n]
+            assert torch.equal(
+                ceiling.view(torch.int32), growth.input_ceiling(net).view(torch.int32)
+            )
+            marked = np.flatnonzero(slots.unfireable[b : b + n].numpy())
+            assert marked.tolist() == growth.unfireable_neurons(net).tolist()
+            owners = net.dendrites.view("owner")[net.dendrites.view("alive")]
+            seen["marked"] += marked.size
+            seen["multi_dendrite"] += int((np.bincount(owners, minlength=n) > 1).sum())
+        seen["cycles"] += 1
+
+    monkeypatch.setattr(cycle, "unfireable", checked)
+    gen = torch.Generator().manual_seed(7)
+    x = torch.rand(len(seeds), config.n_inputs, generator=gen)
+    for t in range(600):
+        if t % 7 == 0:
+            x = torch.rand(len(seeds), config.n_inputs, generator=gen)
+        reward = (torch.rand(len(seeds), generator=gen) * 1.4 - 0.9).clamp(-1.0, 1.0)
+        pop.step(x, reward.tolist())
+    assert seen["cycles"] == 600 and seen["marked"] >= 3 and seen["multi_dendrite"] >= 1, seen
+    for i in range(len(seeds)):
+        check_invariants(pop.network(i))

@@ -129,6 +129,40 @@ def test_eq5_potential_builds_up_over_cycles_before_firing() -> None:
     assert trace == [(0.5, 0.0), (0.75, 0.0), (0.875, 0.0), (0.0, 1.0), (0.5, 0.0)]
 
 
+def test_input_ceiling_is_eq4_with_every_excitatory_axon_firing_and_no_inhibition() -> None:
+    # neuron 0: dendrite 0 (w_d .25) with axons .1 + .05 -> I_d = .15 = θ_d, O_d = .5;
+    # dendrite 1 (w_d .75) with one axon .5 -> O_d = σ(20 · .35) = σ(7).
+    # neuron 1: one dendrite (w_d 1) with one axon .138 -> σ(20 · (−.012)); neuron 2: none.
+    ceiling = eq.input_ceiling(
+        T([0.1, 0.5, 0.05, 0.138]),
+        torch.tensor([0, 1, 0, 2]),
+        T([0.25, 0.75, 1.0]),
+        torch.tensor([0, 0, 1]),
+        3,
+        0.15,
+        20.0,
+    )
+    lone = 1.0 / (1.0 + math.exp(-20 * (0.138 - 0.15)))
+    close(ceiling, [0.25 * 0.5 + 0.75 / (1.0 + math.exp(-7.0)), lone, 0.0])
+
+
+def test_a_neuron_cannot_fire_when_its_input_ceiling_is_at_most_theta_times_1_minus_delta() -> None:
+    firing = eq.firing_input(T([0.9, 0.9, 0.9]), T([0.5, 0.0, 1.0]))
+    close(firing, [0.45, 0.9, 0.0])
+    assert eq.cannot_fire(T([0.44, 0.45, 0.46]), T([0.45] * 3)).tolist() == [True, True, False]
+    # the ceiling θ (1 − δ) only approaches θ: P = .45, .675, ... stays below .9
+    p = torch.zeros(1)
+    for _ in range(200):
+        p, s = eq.integrate_and_fire(p, T([0.449]), T([0.5]), T([0.9]))
+        assert float(s) == 0.0
+    # just above it, the neuron fires
+    fired = 0.0
+    for _ in range(200):
+        p, s = eq.integrate_and_fire(p, T([0.451]), T([0.5]), T([0.9]))
+        fired += float(s)
+    assert fired > 0
+
+
 @pytest.mark.parametrize("current", [0.1, 0.3, 0.5, 0.7, 0.9, 1.0])
 def test_input_neurons_fire_at_a_rate_equal_to_their_current(current: float) -> None:
     """Input neurons (δ = 1, θ = 1) keep the overshoot when they fire, so over T cycles they

@@ -303,8 +303,10 @@ def test_a_population_refuses_bad_input_with_one_line_naming_it() -> None:
         Population([member])
 
 
-def test_a_population_steps_in_one_call_the_ops_of_a_network_alone() -> None:
-    """The batched cycle's tensor ops do not grow with the number of runs."""
+@pytest.mark.parametrize("prune_unfireable", [False, True])
+def test_a_population_steps_in_one_call_the_ops_of_a_network_alone(prune_unfireable) -> None:
+    """The batched cycle's tensor ops do not grow with the number of runs (nor does the
+    test of ``prune_unfireable``: 10 ops more)."""
     from torch.utils._python_dispatch import TorchDispatchMode
 
     class Count(TorchDispatchMode):
@@ -317,7 +319,8 @@ def test_a_population_steps_in_one_call_the_ops_of_a_network_alone() -> None:
             return func(*args, **(kwargs or {}))
 
     counts = []
-    config = NetworkConfig(class_axon_rate=0.0)  # (no structural event in these cycles)
+    # (no structural event in these cycles)
+    config = NetworkConfig(class_axon_rate=0.0, prune_unfireable=prune_unfireable)
     for n in (1, 10):
         pop = Population([Network.initial(config, seed=s) for s in range(n)])
         x = torch.full((n, 12), 0.6)
@@ -373,3 +376,19 @@ def test_the_options_that_change_the_cycle_keep_a_run_the_same_in_a_population(c
         assert torch.equal(spikes[i], want_spikes), seed
         assert_same_run(pop.network(i), want)
     assert sum(pop.network(i).events.count("neuron_created") for i in range(5)) >= 1
+
+
+def test_pruning_the_axons_of_a_neuron_they_cannot_fire_keeps_a_run_the_same_in_a_population():
+    """``prune_unfireable`` (an added test and rule in the batched cycle) in the robot's
+    configuration: each run alone and in a population of five at other positions, with
+    neurons pruned because their inputs could not fire them."""
+    config = robot_network().replace(prune_unfireable=True)
+    seeds = [5, 0, 3, 1, 7]  # (the odd seeds are punished hard now and then)
+    spikes, pop = _batched(config, seeds)
+    pruned = 0
+    for i, seed in enumerate(seeds):
+        want_spikes, want = _alone(config, seed)
+        assert torch.equal(spikes[i], want_spikes), seed
+        assert_same_run(pop.network(i), want)
+        pruned += want.events.count("axon_removed", "neuron_cannot_fire")
+    assert pruned >= 3

@@ -27,7 +27,9 @@ from sim import RewardConfig, SensorFault, WanderConfig
 def test_to_dict_resolves_every_field_of_every_section():
     d = ExperimentConfig().to_dict()
     json.dumps(d, allow_nan=False)  # plain JSON
-    assert set(d["network"]) == set(NetworkConfig.__dataclass_fields__)
+    # every field, but a key added later at the value its absence means (ADDED_KEYS)
+    added = {k.partition(".")[2] for k in ADDED_KEYS if k.startswith("network.")}
+    assert set(d["network"]) == set(NetworkConfig.__dataclass_fields__) - added
     assert set(d["coding"]) == set(ControllerConfig.__dataclass_fields__)
     for key in ("reward_config", "drive"):
         assert d[key] and all(not isinstance(v, dict) for v in d[key].values())
@@ -207,6 +209,23 @@ def test_a_key_added_later_is_left_out_at_the_value_its_absence_means():
     stored = dynamic.to_dict()
     assert ExperimentConfig.from_dict(stored).env.physics == "dynamic"
     assert kinematic.replace(physics="dynamic") == dynamic
+
+
+def test_an_added_network_key_is_left_out_at_the_value_its_absence_means():
+    """``network.prune_unfireable`` came after runs were stored without it: off (the rule
+    those runs ran, and the experiment's default) it is not in the stored form and the hash
+    stays; on, it is written, and a stored network section without it reads as off."""
+    assert ADDED_KEYS["network.prune_unfireable"] is False
+    off = ExperimentConfig()
+    assert off.network.prune_unfireable is False
+    assert "prune_unfireable" not in off.to_dict()["network"]
+    on = off.with_overrides(["network.prune_unfireable=true"])
+    assert on.network.prune_unfireable is True
+    assert on.to_dict()["network"]["prune_unfireable"] is True
+    assert on.config_hash() != off.config_hash()
+    assert ExperimentConfig.from_dict(on.to_dict()) == on
+    assert ExperimentConfig.from_dict(off.to_dict()) == off
+    assert on.with_overrides(["network.prune_unfireable=false"]).config_hash() == off.config_hash()
 
 
 def test_a_generated_office_is_a_world_the_experiments_accept():
