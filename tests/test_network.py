@@ -217,10 +217,11 @@ def test_an_axon_into_a_silent_neuron_is_not_weakened_further() -> None:
 
 
 def test_with_the_default_thresholds_a_punished_lone_axon_is_pruned_while_it_still_fires() -> None:
-    """No dead zone between θ_d and pruning (docs/model.md, `dendrite_threshold`): with the
-    default constants, unlike the pinned ones of the test above, the lone axon still fires
-    output 0 when bad feedback has weakened it below `prune_threshold`; it is removed and the
-    output connects anew instead of settling silent."""
+    """With the default constants, unlike the pinned ones of the test above, and its input
+    firing every cycle under a reward of −1, the lone axon still fires output 0 when bad
+    feedback has weakened it below `prune_threshold`; it is removed and the output connects
+    anew instead of settling silent. At lower input rates it can fall silent first, above
+    the prune threshold (the dead zone, tests/test_dead_zone.py)."""
     net = Network.initial(
         NetworkConfig(n_inputs=2, n_outputs=2, output_pairs=((0, 1),), class_axon_rate=0.0)
     )
