@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
 #: One mutation: (operation, position, byte value).
@@ -25,6 +26,16 @@ def examples(default: int) -> int:
     """The number of examples of a fuzz test: ``GROWSNN_FUZZ_EXAMPLES`` if set, else
     ``default`` (what CI runs)."""
     return int(os.environ.get("GROWSNN_FUZZ_EXAMPLES", default))
+
+
+def fuzz_settings(default: int) -> settings:
+    """Hypothesis settings of a fuzz test that reads a fixture built once per test:
+    :func:`examples` of them, no deadline (a loader may be slow on a loaded machine)."""
+    return settings(
+        max_examples=examples(default),
+        deadline=None,
+        suppress_health_check=[HealthCheck.function_scoped_fixture],
+    )
 
 
 def mutate(data: bytes, mutations: list[tuple[str, int, int]], span: int | None = None) -> bytes:

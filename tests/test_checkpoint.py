@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from fuzzkit import MUTATION, examples, mutate
-from hypothesis import HealthCheck, given, settings
+from fuzzkit import MUTATION, fuzz_settings, mutate
+from hypothesis import given
 from hypothesis import strategies as st
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
@@ -383,11 +383,7 @@ def small() -> bytes:
     return ck.to_bytes(net)
 
 
-@settings(
-    max_examples=examples(300),
-    deadline=None,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
+@fuzz_settings(300)
 @given(mutations=st.lists(MUTATION, min_size=1, max_size=6), header_only=st.booleans())
 def test_random_byte_mutations_load_cleanly_or_raise_checkpoint_error(
     small: bytes, mutations, header_only: bool

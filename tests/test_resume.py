@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fuzzkit import MUTATION, examples, mutate
-from hypothesis import HealthCheck, given, settings
+from fuzzkit import MUTATION, fuzz_settings, mutate
+from hypothesis import given
 from hypothesis import strategies as st
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
@@ -249,11 +249,7 @@ def test_resume_with_a_bad_checkpoint_exits_2_before_anything_is_written(
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
-@settings(
-    max_examples=examples(200),
-    deadline=None,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
+@fuzz_settings(200)
 @given(mutations=st.lists(MUTATION, min_size=1, max_size=4), header=st.booleans())
 def test_fuzzed_checkpoints_read_cleanly_or_raise_the_clear_error(
     checkpoint_bytes, mutations, header
