@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import fig5, fig6, paper, table1
+from reproduce import fig5, fig6, paper, search, table1
 from reproduce.curves import positive_share
 from reproduce.runner import TABLE1_ROWS
 
@@ -155,6 +155,11 @@ BAD = [
     (fig5, ["--reward", "run1"], "--reward"),
     (fig6, ["--set", "network.local_inhibition=false"], "local_inhibition"),
     (fig6, ["--set", "record_every=0"], "record_every"),
+    (search, ["--seed", "42"], "seed 42 is held out"),
+    (search, ["--worlds", "1001"], "'gen:1000' is a validation world"),
+    (search, ["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
+    (search, ["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
+    (search, ["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
 ]
 
 

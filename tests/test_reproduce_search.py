@@ -1,18 +1,16 @@
 """reproduce/search.py: the real script at tiny size (a study that is reproducible and
-continues where it stopped), its one-line refusals of held-out seeds and validation worlds,
-and the score."""
+continues where it stopped), the check of the training runs, and the score. (Its one-line
+refusals of held-out seeds and validation worlds: tests/test_reproduce_scripts.py.)"""
 
 from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import optuna
 import pytest
-from scriptkit import REPO, finish, start_script
+from scriptkit import finish, start_script
 
 from reproduce import search
 from reproduce.config import ConfigError, ExperimentConfig
@@ -51,27 +49,6 @@ def test_a_trial_cut_short_is_asked_for_again_with_its_keys(tmp_path):
     assert index2 == 0 and trial2.params == trial.params and trial2.number != trial.number
     states = [t.state for t in again.get_trials(deepcopy=False)]
     assert states[0] == optuna.trial.TrialState.FAIL
-
-
-@pytest.mark.parametrize(
-    "extra, message",
-    [
-        (["--seed", "42"], "seed 42 is held out"),
-        (["--worlds", "1001"], "'gen:1000' is a validation world"),
-        (["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
-        (["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
-        (["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
-    ],
-)
-def test_held_out_seeds_validation_worlds_and_searched_keys_are_refused(tmp_path, extra, message):
-    out = tmp_path / "out"
-    cmd = [sys.executable, str(REPO / "reproduce" / "search.py"), *TINY, *extra]
-    proc = subprocess.run(
-        [*cmd, "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.count("\n") == 1 and message in proc.stderr, proc.stderr
-    assert not out.exists()
 
 
 def test_check_training_runs():
