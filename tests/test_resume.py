@@ -28,7 +28,9 @@ from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
 
 REPO = Path(__file__).resolve().parents[1]
 #: Long enough for the robot to grow, hit walls and be pressed against them for many cycles.
-CFG = ExperimentConfig(cycles=1200)
+#: Dynamic physics: its checkpoints wait for a cycle without contact and hold pybullet's state
+#: (a kinematic run's are exact at any cycle: tests/test_batch_resume.py).
+CFG = ExperimentConfig(cycles=1200).replace(physics="dynamic")
 SEED = 6  # a run with contact (149 of 1200 cycles pressed): checkpoints must wait for it
 
 
@@ -144,7 +146,7 @@ from reproduce.runner import Reporter, run_one
 class Started(Reporter):
     def on_cycle_block(self, records, start, end):
         print("running", flush=True)
-run_one(ExperimentConfig(cycles={cycles}), {seed}, [Started()], block=50,
+run_one(ExperimentConfig(cycles={cycles}).replace(physics="dynamic"), {seed}, [Started()], block=50,
         checkpoint=sys.argv[1], checkpoint_every=0)
 print("finished", flush=True)
 """
