@@ -27,6 +27,10 @@ from .events import EventLog
 from .population import Population
 from .tables import HIDDEN, INPUT, OUTPUT, AxonTable, DendriteTable, NeuronTable
 
+#: The :class:`NetworkConfig` keys a network's structure is built on: a network keeps them
+#: for life (:meth:`Network.reconfigure`).
+STRUCTURE_KEYS = ("n_inputs", "n_outputs", "output_pairs")
+
 
 @dataclass
 class NetworkSummary:
@@ -146,6 +150,32 @@ class Network:
             edit.add_excitatory_axon(self, int(s), den, float(weight), "hand_wired")
         edit.renormalise(self, owner)
         return den
+
+    def reconfigure(self, config: NetworkConfig) -> None:
+        """Run on under ``config`` from the next cycle: a network grown under one
+        configuration continued under another (say with every adaptation off).
+
+        The keys that define the structure (:data:`STRUCTURE_KEYS`: how many inputs and
+        outputs, which outputs are paired) must be the same. Tables, counters, traces, the
+        random generator and the event log are kept. When ``class_axon_rate`` changes, the
+        cycle of the next occasional class axon (Sect. 5) is drawn again at the new rate (at
+        rate 0: never, and no random number drawn), so that the old schedule adds no class
+        axon the new rate would not; under an equal config nothing changes at all."""
+        if self.population is not None and len(self.population) > 1:
+            raise ValueError("this network is a run of a population: reconfigure it alone")
+        for key in STRUCTURE_KEYS:
+            old, new = getattr(self.config, key), getattr(config, key)
+            if old != new:
+                raise ValueError(
+                    f"config.{key}={new!r}: the network was built with {key}={old!r}; "
+                    "expected the same"
+                )
+        if config == self.config:
+            return
+        rate_changed = config.class_axon_rate != self.config.class_axon_rate
+        self.config = config
+        if rate_changed:
+            self.next_class_axon_cycle = self.cycle + self._draw_next_class_axon()
 
     # ------------------------------------------------------------------ one cycle
     def step(self, input_current: Tensor, reward: float) -> Tensor:
@@ -312,6 +342,7 @@ __all__ = [
     "OUTPUT",
     "Network",
     "NetworkSummary",
+    "STRUCTURE_KEYS",
     "Topology",
     "warm_up",
 ]

@@ -1108,3 +1108,62 @@ def test_config_is_frozen() -> None:
     cfg = NetworkConfig()
     with pytest.raises(AttributeError):
         cfg.eta_a = 0.2  # type: ignore[misc]
+
+
+# ---------------------------------------------------------------------- reconfigure
+def _grown(seed: int = 0, cycles: int = 1500) -> Network:
+    """A network grown from random inputs and rewards (low θ_R, occasional class axons)."""
+    net = Network.initial(NetworkConfig(theta_R_positive=2.0, theta_R_negative=2.0), seed=seed)
+    gen = torch.Generator().manual_seed(seed + 1)
+    for _ in range(cycles):
+        net.step(torch.rand(net.config.n_inputs, generator=gen), float(torch.rand(()) * 2 - 1))
+    return net
+
+
+def _tables(net: Network) -> dict[str, torch.Tensor]:
+    return {
+        f"{name}.{col}": values.clone()
+        for name, table in (("n", net.neurons), ("d", net.dendrites), ("a", net.axons))
+        for col, values in table.columns().items()
+        if col in ("uid", "alive", "layer", "owner", "source", "target_dendrite", "weight")
+    }
+
+
+def test_reconfigured_with_adaptation_off_a_grown_network_keeps_every_weight() -> None:
+    from reproduce.baselines import frozen  # every adaptation of Sects. 4-5 off
+
+    net = _grown()
+    assert net.summary().hidden_neurons > 0 and net.config.class_axon_rate > 0
+    net.next_class_axon_cycle = net.cycle + 5  # due under the old schedule
+    before, events = _tables(net), net.events.total
+    net.reconfigure(frozen(net.config))
+    assert net.next_class_axon_cycle > net.cycle + 10**15  # never, at rate 0
+    gen = torch.Generator().manual_seed(7)
+    spikes = 0.0
+    for _ in range(500):
+        out = net.step(torch.rand(net.config.n_inputs, generator=gen), float(torch.rand(()) - 0.5))
+        spikes += float(out.sum())
+    assert spikes > 0  # it still runs Eqs. 2-5
+    assert net.events.total == events
+    after = _tables(net)
+    assert before.keys() == after.keys()
+    for key, value in before.items():
+        assert torch.equal(value, after[key]), key
+
+
+def test_reconfigured_with_an_equal_config_a_network_runs_on_bit_for_bit() -> None:
+    a = _grown(seed=3, cycles=400)
+    b = from_bytes(to_bytes(a))
+    b.reconfigure(NetworkConfig.replace(b.config))  # equal, not the same object
+    gen_a, gen_b = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
+    for _ in range(300):
+        a.step(torch.rand(12, generator=gen_a), 0.3)
+        b.step(torch.rand(12, generator=gen_b), 0.3)
+    assert to_bytes(a) == to_bytes(b)
+
+
+def test_reconfigure_refuses_another_structure_in_one_line() -> None:
+    net = Network.initial(NetworkConfig())
+    with pytest.raises(ValueError, match=r"^config.output_pairs=\(\(0, 2\), \(1, 3\)\): the net"):
+        net.reconfigure(NetworkConfig(output_pairs=((0, 2), (1, 3))))
+    assert net.config == NetworkConfig()
