@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from growsnn_torch import Population, SpikingController, warm_up
+from growsnn_torch import Network, Population, SpikingController, warm_up
 from growsnn_torch import checkpoint as net_ckpt
 from sim import PeoplebotWanderVectorEnv
 
@@ -82,20 +82,26 @@ def split(seeds: Sequence[int], batches: int) -> list[list[int]]:
     return out
 
 
-def run_batch(config: ExperimentConfig, seeds: Sequence[int]) -> list[RunResult]:
+def run_batch(
+    config: ExperimentConfig,
+    seeds: Sequence[int],
+    start_networks: Sequence[Network] | None = None,
+) -> list[RunResult]:
     """The runs (config, seed) for every seed of ``seeds``, stepped together; results in the
-    order of ``seeds``, each identical to ``run_one(config, seed)``. ``wall_s`` is the whole
-    batch's time (all its runs end together)."""
+    order of ``seeds``, each identical to ``run_one(config, seed)`` (with
+    ``start_network=start_networks[i]`` for a config that continues another run's networks,
+    ``config.continues``). ``wall_s`` is the whole batch's time (all its runs end together)."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds=[]: expected at least one seed")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds={seeds}: expected each seed once")
+    starts = _start_networks(seeds, start_networks)
     if not batchable(config):
-        return [run_one(config, s) for s in seeds]
+        return [run_one(config, s, start_network=n) for s, n in zip(seeds, starts, strict=True)]
     seed_everything(seeds[0])
     t0 = time.perf_counter()
-    batch = start_batch(config, seeds)
+    batch = start_batch(config, seeds, start_networks)
     try:
         step_batch(batch)
     finally:
@@ -119,6 +125,20 @@ def run_batch(config: ExperimentConfig, seeds: Sequence[int]) -> list[RunResult]
             )
         )
     return results
+
+
+def _start_networks(
+    seeds: Sequence[int], start_networks: Sequence[Network] | None
+) -> list[Network | None]:
+    """One start network (or None) per seed."""
+    if start_networks is None:
+        return [None] * len(seeds)
+    if len(start_networks) != len(seeds):
+        raise ValueError(
+            f"start_networks: {len(start_networks)} networks for {len(seeds)} seeds; "
+            "expected one per seed"
+        )
+    return list(start_networks)
 
 
 class BatchRecords:
@@ -158,9 +178,14 @@ class Batch:
     records: BatchRecords
 
 
-def start_batch(config: ExperimentConfig, seeds: Sequence[int]) -> Batch:
+def start_batch(
+    config: ExperimentConfig,
+    seeds: Sequence[int],
+    start_networks: Sequence[Network] | None = None,
+) -> Batch:
     """The env reset with ``seeds`` (robot i with seeds[i], as ``run_one`` resets its env),
-    the controllers made as ``run_one`` makes them, their networks in one population."""
+    the controllers made as ``run_one`` makes them (run i from ``start_networks[i]`` when
+    the config continues other runs), their networks in one population."""
     if not batchable(config):
         raise ValueError(
             f"controller={config.controller!r}: expected one of {BATCHED_CONTROLLERS} in a batch"
@@ -168,7 +193,8 @@ def start_batch(config: ExperimentConfig, seeds: Sequence[int]) -> Batch:
     env = PeoplebotWanderVectorEnv.of(config.env, len(seeds))
     try:
         warm_up(config.network)  # torch's one-off costs, before the loop
-        controllers = [make_controller(config, s) for s in seeds]
+        starts = _start_networks(seeds, start_networks)
+        controllers = [make_controller(config, s, n) for s, n in zip(seeds, starts, strict=True)]
         obs, info = env.reset(seed=list(seeds))
     except BaseException:
         env.close()

@@ -37,10 +37,13 @@ import sim
 from growsnn_torch import ControllerConfig, DifferenceRateDecoder, NetworkConfig, PairedRateEncoder
 from growsnn_torch import config as netconfig
 from growsnn_torch.config import ConfigError, coerce
+from growsnn_torch.network import STRUCTURE_KEYS
 from sim import WanderConfig, resolve_world
 from sim.robot import SONAR_INDICES
 
 CONTROLLERS = ("growsnn", "random", "braitenberg", "handwired", "handwired_learning")
+#: Controllers whose runs end with a network (stored, and one another run may continue).
+NETWORK_CONTROLLERS = ("growsnn", "handwired", "handwired_learning")
 #: Reward variants of Fig. 5, as the simulator names them.
 REWARDS = tuple(sim.REWARDS)
 #: The built-in world; any other world is a generated office or a MobileRobots ``.map`` file.
@@ -58,7 +61,7 @@ SECTIONS = ("network", "coding", "reward_config", "drive")
 #: of the stored form, so that every run stored before the key existed keeps its configuration
 #: hash and is still found; any other value is written. Reading a stored form, a missing key
 #: takes this value, not today's default.
-ADDED_KEYS: dict[str, Any] = {"physics": "dynamic"}
+ADDED_KEYS: dict[str, Any] = {"physics": "dynamic", "continues": None}
 
 
 #: Output positions of the robot's network (left forward, left backward, right forward, right
@@ -88,6 +91,25 @@ def robot_network() -> NetworkConfig:
 
 
 @dataclass(frozen=True)
+class Continuation:
+    """Where a run's network comes from when it is not the initial one: the final network of
+    the run ``run`` with the same seed (a run of a controller with a network,
+    :data:`NETWORK_CONTROLLERS`) — a network trained in one world that drives on in another.
+
+    From the first cycle the network runs under the new run's own ``network`` section
+    (:meth:`growsnn_torch.Network.reconfigure`; the structure keys must be the same), with
+    every adaptation of Sects. 4–5 off if not ``learning`` (:func:`reproduce.baselines.frozen`
+    of that section: the weights and the structure stay as they are). The world, reward and
+    coding are the new run's; the robot starts afresh at its start pose."""
+
+    run: ExperimentConfig
+    learning: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"run": self.run.to_dict(), "learning": self.learning}
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     """Everything one closed-loop run depends on, apart from its seed."""
 
@@ -108,6 +130,12 @@ class ExperimentConfig:
     """Input/output coding of Sect. 6, keys ``coding.<field>``."""
     record_every: int = 1
     """Stride (cycles) of the network-size samples in the run records."""
+    continues: Continuation | None = None
+    """None: the run starts from the initial network of Sect. 6. Otherwise the run whose
+    final network this run starts from (:class:`Continuation`). Key ``continues`` of the
+    stored form (``{"run": <that run's stored form>, "learning": true}``, left out when
+    None), so that this run's hash names the run it continues and its configuration alone
+    repeats both."""
 
     def __post_init__(self) -> None:
         # every value as its declared type (1 -> 1.0 for a float, lists -> tuples), so that
@@ -119,6 +147,8 @@ class ExperimentConfig:
                 if isinstance(value, NetworkConfig):
                     value = netconfig.to_dict(value)
                 object.__setattr__(self, f.name, _network(value))
+            elif f.name == "continues":
+                object.__setattr__(self, f.name, _continuation(value))
             elif f.name != "env":
                 object.__setattr__(self, f.name, coerce(f.name, value, hints[f.name]))
         _check_int("cycles", self.cycles, 1)
@@ -133,6 +163,7 @@ class ExperimentConfig:
             raise ConfigError(f"controller={self.controller!r}: expected one of {CONTROLLERS}")
         check_world_name(self.env.world)
         self._check_robot()
+        self._check_continuation()
 
     def _check_robot(self) -> None:
         """The sections fit the robot: six sonars, two inputs per sonar, two outputs per wheel."""
@@ -167,6 +198,29 @@ class ExperimentConfig:
                 f"faults={self.env.faults!r}: sonar index expected in 0..{NUM_SONARS - 1}"
             )
 
+    def _check_continuation(self) -> None:
+        """A run that continues another's network is a growsnn run on the same structure."""
+        if self.continues is None:
+            return
+        before = self.continues.run
+        if self.controller != "growsnn":
+            raise ConfigError(
+                f"continues: controller={self.controller!r} cannot continue another run's "
+                "network; expected controller 'growsnn'"
+            )
+        if before.controller not in NETWORK_CONTROLLERS:
+            raise ConfigError(
+                f"continues.run.controller={before.controller!r} ends without a network; "
+                f"expected one of {NETWORK_CONTROLLERS}"
+            )
+        for key in STRUCTURE_KEYS:
+            ours, theirs = getattr(self.network, key), getattr(before.network, key)
+            if ours != theirs:
+                raise ConfigError(
+                    f"network.{key}={_plain(ours)!r}: the network it continues has "
+                    f"{_plain(theirs)!r}; expected the same"
+                )
+
     # ------------------------------------------------------------------ plain data
     def to_dict(self) -> dict[str, Any]:
         """The full resolved configuration in its stored form (see the module doc): every
@@ -193,6 +247,7 @@ class ExperimentConfig:
             "coding": _plain_fields(self.coding),
             **env,
             "record_every": self.record_every,
+            "continues": None if self.continues is None else self.continues.to_dict(),
         }
 
     @classmethod
@@ -330,7 +385,10 @@ def _check_int(name: str, value: Any, low: int) -> None:
 
 
 def _plain(value: Any) -> Any:
-    """Typed config data as JSON data: dataclasses as objects, tuples as lists."""
+    """Typed config data as JSON data: dataclasses as objects, tuples as lists, a whole
+    config (and a :class:`Continuation`) in its stored form."""
+    if isinstance(value, ExperimentConfig | Continuation):
+        return value.to_dict()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return _plain_fields(value)
     if isinstance(value, tuple | list):
@@ -342,6 +400,26 @@ def _plain(value: Any) -> Any:
 
 def _plain_fields(value: Any) -> dict[str, Any]:
     return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+
+
+def _continuation(value: Any) -> Continuation | None:
+    """The ``continues`` key: None, a :class:`Continuation`, or its stored form (errors
+    name the key)."""
+    if value is None or isinstance(value, Continuation):
+        return value
+    expected = 'expected null or {"run": <a run\'s stored config>, "learning": true|false}'
+    if not isinstance(value, dict) or "run" not in value or set(value) - {"run", "learning"}:
+        raise ConfigError(f"continues={value!r}: {expected}")
+    learning = value.get("learning", True)
+    if not isinstance(learning, bool):
+        raise ConfigError(f"continues.learning={learning!r}: expected true or false")
+    run = value["run"]
+    if isinstance(run, ExperimentConfig):
+        return Continuation(run, learning)
+    try:
+        return Continuation(ExperimentConfig.from_dict(run), learning)
+    except ConfigError as exc:
+        raise ConfigError(f"continues.run: {_one_line(exc)}") from None
 
 
 def _network(value: Any) -> NetworkConfig:
@@ -362,6 +440,7 @@ def _network(value: Any) -> NetworkConfig:
 __all__ = [
     "CONTROLLERS",
     "ADDED_KEYS",
+    "NETWORK_CONTROLLERS",
     "ENV_KEYS",
     "NUM_SONARS",
     "OFFICE",
@@ -369,6 +448,7 @@ __all__ = [
     "SECTIONS",
     "ConfigError",
     "ExperimentConfig",
+    "Continuation",
     "canonical_json",
     "check_world",
     "check_world_name",

@@ -47,7 +47,7 @@ from .config import ExperimentConfig
 from .ray_runs import RunFiles, map_runs_on_ray, run_task, store_files
 from .ray_runs import Task as RayTask
 from .runner import run_one
-from .store import Job, save_result
+from .store import Job, save_result, start_network
 
 EXECUTORS = ("local", "ray")
 #: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
@@ -88,7 +88,12 @@ def _work(
     ckpt = resume_.checkpoint_path(runs_dir, config, seed)
     try:
         result = run_one(
-            config, seed, checkpoint=ckpt, checkpoint_every=checkpoint_every, resume=resume
+            config,
+            seed,
+            checkpoint=ckpt,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+            start_network=start_network(runs_dir, config, seed),
         )
     except resume_.RunInterrupted as stop:
         if in_pool:  # leave the worker at once: never pick up another job after a signal
@@ -103,7 +108,10 @@ def _work_batch(config: ExperimentConfig, seeds: list[int], runs_dir: str) -> li
     """Runs ``seeds`` of ``config`` as one batch (:func:`reproduce.batch.run_batch`, no
     checkpoints), each stored as :func:`_work` stores a run."""
     paths = []
-    for result in run_batch(config, seeds):
+    starts = None
+    if config.continues is not None:
+        starts = [start_network(runs_dir, config, s) for s in seeds]
+    for result in run_batch(config, seeds, starts):
         paths.append(str(save_result(result, runs_dir)))
         resume_.checkpoint_path(runs_dir, config, result.seed).unlink(missing_ok=True)
     return paths

@@ -16,6 +16,10 @@ result is stored. Workers get SIGTERM when the parent dies (Linux ``PR_SET_PDEAT
 killed sweep leaves no orphan computing on; an interrupted parent sends SIGTERM to its workers,
 which checkpoint and exit.
 
+A run that continues another (``config.continues``: it starts from that run's final network,
+reproduce/adapt.py) runs after it: the jobs go to the executor in waves (:func:`waves`), each
+wave once the runs it continues are stored.
+
 The storage names (``save_result``, ``load_result``, ``is_finished``, ``result_path``,
 ``bad_checkpoints``, ``Job``) and the pool (``run_pool``, ``default_workers``) are re-exported
 here from :mod:`reproduce.store` and :mod:`reproduce.executors`, where they live.
@@ -29,6 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .config import ExperimentConfig
 from .executors import Executor, LocalExecutor, default_workers, run_pool
 from .gitinfo import git_commit
 from .runner import RunResult
@@ -84,6 +89,7 @@ def run_many(
     tidy(runs_dir, jobs)
     running = [i for i, (c, s) in enumerate(jobs) if not is_finished(runs_dir, c, s)]
     todo = [jobs[i] for i in running]
+    order = waves(todo, runs_dir)  # (a run that continues an unplanned one fails here)
     skipped = len(jobs) - len(todo)
     if executor is None:
         executor = LocalExecutor(workers, checkpoint_every=checkpoint_every, resume=resume)
@@ -114,12 +120,39 @@ def run_many(
                 load(i)
 
     try:
-        if todo:
-            executor.map_runs(todo, runs_dir, stored)
+        for wave in order:
+            executor.map_runs(wave, runs_dir, stored)
     finally:
         bar.close()
     results = [loaded[i] if i in loaded else load(i) for i in range(len(jobs))]
     return Sweep(results=results, ran=len(todo), skipped=skipped)
+
+
+def waves(todo: Sequence[Job], runs_dir: Path) -> list[list[Job]]:
+    """``todo`` in the order it can run: a run that continues another run of ``todo``
+    (``config.continues``, the same seed) comes in a later wave than that run; within a wave,
+    the order of ``todo``. Raises :class:`ValueError` (one line) for a run that continues one
+    neither in ``todo`` nor stored under ``runs_dir``."""
+    planned = {(c.config_hash(), s) for c, s in todo}
+
+    def depth(config: ExperimentConfig, seed: int) -> int:
+        if config.continues is None:
+            return 0
+        before = config.continues.run
+        if (before.config_hash(), seed) in planned:
+            return 1 + depth(before, seed)
+        if is_finished(runs_dir, before, seed):
+            return 0
+        raise ValueError(
+            f"run {config.config_hash()[:12]} seed {seed} continues run "
+            f"{before.config_hash()[:12]} seed {seed}, which is neither stored in {runs_dir} "
+            "nor among the jobs"
+        )
+
+    levels = [depth(c, s) for c, s in todo]
+    return [
+        [job for job, d in zip(todo, levels, strict=True) if d == k] for k in sorted(set(levels))
+    ]
 
 
 __all__ = [
@@ -134,4 +167,5 @@ __all__ = [
     "run_many",
     "run_pool",
     "save_result",
+    "waves",
 ]

@@ -39,20 +39,21 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from growsnn_torch.checkpoint import atomic_write
+from growsnn_torch.checkpoint import atomic_write, from_bytes
 
 from . import resume as resume_
 from .config import ExperimentConfig
 from .runner import Reporter, run_one
-from .store import Job, save_result
+from .store import Job, save_result, start_network_path
 
 #: What a run's task sends: ("started", {...}), ("checkpoint", bytes) or ("result", RunFiles).
 Message = tuple[str, Any]
 #: One stored run: file name -> bytes (as save_result wrote them).
 RunFiles = dict[str, bytes]
 #: The body of a run's Ray task: (config dict, seed, checkpoint bytes or None, cycles
-#: between checkpoints) -> messages.
-Task = Callable[[dict[str, Any], int, bytes | None, int], Iterator[Message]]
+#: between checkpoints[, the bytes of the network a run that continues another starts
+#: from: passed for those runs only]) -> messages.
+Task = Callable[..., Iterator[Message]]
 #: Ray errors after which a run is submitted again (names in ``ray.exceptions``): its worker
 #: process died, its node died, or an object it sent was lost with its node.
 LOST = {"NodeDiedError": "node", "WorkerCrashedError": "worker", "ObjectLostError": "output"}
@@ -77,10 +78,16 @@ def _node_id() -> str:
 
 
 def run_task(
-    config: dict[str, Any], seed: int, checkpoint: bytes | None = None, checkpoint_every: int = 0
+    config: dict[str, Any],
+    seed: int,
+    checkpoint: bytes | None = None,
+    checkpoint_every: int = 0,
+    start_network: bytes | None = None,
 ) -> Iterator[Message]:
     """One run (config, seed) with one torch thread, continued from ``checkpoint`` (bytes of a
     run checkpoint) if given; yields the messages of the module docstring.
+    ``start_network``: the bytes of the network checkpoint that a run continuing another
+    (``config["continues"]``) starts from, sent by the driver, which has that run stored.
 
     The run goes on in a thread of this task, so that its checkpoints are sent while it runs;
     its exception, if any, is raised here."""
@@ -99,6 +106,7 @@ def run_task(
 
         def work() -> None:
             try:
+                network = None if start_network is None else from_bytes(start_network, "start")
                 result = run_one(
                     cfg,
                     seed,
@@ -106,6 +114,7 @@ def run_task(
                     checkpoint=ckpt,
                     checkpoint_every=checkpoint_every,
                     resume=checkpoint is not None,
+                    start_network=network,
                 )
                 folder = Path(tmp) / "run"
                 save_result(result, folder)
@@ -173,8 +182,10 @@ def map_runs_on_ray(
     def submit(i: int) -> None:
         config, seed = jobs[i]
         data = ckpts[i].read_bytes() if i in held else None
+        network = start_network_path(runs_dir, config, seed)
+        extra = () if network is None else (network.read_bytes(),)
         attempts[i] += 1
-        pending[remote.remote(config.to_dict(), seed, data, checkpoint_every)] = i
+        pending[remote.remote(config.to_dict(), seed, data, checkpoint_every, *extra)] = i
 
     waiting = list(range(len(jobs)))  # jobs to submit, retries first
 

@@ -29,7 +29,13 @@ from growsnn_torch import Network, SpikingController, warm_up
 from sim import PeoplebotWanderEnv
 
 from . import resume as resume_
-from .baselines import BraitenbergController, Controller, HandWiredController, RandomController
+from .baselines import (
+    BraitenbergController,
+    Controller,
+    HandWiredController,
+    RandomController,
+    frozen,
+)
 from .config import NUM_SONARS, ExperimentConfig
 
 #: Table 1's nine rows (paper order), as snake_case keys.
@@ -181,8 +187,28 @@ def seed_independent(config: ExperimentConfig) -> bool:
     return config.controller in DETERMINISTIC_CONTROLLERS and config.env.sonar_noise_std_m == 0.0
 
 
-def make_controller(config: ExperimentConfig, seed: int) -> Controller:
-    """The controller named by ``config.controller``, seeded."""
+def make_controller(
+    config: ExperimentConfig, seed: int, start_network: Network | None = None
+) -> Controller:
+    """The controller named by ``config.controller``, seeded. A run that continues another
+    (``config.continues``) drives ``start_network``, the final network of that run with
+    this seed, taken over (it changes as the run goes) and reconfigured to
+    ``config.network`` (:func:`reproduce.baselines.frozen` of it if not ``learning``)."""
+    if (config.continues is None) != (start_network is None):
+        if start_network is None:
+            before = config.continues.run.config_hash()[:12]  # type: ignore[union-attr]
+            raise ValueError(
+                f"config.continues: this run continues the network of run {before}, seed "
+                f"{seed}; expected it as start_network"
+            )
+        raise ValueError("start_network: expected None for a run that continues no other run")
+    if start_network is not None:
+        assert config.continues is not None
+        controller = SpikingController(config.network, config.coding, seed=seed)
+        network_config = config.network if config.continues.learning else frozen(config.network)
+        start_network.reconfigure(network_config)
+        controller.network = start_network
+        return controller
     if config.controller == "growsnn":
         return SpikingController(config.network, config.coding, seed=seed)
     if config.controller == "random":
@@ -202,8 +228,11 @@ def run_one(
     checkpoint: str | os.PathLike[str] | None = None,
     checkpoint_every: int = 0,
     resume: bool = False,
+    start_network: Network | None = None,
 ) -> RunResult:
-    """One closed-loop run of ``config.cycles`` cycles with ``seed``.
+    """One closed-loop run of ``config.cycles`` cycles with ``seed``; a run that continues
+    another (``config.continues``) starts from ``start_network``, that run's final network
+    (:func:`make_controller`; :func:`reproduce.store.start_network` reads it).
 
     With ``checkpoint`` (a path), the run's whole state is written there atomically every
     ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the run then
@@ -216,7 +245,7 @@ def run_one(
     env = PeoplebotWanderEnv(config.env)
     try:
         warm_up(config.network)  # torch's one-off costs, before the real-time loop
-        controller = make_controller(config, seed)
+        controller = make_controller(config, seed, start_network)
         for r in reporters:
             r.on_run_start(config, seed)
         records = RunRecords.empty(config.cycles, config.record_every)

@@ -18,7 +18,7 @@ import json
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from . import resume as resume_
 from .config import ExperimentConfig
 from .gitinfo import git_commit
 from .runner import RunRecords, RunResult
+
+if TYPE_CHECKING:
+    from growsnn_torch import Network
 
 FORMAT = "growsnn-reproduce-run"
 FORMAT_VERSION = 1
@@ -122,6 +125,34 @@ def is_finished(runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed
         return all((path.parent / v).is_file() for v in doc["files"].values() if v is not None)
     except (OSError, ValueError, KeyError, TypeError):
         return False
+
+
+def start_network_path(
+    runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed: int
+) -> Path | None:
+    """The network file that run (config, seed) starts from: the stored final network of
+    the run it continues (``config.continues``, the same seed) under ``runs_dir``; None for a
+    run that continues none. Raises :class:`FileNotFoundError` (one line naming both runs)
+    when that run is not stored there."""
+    if config.continues is None:
+        return None
+    before = config.continues.run
+    path = result_path(runs_dir, before, seed)
+    if not is_finished(runs_dir, before, seed):
+        raise FileNotFoundError(
+            f"run {config.config_hash()[:12]} seed {seed} continues run "
+            f"{before.config_hash()[:12]} seed {seed}, which is not stored in {runs_dir}"
+        )
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    return Path(runs_dir) / doc["files"]["network"]
+
+
+def start_network(
+    runs_dir: str | os.PathLike[str], config: ExperimentConfig, seed: int
+) -> Network | None:
+    """The network run (config, seed) starts from (:func:`start_network_path`), loaded."""
+    path = start_network_path(runs_dir, config, seed)
+    return None if path is None else growsnn_torch.load(path)
 
 
 def tidy(runs_dir: Path, jobs: Sequence[Job]) -> None:
@@ -236,6 +267,8 @@ __all__ = [
     "result_path",
     "run_stem",
     "save_result",
+    "start_network",
+    "start_network_path",
     "tidy",
     "write_json",
     "write_text",
