@@ -4,6 +4,8 @@ Used by Figures 5 and 6. The paper shows one run per curve; here each curve is t
 several seeds, with a 95% confidence band of that mean (Student t), and the difference in
 *late reward* (mean reward of a run's last quarter) between two variants is tested with
 Welch's t-test (two-sided, unequal variances), with the Mann–Whitney U test beside it.
+Runs that come in pairs (a run and its twin of the same seed, reproduce/adapt.py) are
+compared by :func:`paired`: the paired t-test, with the Wilcoxon signed-rank test beside it.
 """
 
 from __future__ import annotations
@@ -131,6 +133,53 @@ def compare(a: Sequence[float], b: Sequence[float], label_a: str, label_b: str) 
     return out
 
 
+def paired(
+    a: Sequence[float], b: Sequence[float], label_a: str, label_b: str, quantity: str
+) -> dict[str, Any]:
+    """The paired t-test and the Wilcoxon signed-rank test (both two-sided) of ``a`` vs
+    ``b``, where ``a[i]`` and ``b[i]`` are one pair (two runs of a seed, or two windows of one
+    run). ``difference`` is the mean of ``a[i] - b[i]``; p-values are None with fewer than
+    two pairs or differences without any variance."""
+    from scipy import stats
+
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired: {a.shape} and {b.shape} values; expected one list of pairs")
+    d = a - b
+    out: dict[str, Any] = {
+        "quantity": quantity,
+        "groups": [label_a, label_b],
+        "n": int(a.size),
+        "mean": [_num(a.mean()) if a.size else None, _num(b.mean()) if b.size else None],
+        "difference": _num(d.mean()) if a.size else None,
+        "paired_t": None,
+        "paired_p": None,
+        "wilcoxon_w": None,
+        "wilcoxon_p": None,
+        "test": "paired t-test, two-sided (Wilcoxon signed-rank, two-sided, beside it)",
+    }
+    if a.size >= 2 and np.all(np.isfinite(d)) and np.std(d) > 1e-12:
+        t = stats.ttest_rel(a, b)
+        out["paired_t"], out["paired_p"] = _num(t.statistic), _num(t.pvalue)
+        w = stats.wilcoxon(a, b, alternative="two-sided")
+        out["wilcoxon_w"], out["wilcoxon_p"] = _num(w.statistic), _num(w.pvalue)
+    return out
+
+
+def describe_paired(result: dict[str, Any]) -> str:
+    """One line: what was compared, the means, the mean difference and the p-values."""
+    a, b = result["groups"]
+    ma, mb = result["mean"]
+    p, w = result["paired_p"], result["wilcoxon_p"]
+    p_text = f"paired t p = {p:.3g}" if p is not None else "p not defined"
+    w_text = f", Wilcoxon p = {w:.3g}" if w is not None else ""
+    return (
+        f"{result['quantity']}: {a} {_fmt(ma)} vs {b} {_fmt(mb)}, difference "
+        f"{_fmt(result['difference'])} (n = {result['n']} pairs): {p_text}{w_text}"
+    )
+
+
 def describe_test(result: dict[str, Any]) -> str:
     """One line: the test, the means and the p-value."""
     a, b = result["groups"]
@@ -166,8 +215,10 @@ __all__ = [
     "SMOOTH_WINDOW",
     "compare",
     "curve",
+    "describe_paired",
     "describe_test",
     "late_reward",
+    "paired",
     "positive_share",
     "smooth",
 ]

@@ -31,6 +31,7 @@ from .curves import SMOOTH_WINDOW, Curve, curve
 from .experiment import Plan, Report, run_experiment
 from .gitinfo import CODE_PATHS, short_commit
 from .parallel import Sweep
+from .plots import mark_cycle
 from .tracking import Tracker, probe, tracking_uri
 
 if TYPE_CHECKING:
@@ -309,16 +310,6 @@ def fault_response(
         "identical_before": identical,
         "affected": affected,
     }
-
-
-def mark_cycle(fig: Any, cycle: float, label: str, path: str | os.PathLike[str] | None = None):
-    """A dashed vertical line at ``cycle`` on every axes of ``fig`` (saved again to ``path``)."""
-    for ax in fig.axes:
-        ax.axvline(cycle, color="k", ls="--", lw=1.0, label=label)
-        ax.legend(loc="lower right", fontsize="small")
-    if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
 
 
 __all__ = [

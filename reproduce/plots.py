@@ -90,6 +90,16 @@ def plot_curves(
     return fig
 
 
+def mark_cycle(fig: Figure, cycle: float, label: str, path: str | os.PathLike[str] | None = None):
+    """A dashed vertical line at ``cycle`` on every axes of ``fig`` (saved again to ``path``)."""
+    for ax in fig.axes:
+        ax.axvline(cycle, color="k", ls="--", lw=1.0, label=label)
+        ax.legend(loc="lower right", fontsize="small")
+    if path is not None:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
 def plot_table1(
     rows: Mapping[str, Mapping[str, float | None]],
     runs: Sequence[Mapping[str, Any]],
@@ -136,4 +146,11 @@ def plot_table1(
     return fig
 
 
-__all__ = ["import_matplotlib", "plot_curves", "plot_network", "plot_table1", "plot_trajectory"]
+__all__ = [
+    "import_matplotlib",
+    "mark_cycle",
+    "plot_curves",
+    "plot_network",
+    "plot_table1",
+    "plot_trajectory",
+]
