@@ -211,7 +211,8 @@ def resolve_start(parser: cli.Parser, args: Args) -> Start:
         if args.map is not None:
             changes["world"] = str(Path(args.map).expanduser().resolve())
         if network is not None:
-            changes["network"] = network.config
+            # the stored network is the start (of a run that continued another, too)
+            changes |= {"network": network.config, "continues": None}
         config = base.replace(**changes).with_overrides(args.set)
         check_world(config.env.world)  # (a stored run's .map too: it may be gone)
     except ConfigError as exc:
