@@ -186,7 +186,7 @@ def same_until(a: RunRecords, b: RunRecords, cycle: int) -> bool:
         if a.cycle[k][:cycle].tobytes() != b.cycle[k][:cycle].tobytes():
             return False
     taken = a.size["size_cycle"] <= cycle
-    return all(np.array_equal(a.size[k][taken], b.size[k][: len(a.size[k])][taken]) for k in a.size)
+    return all(np.array_equal(a.size[k][taken], b.size[k][taken]) for k in a.size)
 
 
 #: The record columns of what the robot did (its sonar readings left out: a broken sonar's
@@ -277,7 +277,8 @@ def _target(test: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _per_seed(curves: Mapping[str, Curve], seeds: Mapping[str, Sequence[int]]) -> dict:
+def _curves_doc(curves: Mapping[str, Curve], seeds: Mapping[str, Sequence[int]]) -> dict:
+    """The curves as stored, each with the seeds of its ``per_seed`` rows."""
     return {label: c.to_dict() | {"seeds": list(seeds[label])} for label, c in curves.items()}
 
 
@@ -344,7 +345,7 @@ def sonar_doc(
             "late_above_right_after_failure": _target(tests["recovery"]),
         },
         "alpha": ALPHA,
-        "curves": _per_seed(curves, {k: [r.seed for r in v] for k, v in by_label.items()}),
+        "curves": _curves_doc(curves, {k: [r.seed for r in v] for k, v in by_label.items()}),
         "runs": {label: [table1_row(r) for r in runs] for label, runs in by_label.items()},
         "configs": {label: c.to_dict() for label, c in configs.items()},
         "config_hashes": {label: c.config_hash() for label, c in configs.items()},
@@ -502,7 +503,7 @@ def world_doc(
             "continued_above_fresh": _target(tests["continued_vs_fresh"]),
         },
         "alpha": ALPHA,
-        "curves": _per_seed(curves, dict.fromkeys(arms, seeds)),
+        "curves": _curves_doc(curves, dict.fromkeys(arms, seeds)),
         "runs": {
             "trained in A": [table1_row(a[s]) for s in seeds],
             **{
