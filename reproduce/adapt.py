@@ -1,7 +1,7 @@
 """Adaptation while it drives (the paper's Sect. 7): a sonar that breaks, a world that changes.
 
     python reproduce/adapt.py sonar     # 10 seeds x sonars 1, 2 dead from cycle 10000 of 20000
-    python reproduce/adapt.py sonar --seeds 4 --cycles 4000 --set physics=kinematic --out tmp
+    python reproduce/adapt.py sonar --seeds 4 --cycles 4000 --out tmp
     python reproduce/adapt.py sonar --fault stuck --sonars 0,1,2,3
     python reproduce/adapt.py world     # 10 seeds: 20000 cycles in the office, 10000 in gen:1000
     python reproduce/adapt.py world --world-b gen:1003 --b-cycles 5000 --out tmp
@@ -24,7 +24,7 @@ Writes OUT/adapt_sonar.{json,png} or OUT/adapt_world.{json,png} (every per-seed 
 tests, the targets met or not, and the reward curves: mean over seeds with a 95% band);
 tracked in MLflow (experiment "adapt") unless --no-mlflow; resumable like every script
 (runs stored in OUT/runs are reused). Runs of one config step together (``--batch auto``,
-this script's default; the same numbers as ``--batch off``). See docs/reproduce.md.
+the scripts' default; the same numbers as ``--batch off``). See docs/reproduce.md.
 """
 
 from __future__ import annotations
@@ -51,7 +51,6 @@ from reproduce.config import (
     parse_assignment,
 )
 from reproduce.curves import Curve, curve, describe_paired, paired
-from reproduce.executors import BATCH_MODES
 from reproduce.experiment import Plan, Report, reuse_line, run_script
 from reproduce.parallel import Sweep
 from reproduce.plots import mark_cycle, plot_curves
@@ -97,16 +96,6 @@ def metres(text: str) -> float:
 metres.__name__ = "metres"
 
 
-def _batch_flag() -> Any:
-    return cli.flag(
-        "auto",
-        "auto (this script's default): each worker steps its runs of one config together; off: "
-        "one run at a time (the same numbers; a batch writes no checkpoints, --resume runs one "
-        "at a time)",
-        choices=BATCH_MODES,
-    )
-
-
 @dataclass(frozen=True)
 class SonarArgs(cli.CommonArgs):
     """Flags of ``adapt.py sonar`` (plus the common flags; ``--cycles`` is the run length)."""
@@ -141,7 +130,6 @@ class SonarArgs(cli.CommonArgs):
         "5000 of 20000)",
         cli.positive_int,
     )
-    batch: str = _batch_flag()
 
 
 @dataclass(frozen=True)
@@ -166,7 +154,6 @@ class WorldArgs(cli.CommonArgs):
         "10000)",
         cli.non_negative_int,
     )
-    batch: str = _batch_flag()
 
 
 # ---------------------------------------------------------------------- measures

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import sim
-from growsnn_torch import ControllerConfig, DifferenceRateDecoder, NetworkConfig, PairedRateEncoder
+from growsnn_torch import ControllerConfig, NetworkConfig
 from growsnn_torch import config as netconfig
 from growsnn_torch.config import ConfigError, coerce
 from growsnn_torch.network import STRUCTURE_KEYS
@@ -69,6 +69,15 @@ ADDED_KEYS: dict[str, Any] = {"physics": "dynamic", "continues": None}
 #: relative position" (Sect. 5) offers a left-side "far" input to the right wheel's forward
 #: neuron first. 2/3 and 1/3 to four places, the values the stored runs were measured with.
 CROSSED_OUTPUT_POSITIONS = (0.6667, 0.3333, 0.0, 1.0)
+
+
+def robot_world() -> WanderConfig:
+    """The world of the robot experiment: :class:`sim.WanderConfig`'s defaults with MobileSim-like
+    kinematic physics (``physics="kinematic"``; docs/sim.md), as the paper's simulator
+    moved its robot. Table 1 under it lies in the same bands as under pybullet's dynamics
+    (docs/results.md), and a batch of its robots shares one world, so a reproduction is several
+    times faster. The simulator keeps its own default, the dynamic mode."""
+    return WanderConfig(physics="kinematic")
 
 
 def robot_network() -> NetworkConfig:
@@ -119,7 +128,7 @@ class ExperimentConfig:
     """``growsnn`` (the paper's network), or a baseline: ``random``, ``braitenberg``,
     ``handwired`` (the paper's network wired by hand as an avoider, no learning) or
     ``handwired_learning`` (the same wiring as the start of the paper's learning and growth)."""
-    env: WanderConfig = field(default_factory=WanderConfig)
+    env: WanderConfig = field(default_factory=robot_world)
     """The simulated world, robot and reward: the :class:`sim.WanderConfig` the run's
     environment is built from (docs/sim.md); its ``max_cycles`` is always ``cycles``. Its
     fields are top-level keys of the stored form (``world=…``, ``reward_config.<field>=…``)."""
@@ -182,15 +191,8 @@ class ExperimentConfig:
                 f"{self.network.output_pairs}: expected 4 outputs in 2 pairs (2 per motor)"
             )
         try:  # the coding's own checks (the controller would raise them at its start)
-            PairedRateEncoder(
-                self.coding.num_sensors,
-                self.coding.sensor_low,
-                self.coding.sensor_saturation,
-                self.coding.sensor_near_range,
-            )
-            DifferenceRateDecoder(
-                self.network.output_pairs, self.coding.rate_decay, self.coding.motor_gain
-            )
+            self.coding.encoder()
+            self.coding.decoder(self.network.output_pairs)
         except ValueError as exc:
             raise ConfigError(f"coding.{_one_line(exc)}") from None
         if any(f.sonar >= NUM_SONARS for f in self.env.faults):
@@ -262,7 +264,7 @@ class ExperimentConfig:
             if key not in known:
                 raise ConfigError(f"unknown config key {key!r}; expected one of {known}")
         values: dict[str, Any] = {k: v for k, v in data.items() if k in own}
-        defaults = _plain_fields(WanderConfig())
+        defaults = _plain_fields(robot_world())
         absent = {k: v for k, v in ADDED_KEYS.items() if "." not in k}
         values["env"] = {k: data.get(k, absent.get(k, defaults.get(k))) for k in ENV_KEYS}
         for key, value in ADDED_KEYS.items():

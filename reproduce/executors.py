@@ -11,15 +11,17 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
 
 * :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`; with ``batch``, each
   worker steps its share of the runs of one network config together
-  (:func:`reproduce.batch.run_batch`, the same results).
-* :class:`RayExecutor` — each run is a Ray task of one CPU (:mod:`reproduce.ray_runs`). The
-  task runs in a temporary folder *on the worker* and sends the driver bytes only: its
-  checkpoints while it runs, the stored run's files at the end; the driver writes them into
-  ``runs_dir`` (JSON last). So the workers need not share the driver's file system, and a
-  task that dies half way leaves nothing but its latest checkpoint behind. A run whose
-  worker or node is lost is submitted again (``max_retries``) and continues from that
-  checkpoint; an exception raised by the run itself is not retried (it would fail again)
-  and ends the sweep, with every run finished so far kept.
+  (:func:`reproduce.batch.run_batch`, the same results, each run checkpointed and resumed
+  from its own file as alone).
+* :class:`RayExecutor` — each run, or with ``batch`` each batch of runs, is a Ray task of
+  one CPU (:mod:`reproduce.ray_runs`). The task runs in a temporary folder *on the worker*
+  and sends the driver bytes only: each run's checkpoints while it runs, each stored run's
+  files as it ends; the driver writes them into ``runs_dir`` (JSON last). So the workers
+  need not share the driver's file system, and a task that dies half way leaves nothing but
+  its runs' latest checkpoints behind. The unfinished runs of a task whose worker or node is
+  lost are submitted again (``max_retries``), each continuing from its checkpoint; an
+  exception raised by a run itself is not retried (it would fail again) and ends the sweep,
+  with every run finished so far kept.
 
 Ray is an optional extra (``pip install -e .[ray]``); nothing here imports it until a
 :class:`RayExecutor` runs.
@@ -34,27 +36,25 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from growsnn_torch import Network
+
 from . import resume as resume_
-from .batch import batchable, max_batch, run_batch, split
-from .config import ExperimentConfig
+from .batch import Task, run_seeds, start_cycles, tasks_of
 from .ray_runs import RunFiles, map_runs_on_ray, run_task, store_files
 from .ray_runs import Task as RayTask
-from .runner import run_one
-from .store import Job, save_result, start_network
+from .store import Job, StoreRuns, start_network
 
 EXECUTORS = ("local", "ray")
 #: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
 #: run at a time.
 BATCH_MODES = ("auto", "off")
-#: One worker's task: a config and the seeds of its runs (more than one: one batch).
-Task = tuple[ExperimentConfig, list[int]]
 RAY_INSTALL_HINT = "pip install -e .[ray]"
 
 
@@ -67,7 +67,9 @@ def default_workers() -> int:
 
 
 # ---------------------------------------------------------------------- the pool
-def _init_worker(parent: int | None = None) -> None:
+def init_worker(parent: int | None = None) -> None:
+    """A pool worker's start: one torch thread (numbers as in this process), and SIGTERM
+    when the parent ``parent`` dies (Linux), so that a killed script leaves no orphan."""
     torch.set_num_threads(1)
     if parent is not None and sys.platform.startswith("linux"):
         # SIGTERM (checkpoint, then exit) when the parent dies, even by SIGKILL
@@ -77,74 +79,51 @@ def _init_worker(parent: int | None = None) -> None:
             os._exit(128 + signal.SIGTERM)
 
 
-def _work(
-    config: ExperimentConfig,
-    seed: int,
-    runs_dir: str,
-    checkpoint_every: int = 0,
-    resume: bool = False,
-    in_pool: bool = False,
-) -> str:
-    ckpt = resume_.checkpoint_path(runs_dir, config, seed)
+def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool = False) -> int:
+    """Run one task, each run stored under ``runs_dir`` as it ends (a batch's runs when
+    their batch ends) and checkpointing into it while it runs; returns how many runs it
+    stored."""
+    config, seeds = task
+    checkpoint_every, resume = extra
     try:
-        result = run_one(
-            config,
-            seed,
-            checkpoint=ckpt,
-            checkpoint_every=checkpoint_every,
-            resume=resume,
-            start_network=start_network(runs_dir, config, seed),
-        )
+        starts = _start_networks(task, runs_dir, resume)
+        run_seeds(config, seeds, [StoreRuns(runs_dir)], start_networks=starts,
+                  checkpoints=runs_dir, checkpoint_every=checkpoint_every,
+                  resume=resume)  # fmt: skip
+        return len(seeds)
     except resume_.RunInterrupted as stop:
         if in_pool:  # leave the worker at once: never pick up another job after a signal
             os._exit(128 + stop.signum)
         raise
-    path = save_result(result, runs_dir)
-    ckpt.unlink(missing_ok=True)  # finished: the result supersedes the checkpoint
-    return str(path)
 
 
-def _work_batch(config: ExperimentConfig, seeds: list[int], runs_dir: str) -> list[str]:
-    """Runs ``seeds`` of ``config`` as one batch (:func:`reproduce.batch.run_batch`, no
-    checkpoints), each stored as :func:`_work` stores a run."""
-    paths = []
-    starts = None
-    if config.continues is not None:
-        starts = [start_network(runs_dir, config, s) for s in seeds]
-    for result in run_batch(config, seeds, starts):
-        paths.append(str(save_result(result, runs_dir)))
-        resume_.checkpoint_path(runs_dir, config, result.seed).unlink(missing_ok=True)
-    return paths
+def stop_pool(pool: ProcessPoolExecutor, futures: Iterable[Future[Any]]) -> None:
+    """After a failure or a signal: the tasks not started yet are cancelled (finished ones
+    stay stored), the running ones get SIGTERM (a run writes its checkpoint and exits)."""
+    for f in futures:
+        f.cancel()
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        if proc.is_alive():
+            os.kill(proc.pid, signal.SIGTERM)
 
 
-def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool = False) -> int:
-    """Run and store one task; returns how many runs it stored."""
+def _start_networks(task: Task, runs_dir: str, resume: bool) -> list[Network | None] | None:
+    """The networks the runs of ``task`` start from when its config continues other runs
+    (stored under ``runs_dir``, :func:`reproduce.store.start_network`); None for a run that
+    resumes from its checkpoint there, which holds its network whole."""
     config, seeds = task
-    if len(seeds) > 1:
-        return len(_work_batch(config, seeds, runs_dir))
-    _work(config, seeds[0], runs_dir, *extra, in_pool)
-    return 1
+    if config.continues is None:
+        return None
+    return [
+        None
+        if resume and resume_.checkpoint_path(runs_dir, config, s).is_file()
+        else start_network(runs_dir, config, s)
+        for s in seeds
+    ]
 
 
-def tasks_of(todo: Sequence[Job], workers: int, batch: bool) -> list[Task]:
-    """The jobs as worker tasks: with ``batch``, the runs of each batchable config in
-    ``workers`` batches (reproduce/batch.py; more when a batch would exceed the config's
-    :func:`~reproduce.batch.max_batch`), the largest first; otherwise one run each."""
-    if not batch:
-        return [(config, [seed]) for config, seed in todo]
-    groups: dict[str, Task] = {}
-    for config, seed in todo:
-        groups.setdefault(config.config_hash(), (config, []))[1].append(seed)
-    tasks: list[Task] = []
-    for config, seeds in groups.values():
-        limit = max_batch(config) or len(seeds)
-        batches = max(workers, -(-len(seeds) // limit))
-        chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
-        tasks += [(config, chunk) for chunk in chunks]
-    return sorted(tasks, key=lambda t: -len(t[1]))
-
-
-def _raise_on_sigterm(signum: int, frame: object) -> None:
+def raise_on_sigterm(signum: int, frame: object) -> None:
+    """A SIGTERM handler: ``SystemExit(143)`` in the main thread, which unwinds like Ctrl-C."""
     raise SystemExit(128 + signum)
 
 
@@ -163,16 +142,17 @@ def run_pool(
     started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
     LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
 
-    With ``batch`` (and not ``resume``), the runs of one network config are split into one
-    batch per worker (:func:`tasks_of`), each stepped together and stored run by run when the
-    batch ends, with the same results; a batch writes no checkpoint (an interrupted one runs
-    again from its start), so ``resume`` runs one run at a time.
+    With ``batch``, the runs of one network config are split into one batch per worker
+    (:func:`tasks_of`), each stepped together and stored run by run when the batch ends, with
+    the same results. Each run of a batch checkpoints into its own file as it would alone;
+    with ``resume``, the runs that continue from one cycle are batched together.
 
     SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
     any failure the running workers get SIGTERM, write their checkpoints and exit."""
     workers = max(1, min(workers or default_workers(), len(todo) or 1))
     extra = (checkpoint_every, resume)
-    tasks = tasks_of(todo, workers, batch and not resume)
+    start = start_cycles(todo, runs_dir) if batch and resume else None
+    tasks = tasks_of(todo, workers, batch, start)
     if workers == 1:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # as in a worker, so that the numbers are the same
@@ -189,11 +169,11 @@ def run_pool(
             torch.set_num_threads(threads)
         return
     main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _raise_on_sigterm) if main else None
+    previous = signal.signal(signal.SIGTERM, raise_on_sigterm) if main else None
     ctx = mp.get_context("spawn")
     init = (os.getpid(),)
     try:
-        with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=init) as pool:
+        with ProcessPoolExecutor(workers, ctx, initializer=init_worker, initargs=init) as pool:
             futures = {pool.submit(_run_task, t, str(runs_dir), extra, True) for t in tasks}
             try:
                 while futures:
@@ -202,12 +182,7 @@ def run_pool(
                         for _ in range(f.result()):  # (re-raises a worker's exception)
                             on_done()
             except BaseException:
-                for f in futures:  # runs not started yet; finished ones stay stored
-                    f.cancel()
-                # running ones: SIGTERM makes them write their checkpoint and exit
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    if proc.is_alive():
-                        os.kill(proc.pid, signal.SIGTERM)
+                stop_pool(pool, futures)
                 raise
     finally:
         if main:
@@ -268,10 +243,12 @@ def ray_available() -> bool:
 
 
 class RayExecutor(Executor):
-    """Each run is a Ray task of one CPU (``num_cpus=1``), submitted again up to
-    ``max_retries`` times when its worker or node is lost, from its latest checkpoint
-    (written every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With
-    ``resume``, runs continue from the checkpoints an earlier invocation left in ``runs_dir``.
+    """Each run, or with ``batch`` each batch of a network config's runs (about one per CPU
+    of the cluster, :func:`reproduce.batch.tasks_of`), is a Ray task of one CPU
+    (``num_cpus=1``). A task whose worker or node is lost is submitted again, up to
+    ``max_retries`` times, with its unfinished runs, each from its latest checkpoint (written
+    every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With ``resume``,
+    runs continue from the checkpoints an earlier invocation left in ``runs_dir``.
 
     Cluster: ``address`` (e.g. ``ray://head:10001`` or ``head:6379``), else ``RAY_ADDRESS``;
     when neither is given, a local Ray instance of ``workers`` CPUs (default: all cores) is
@@ -290,6 +267,7 @@ class RayExecutor(Executor):
         task: RayTask = run_task,
         checkpoint_every: int = 0,
         resume: bool = False,
+        batch: bool = False,
     ) -> None:
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         self.workers = workers
@@ -297,6 +275,7 @@ class RayExecutor(Executor):
         self.task = task
         self.checkpoint_every = checkpoint_every
         self.resume = resume
+        self.batch = batch
 
     def _connect(self, ray: Any) -> bool:
         """Initialise Ray unless it is already; returns whether this call did (and so owns the
@@ -333,6 +312,7 @@ class RayExecutor(Executor):
                 self.max_retries,
                 self.checkpoint_every,
                 self.resume,
+                self.batch,
             )
         finally:
             if owned:
@@ -348,13 +328,17 @@ def make_executor(
     batch: bool = False,
 ) -> Executor:
     """The executor called ``name`` (:data:`EXECUTORS`). ``checkpoint_every`` / ``resume``
-    (run checkpoints, reproduce/resume.py) apply to both; ``batch`` (:func:`run_pool`) to the
-    local one."""
+    (run checkpoints, reproduce/resume.py) and ``batch`` (several runs of one config in one
+    worker or task, reproduce/batch.py) apply to both."""
     if name == "local":
         return LocalExecutor(workers, checkpoint_every, resume, batch)
     if name == "ray":
         return RayExecutor(
-            address=ray_address, workers=workers, checkpoint_every=checkpoint_every, resume=resume
+            address=ray_address,
+            workers=workers,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+            batch=batch,
         )
     raise ValueError(f"executor {name!r}: expected one of {EXECUTORS}")
 
@@ -369,10 +353,14 @@ __all__ = [
     "RunFiles",
     "Task",
     "default_workers",
+    "init_worker",
     "make_executor",
+    "raise_on_sigterm",
     "ray_available",
     "run_pool",
     "run_task",
+    "start_cycles",
+    "stop_pool",
     "store_files",
     "tasks_of",
 ]

@@ -188,21 +188,28 @@ def seed_independent(config: ExperimentConfig) -> bool:
 
 
 def make_controller(
-    config: ExperimentConfig, seed: int, start_network: Network | None = None
+    config: ExperimentConfig,
+    seed: int,
+    start_network: Network | None = None,
+    *,
+    restoring: bool = False,
 ) -> Controller:
     """The controller named by ``config.controller``, seeded. A run that continues another
     (``config.continues``) drives ``start_network``, the final network of that run with
     this seed, taken over (it changes as the run goes) and reconfigured to
-    ``config.network`` (:func:`reproduce.baselines.frozen` of it if not ``learning``)."""
-    if (config.continues is None) != (start_network is None):
-        if start_network is None:
-            before = config.continues.run.config_hash()[:12]  # type: ignore[union-attr]
-            raise ValueError(
-                f"config.continues: this run continues the network of run {before}, seed "
-                f"{seed}; expected it as start_network"
-            )
+    ``config.network`` (:func:`reproduce.baselines.frozen` of it if not ``learning``).
+    With ``restoring``, the controller is one a run checkpoint is restored into
+    (:func:`reproduce.resume.load` replaces its network by the checkpoint's, which holds
+    the continued network whole), so ``start_network`` is neither needed nor used."""
+    if config.continues is None and start_network is not None:
         raise ValueError("start_network: expected None for a run that continues no other run")
-    if start_network is not None:
+    if config.continues is not None and start_network is None and not restoring:
+        before = config.continues.run.config_hash()[:12]
+        raise ValueError(
+            f"config.continues: this run continues the network of run {before}, seed "
+            f"{seed}; expected it as start_network"
+        )
+    if start_network is not None and not restoring:
         assert config.continues is not None
         controller = SpikingController(config.network, config.coding, seed=seed)
         network_config = config.network if config.continues.learning else frozen(config.network)
@@ -232,7 +239,8 @@ def run_one(
 ) -> RunResult:
     """One closed-loop run of ``config.cycles`` cycles with ``seed``; a run that continues
     another (``config.continues``) starts from ``start_network``, that run's final network
-    (:func:`make_controller`; :func:`reproduce.store.start_network` reads it).
+    (:func:`make_controller`; :func:`reproduce.store.start_network` reads it), unless it
+    resumes from its checkpoint, which holds its network whole (then None will do).
 
     With ``checkpoint`` (a path), the run's whole state is written there atomically every
     ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the run then
@@ -245,7 +253,8 @@ def run_one(
     env = PeoplebotWanderEnv(config.env)
     try:
         warm_up(config.network)  # torch's one-off costs, before the real-time loop
-        controller = make_controller(config, seed, start_network)
+        restoring = checkpoint is not None and resume and Path(checkpoint).is_file()
+        controller = make_controller(config, seed, start_network, restoring=restoring)
         for r in reporters:
             r.on_run_start(config, seed)
         records = RunRecords.empty(config.cycles, config.record_every)
@@ -253,17 +262,17 @@ def run_one(
         obs, info = env.reset(seed=seed)
         records.start_pose = np.array(info["pose"], dtype=np.float64)
         state = resume_.LoopState(env, controller, 0, obs, 0.0, {}, 0.0)
-        if checkpoint is not None and resume and Path(checkpoint).is_file():
+        if checkpoint is not None and restoring:
             state = resume_.load(checkpoint, config, seed, env, controller)
             controller = state.controller
-            _restore_records(records, state)
+            restore_records(records, state)
             for r in reporters:  # the cycles before the checkpoint, in one block
                 r.on_cycle_block(records, 0, state.cycle)
         t0 -= state.wall_s
         saver = None
         if checkpoint is not None:
-            saver = _Saver(Path(checkpoint), config, seed, checkpoint_every, records, t0)
-        with _stop_on_signals(saver is not None) as stop:
+            saver = CheckpointWriter(Path(checkpoint), config, seed, checkpoint_every, records, t0)
+        with stop_on_signals(saver is not None) as stop:
             run_cycles(env, controller, state, records, config.record_every, block,
                        reporters, saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
@@ -284,18 +293,28 @@ def run_one(
     return result
 
 
-def _restore_records(records: RunRecords, state: resume_.LoopState) -> None:
+def restore_records(records: RunRecords, state: resume_.LoopState) -> None:
+    """Write the records of the cycles a checkpoint holds into ``records`` (in place)."""
     done = state.cycle
     for k, col in records.cycle.items():
         col[:done] = _column(state.arrays, k, done)
     for k, col in records.size.items():
         saved = state.arrays[f"size.{k}"]
         col[: len(saved)] = saved
-    records.start_pose = state.arrays["start_pose"]
+    records.start_pose[:] = state.arrays["start_pose"]
 
 
-class _Saver:
-    """Writes the run checkpoint (every ``every`` cycles, and on a signal)."""
+def exact_in_contact(config: ExperimentConfig) -> bool:
+    """Whether a checkpoint written while the robot touches something resumes exactly: in
+    kinematic physics the robot's whole state is what ``get_state`` holds (pose, ramp,
+    counters); pybullet's ``restoreState`` drops the contact solver's state, so a dynamic
+    run's checkpoint waits for a cycle without contact (docs/reliability.md)."""
+    return config.env.physics == "kinematic"
+
+
+class CheckpointWriter:
+    """Writes one run's checkpoint (every ``every`` cycles, and on a signal) from its
+    ``records`` (the rows of the cycles done are saved)."""
 
     def __init__(
         self,
@@ -311,7 +330,9 @@ class _Saver:
         self.saved_at = 0
         """Cycles done at the last checkpoint written (0: none yet)."""
 
-    def save(self, env: Any, controller: Controller, done: int, obs: Any, reward: float) -> None:
+    def save(
+        self, env: resume_.Resumable, controller: Controller, done: int, obs: Any, reward: float
+    ) -> None:
         rec = self.records
         arrays = {f"cycle.{k}": v[:done] for k, v in rec.cycle.items()}
         n_size = done // self.config.record_every
@@ -324,7 +345,7 @@ class _Saver:
 
 
 @contextlib.contextmanager
-def _stop_on_signals(active: bool) -> Iterator[list[int]]:
+def stop_on_signals(active: bool) -> Iterator[list[int]]:
     """While active (and in the main thread), SIGINT/SIGTERM only append to the yielded list;
     the loop checks it after every cycle. The previous handlers come back afterwards."""
     stop: list[int] = []
@@ -349,7 +370,7 @@ def run_cycles(
     every: int,
     block: int,
     reporters: tuple[Reporter, ...] | list[Reporter],
-    saver: _Saver | None = None,
+    saver: CheckpointWriter | None = None,
     stop: list[int] | None = None,
 ) -> None:
     """The closed loop itself: cycles ``state.cycle .. len(records)`` of ``controller`` in
@@ -373,6 +394,7 @@ def run_cycles(
     next_ckpt = (start // ckpt_every + 1) * ckpt_every if ckpt_every else cycles + 1
     stop = stop if stop is not None else []
     stop_seen = -1  # cycle at which a stop signal was first seen
+    anywhere = saver is not None and exact_in_contact(saver.config)
     while start < cycles:
         end = min((start // block + 1) * block, cycles)
         for t in range(start, end):
@@ -398,9 +420,9 @@ def run_cycles(
             if stop or next_ckpt <= t + 1 < cycles:
                 assert saver is not None
                 # pybullet's restoreState is exact only for a world without robot contact
-                # (docs/reliability.md): a checkpoint due during a contact waits for the
-                # first cycle without one
-                safe = not (bf[t] or br[t])
+                # (docs/reliability.md): a dynamic run's checkpoint due during a contact
+                # waits for the first cycle without one
+                safe = anywhere or not (bf[t] or br[t])
                 if safe:
                     saver.save(env, controller, t + 1, obs, reward)
                     for r in reporters:
@@ -412,7 +434,7 @@ def run_cycles(
                 if stop:
                     stop_seen = t if stop_seen < 0 else stop_seen
                     if safe or t - stop_seen >= SIGNAL_GRACE_CYCLES:
-                        raise resume_.RunInterrupted(stop[0], saver.saved_at, saver.path)
+                        raise resume_.RunInterrupted(stop[0], {saver.path: saver.saved_at})
         for r in reporters:
             r.on_cycle_block(records, start, end)
         start = end
@@ -517,16 +539,20 @@ __all__ = [
     "NUM_SONARS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
+    "CheckpointWriter",
     "Reporter",
     "RunRecords",
     "RunResult",
+    "exact_in_contact",
     "make_controller",
     "replay",
+    "restore_records",
     "run_cycles",
     "run_one",
     "seed_everything",
     "seed_independent",
     "size_row",
+    "stop_on_signals",
     "table1_row",
     "table1_values",
 ]

@@ -18,7 +18,8 @@ from reproduce.batch import run_batch
 from reproduce.config import ConfigError, Continuation, ExperimentConfig
 from reproduce.executors import LocalExecutor
 from reproduce.parallel import run_many, waves
-from reproduce.runner import RunResult, run_one
+from reproduce.resume import SUFFIX, checkpoint_path, verify
+from reproduce.runner import Reporter, RunResult, run_one
 from reproduce.store import start_network
 
 #: Growth within a few hundred cycles (as tests/test_batch.py), in the faster physics.
@@ -140,7 +141,8 @@ def test_a_continued_run_is_the_same_alone_batched_and_in_a_sweep(sweep) -> None
     out, results = sweep
     runs = out / "runs"
     for config in (CONTINUED, FROZEN):
-        batched = run_batch(config, SEEDS, [start_network(runs, config, s) for s in SEEDS])
+        starts = [start_network(runs, config, s) for s in SEEDS]
+        batched = run_batch(config, SEEDS, start_networks=starts)
         for got, s in zip(batched, SEEDS, strict=True):
             want = results[(config.config_hash(), s)]
             alone = run_one(config, s, start_network=start_network(runs, config, s))
@@ -149,6 +151,52 @@ def test_a_continued_run_is_the_same_alone_batched_and_in_a_sweep(sweep) -> None
                 assert other.table1 == want.table1
                 a, b = other.records.to_arrays(), want.records.to_arrays()
                 assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+
+
+class FailAt(Reporter):
+    """Raises once the last run of a batch (the last to write) has written its checkpoint
+    at ``cycle`` (a crash)."""
+
+    def __init__(self, cycle: int) -> None:
+        self.cycle = cycle
+
+    def on_checkpoint(self, path: Path, cycle: int) -> None:
+        if cycle >= self.cycle and path.name.endswith(f"_{SEEDS[-1]}{SUFFIX}"):
+            raise RuntimeError(f"crash after cycle {cycle}")
+
+
+def test_a_batch_of_continued_runs_resumes_from_its_checkpoints_without_start_networks(
+    sweep, tmp_path
+) -> None:
+    """A checkpoint of a continued run holds its whole (reconfigured) network: a batch
+    stopped half way continues from its files with no start network, batched and alone, to
+    the runs that never stopped."""
+    out, results = sweep
+    runs = out / "runs"
+    for config in (CONTINUED, FROZEN):
+        folder = tmp_path / config.config_hash()[:12]
+        folder.mkdir()
+        starts = [start_network(runs, config, s) for s in SEEDS]
+        with pytest.raises(RuntimeError, match="crash after cycle"):
+            run_batch(config, SEEDS, [FailAt(150)], start_networks=starts, checkpoints=folder,
+                      checkpoint_every=75)  # fmt: skip
+        files = [checkpoint_path(folder, config, s) for s in SEEDS]
+        cycles = [verify(f, config, s)["cycle"] for f, s in zip(files, SEEDS, strict=True)]
+        assert cycles == [150, 150]
+        saved = [f.read_bytes() for f in files]
+        batched = run_batch(config, SEEDS, checkpoints=folder, resume=True)
+        for f, data in zip(files, saved, strict=True):
+            f.write_bytes(data)
+        pairs = zip(SEEDS, files, strict=True)
+        alone = [run_one(config, s, checkpoint=f, resume=True) for s, f in pairs]
+        for got in (*batched, *alone):
+            want = results[(config.config_hash(), got.seed)]
+            assert to_bytes(got.network) == to_bytes(want.network)
+            assert got.network.config == want.network.config  # (frozen stays frozen)
+            a, b = got.records.to_arrays(), want.records.to_arrays()
+            assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+    with pytest.raises(ValueError, match="expected it as start_network"):
+        run_batch(CONTINUED, SEEDS, checkpoints=tmp_path / "none", resume=True)
 
 
 def test_a_continued_run_needs_its_start_network(tmp_path: Path) -> None:
