@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from growsnn_torch import Population, SpikingController, warm_up
+from growsnn_torch import Network, Population, SpikingController, warm_up
 from growsnn_torch import checkpoint as net_ckpt
 from sim import PeoplebotWanderVectorEnv
 
@@ -140,12 +140,16 @@ def run_batch(
     reporters: Sequence[Reporter] = (),
     block: int = DEFAULT_BLOCK,
     *,
+    start_networks: Sequence[Network | None] | None = None,
     checkpoints: str | os.PathLike[str] | None = None,
     checkpoint_every: int = 0,
     resume: bool = False,
 ) -> list[RunResult]:
     """The runs (config, seed) for every seed of ``seeds``, stepped together; results in the
-    order of ``seeds``, each identical to ``run_one(config, seed)``.
+    order of ``seeds``, each identical to ``run_one(config, seed)`` (with
+    ``start_network=start_networks[i]`` for a config that continues another run's networks,
+    ``config.continues``; None for a run that resumes from its checkpoint, which holds its
+    whole network).
 
     ``checkpoints`` (a folder), ``checkpoint_every`` and ``resume``: each run's checkpoint
     file there, as :func:`~reproduce.runner.run_one` keeps it (see the module docstring); the
@@ -158,13 +162,14 @@ def run_batch(
         raise ValueError("seeds=[]: expected at least one seed")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds={seeds}: expected each seed once")
+    starts = dict(zip(seeds, _start_networks(seeds, start_networks), strict=True))
     paths = {}
     if checkpoints is not None:
         paths = {s: resume_.checkpoint_path(checkpoints, config, s) for s in seeds}
     if not batchable(config):
         return [
             run_one(config, s, reporters, block, checkpoint=paths.get(s),
-                    checkpoint_every=checkpoint_every, resume=resume)
+                    checkpoint_every=checkpoint_every, resume=resume, start_network=starts[s])
             for s in seeds
         ]  # fmt: skip
     groups: dict[int, list[int]] = {}
@@ -176,8 +181,9 @@ def run_batch(
         group = groups[cycle]
         files = [paths[s] for s in group] if paths else None
         for result in _run_group(
-            config, group, reporters, block, files, checkpoint_every, resumed=cycle > 0
-        ):
+            config, group, reporters, block, files, checkpoint_every, resumed=cycle > 0,
+            start_networks=None if cycle > 0 else [starts[s] for s in group],
+        ):  # fmt: skip
             results[result.seed] = result
     return [results[s] for s in seeds]
 
@@ -187,6 +193,7 @@ def run_seeds(
     seeds: Sequence[int],
     reporters: Sequence[Reporter] = (),
     *,
+    start_networks: Sequence[Network | None] | None = None,
     checkpoints: str | os.PathLike[str] | None = None,
     checkpoint_every: int = 0,
     resume: bool = False,
@@ -194,13 +201,14 @@ def run_seeds(
     """One seed: :func:`~reproduce.runner.run_one` (its checkpoint in the ``checkpoints``
     folder); more: :func:`run_batch`. The same results either way."""
     if len(seeds) != 1:
-        return run_batch(config, seeds, reporters, checkpoints=checkpoints,
-                         checkpoint_every=checkpoint_every, resume=resume)  # fmt: skip
+        return run_batch(config, seeds, reporters, start_networks=start_networks,
+                         checkpoints=checkpoints, checkpoint_every=checkpoint_every,
+                         resume=resume)  # fmt: skip
     seed = int(seeds[0])
+    (start,) = _start_networks(seeds, start_networks)
     path = None if checkpoints is None else resume_.checkpoint_path(checkpoints, config, seed)
-    run = run_one(
-        config, seed, reporters, checkpoint=path, checkpoint_every=checkpoint_every, resume=resume
-    )
+    run = run_one(config, seed, reporters, checkpoint=path, checkpoint_every=checkpoint_every,
+                  resume=resume, start_network=start)  # fmt: skip
     return [run]
 
 
@@ -212,12 +220,14 @@ def _run_group(
     files: list[Path] | None,
     checkpoint_every: int,
     resumed: bool,
+    start_networks: Sequence[Network | None] | None,
 ) -> list[RunResult]:
     """One batch of runs that stand at one cycle; with ``files``, run i keeps its checkpoint
-    in ``files[i]`` (and continues from it if ``resumed``)."""
+    in ``files[i]`` (and continues from it if ``resumed``); run i starts from
+    ``start_networks[i]`` if it continues another run (:func:`start_batch`)."""
     seed_everything(seeds[0])
     t0 = time.perf_counter()
-    batch = start_batch(config, seeds, files if resumed else None)
+    batch = start_batch(config, seeds, files if resumed else None, start_networks)
     try:
         runs = [batch.records.run(i) for i in range(len(seeds))]
         for i, seed in enumerate(seeds):
@@ -256,6 +266,20 @@ def _run_group(
         for r in reporters:
             r.on_run_end(result)
     return results
+
+
+def _start_networks(
+    seeds: Sequence[int], start_networks: Sequence[Network | None] | None
+) -> list[Network | None]:
+    """One start network (or None) per seed."""
+    if start_networks is None:
+        return [None] * len(seeds)
+    if len(start_networks) != len(seeds):
+        raise ValueError(
+            f"start_networks: {len(start_networks)} networks for {len(seeds)} seeds; "
+            "expected one per seed"
+        )
+    return list(start_networks)
 
 
 class BatchRecords:
@@ -319,11 +343,14 @@ def start_batch(
     config: ExperimentConfig,
     seeds: Sequence[int],
     checkpoints: Sequence[str | os.PathLike[str] | None] | None = None,
+    start_networks: Sequence[Network | None] | None = None,
 ) -> Batch:
     """The env reset with ``seeds`` (robot i with seeds[i], as ``run_one`` resets its env),
     the controllers made as ``run_one`` makes them, their networks in one population; with
     ``checkpoints``, run i continued from the run checkpoint file ``checkpoints[i]`` (None:
-    from the start). Every run must stand at the same cycle."""
+    from the start). Every run must stand at the same cycle. A run from the start of a config
+    that continues other runs (``config.continues``) starts from ``start_networks[i]``; one
+    continued from its checkpoint needs none (the checkpoint holds its whole network)."""
     if not batchable(config):
         raise ValueError(
             f"controller={config.controller!r}: expected one of {BATCHED_CONTROLLERS} in a batch"
@@ -337,7 +364,11 @@ def start_batch(
     reward, wall, cycles = np.zeros(n), np.zeros(n), [0] * n
     try:
         warm_up(config.network)  # torch's one-off costs, before the loop
-        controllers = [make_controller(config, s) for s in seeds]
+        starts = _start_networks(seeds, start_networks)
+        controllers = [
+            make_controller(config, s, start, restoring=path is not None)
+            for s, start, path in zip(seeds, starts, files, strict=True)
+        ]
         obs, info = env.reset(seed=list(seeds))
         records.start_pose[:] = info["pose"]
         for i, path in enumerate(files):

@@ -43,11 +43,13 @@ from typing import Any
 
 import torch
 
+from growsnn_torch import Network
+
 from . import resume as resume_
 from .batch import Task, run_seeds, start_cycles, tasks_of
 from .ray_runs import RunFiles, map_runs_on_ray, run_task, store_files
 from .ray_runs import Task as RayTask
-from .store import Job, StoreRuns
+from .store import Job, StoreRuns, start_network
 
 EXECUTORS = ("local", "ray")
 #: ``--batch``: ``auto`` steps the runs of one config together in each worker, ``off`` one
@@ -84,8 +86,10 @@ def _run_task(task: Task, runs_dir: str, extra: tuple[int, bool], in_pool: bool 
     config, seeds = task
     checkpoint_every, resume = extra
     try:
-        run_seeds(config, seeds, [StoreRuns(runs_dir)], checkpoints=runs_dir,
-                  checkpoint_every=checkpoint_every, resume=resume)  # fmt: skip
+        starts = _start_networks(task, runs_dir, resume)
+        run_seeds(config, seeds, [StoreRuns(runs_dir)], start_networks=starts,
+                  checkpoints=runs_dir, checkpoint_every=checkpoint_every,
+                  resume=resume)  # fmt: skip
         return len(seeds)
     except resume_.RunInterrupted as stop:
         if in_pool:  # leave the worker at once: never pick up another job after a signal
@@ -101,6 +105,21 @@ def stop_pool(pool: ProcessPoolExecutor, futures: Iterable[Future[Any]]) -> None
     for proc in list(getattr(pool, "_processes", {}).values()):
         if proc.is_alive():
             os.kill(proc.pid, signal.SIGTERM)
+
+
+def _start_networks(task: Task, runs_dir: str, resume: bool) -> list[Network | None] | None:
+    """The networks the runs of ``task`` start from when its config continues other runs
+    (stored under ``runs_dir``, :func:`reproduce.store.start_network`); None for a run that
+    resumes from its checkpoint there, which holds its network whole."""
+    config, seeds = task
+    if config.continues is None:
+        return None
+    return [
+        None
+        if resume and resume_.checkpoint_path(runs_dir, config, s).is_file()
+        else start_network(runs_dir, config, s)
+        for s in seeds
+    ]
 
 
 def raise_on_sigterm(signum: int, frame: object) -> None:

@@ -96,6 +96,16 @@ def plot_curves(
     return fig
 
 
+def mark_cycle(fig: Figure, cycle: float, label: str, path: str | os.PathLike[str] | None = None):
+    """A dashed vertical line at ``cycle`` on every axes of ``fig`` (saved again to ``path``)."""
+    for ax in fig.axes:
+        ax.axvline(cycle, color="k", ls="--", lw=1.0, label=label)
+        ax.legend(loc="lower right", fontsize="small")
+    if path is not None:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
 def plot_cycle_curves(
     panels: Mapping[str, Mapping[str, Curve]],
     title: str,
@@ -172,6 +182,7 @@ def plot_table1(
 __all__ = [
     "draw_curves",
     "import_matplotlib",
+    "mark_cycle",
     "plot_curves",
     "plot_cycle_curves",
     "plot_network",

@@ -40,22 +40,23 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from growsnn_torch.checkpoint import atomic_write
+from growsnn_torch.checkpoint import atomic_write, from_bytes
 
 from . import resume as resume_
 from .batch import Task as RunsTask
 from .batch import run_seeds, start_cycles, tasks_of
 from .config import ExperimentConfig
 from .runner import Reporter, RunResult
-from .store import Job, save_result
+from .store import Job, save_result, start_network_path
 
 #: What a task sends: ("started", {...}), ("checkpoint", {...}) or ("result", {...}).
 Message = tuple[str, Any]
 #: One stored run: file name -> bytes (as save_result wrote them).
 RunFiles = dict[str, bytes]
 #: The body of a Ray task: (config dict, seeds, checkpoint bytes by seed, cycles between
-#: checkpoints) -> messages.
-Task = Callable[[dict[str, Any], list[int], dict[int, bytes], int], Iterator[Message]]
+#: checkpoints[, start network bytes by seed: passed for a config that continues other runs
+#: only]) -> messages.
+Task = Callable[..., Iterator[Message]]
 #: Ray errors after which a task's runs are submitted again (names in ``ray.exceptions``):
 #: its worker process died, its node died, or an object it sent was lost with its node.
 LOST = {"NodeDiedError": "node", "WorkerCrashedError": "worker", "ObjectLostError": "output"}
@@ -92,10 +93,14 @@ def run_task(
     seeds: Sequence[int],
     checkpoints: dict[int, bytes] | None = None,
     checkpoint_every: int = 0,
+    start_networks: dict[int, bytes] | None = None,
 ) -> Iterator[Message]:
     """The runs (config, seed) of ``seeds`` with one torch thread (one seed: alone; more: a
     batch, :func:`reproduce.batch.run_seeds`), each continued from ``checkpoints[seed]``
     (bytes of its run checkpoint) if given; yields the messages of the module docstring.
+    ``start_networks[seed]``: the bytes of the network file that a run continuing another
+    (``config["continues"]``) starts from, sent by the driver, which has that run stored;
+    not sent for a run with a checkpoint (which holds its network whole).
 
     The runs go on in a thread of this task, so that their checkpoints are sent while they
     run; their exception, if any, is raised here."""
@@ -118,7 +123,15 @@ def run_task(
         def work() -> None:
             try:
                 send = _Send(messages, paths, Path(tmp) / "run")
-                run_seeds(cfg, seeds, [send], checkpoints=tmp,
+                starts = None
+                if start_networks is not None:
+                    starts = [
+                        from_bytes(start_networks[s], f"start network of seed {s}")
+                        if s in start_networks
+                        else None
+                        for s in seeds
+                    ]
+                run_seeds(cfg, seeds, [send], start_networks=starts, checkpoints=tmp,
                           checkpoint_every=checkpoint_every, resume=True)  # fmt: skip
                 messages.put(("done", None))
             except BaseException as exc:  # noqa: BLE001 - handed to the task's own thread
@@ -146,6 +159,13 @@ def store_files(files: RunFiles, runs_dir: Path) -> Path:
         data = files[name]
         atomic_write(runs_dir / name, lambda fh, data=data: fh.write(data))
     return runs_dir / result
+
+
+def _start_bytes(runs_dir: Path, config: ExperimentConfig, seed: int) -> bytes:
+    """The bytes of the stored network that run (config, seed) starts from."""
+    path = start_network_path(runs_dir, config, seed)
+    assert path is not None  # (config.continues is set)
+    return path.read_bytes()
 
 
 def _say(line: str) -> None:
@@ -195,7 +215,10 @@ def map_runs_on_ray(
     def submit(runs: RunsTask, attempt: int) -> None:
         config, seeds = runs
         data = {s: ckpts[job(config, s)].read_bytes() for s in seeds if job(config, s) in held}
-        stream = remote.remote(config.to_dict(), list(seeds), data, checkpoint_every)
+        starts = ()  # (only for a config that continues other runs: the task's fifth argument)
+        if config.continues is not None:
+            starts = ({s: _start_bytes(runs_dir, config, s) for s in seeds if s not in data},)
+        stream = remote.remote(config.to_dict(), list(seeds), data, checkpoint_every, *starts)
         pending[stream] = ((config, list(seeds)), attempt)
 
     def fill() -> None:
