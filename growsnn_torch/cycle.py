@@ -285,18 +285,22 @@ def learn(
     # (The forward pass gathered the dendrite weights; they have not changed since.)
     torch.index_select(at.weight, 0, s.learned_axon_rows, out=s.learned_axon_weight)
     s.weight.add_(s.change).clamp_(k.zero, k.one)
-    eq.normalise_per_owner(
-        s.dendrite_weight,
-        s.dendrite_owner,
-        nt.n,
-        s.dendrite_equal_share,
-        out=s.dendrite_weight,
-        total=s.normalise_total,
-        scratch=s.normalise_scratch,
-        has_weight_out=s.normalise_has_weight,
-        zero=k.zero,
-        smallest=k.normalise_floor,
-    )
+    # Eq. 8's normalisation follows its adaptation: with η_d = 0 no dendrite weight changed,
+    # and normalising sums that are already 1 would only re-round them (a frozen network
+    # keeps every weight bit for bit).
+    if c.eta_d > 0.0:
+        eq.normalise_per_owner(
+            s.dendrite_weight,
+            s.dendrite_owner,
+            nt.n,
+            s.dendrite_equal_share,
+            out=s.dendrite_weight,
+            total=s.normalise_total,
+            scratch=s.normalise_scratch,
+            has_weight_out=s.normalise_has_weight,
+            zero=k.zero,
+            smallest=k.normalise_floor,
+        )
     at.weight.scatter_(0, s.learned_axon_rows, s.learned_axon_weight)
     dt.weight.scatter_(0, s.rows_dendrites, s.dendrite_weight)
     torch.lt(s.weight, s.synapse_prune_below, out=s.weak)

@@ -1142,7 +1142,8 @@ def test_reconfigured_with_adaptation_off_a_grown_network_keeps_every_weight() -
     gen = torch.Generator().manual_seed(7)
     spikes = 0.0
     for _ in range(500):
-        out = net.step(torch.rand(net.config.n_inputs, generator=gen), float(torch.rand(()) - 0.5))
+        reward = float(torch.rand((), generator=gen)) - 0.5
+        out = net.step(torch.rand(net.config.n_inputs, generator=gen), reward)
         spikes += float(out.sum())
     assert spikes > 0  # it still runs Eqs. 2-5
     assert net.events.total == events
