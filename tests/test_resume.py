@@ -243,6 +243,7 @@ def test_resume_with_a_bad_checkpoint_exits_2_before_anything_is_written(
     resume.checkpoint_path(runs, CFG, 0).write_bytes(data)
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     argv = ["--runs", "1", "--cycles", str(CFG.cycles), "--baseline-runs", "0", "--out", "o"]
+    argv += ["--set", "physics=dynamic"]  # CFG's world
     with pytest.raises(SystemExit) as stop:
         table1.main([*argv, "--resume", "--no-progress"])
     assert stop.value.code == 2
