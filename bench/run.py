@@ -210,8 +210,8 @@ def worker(cycles: int, seed: int = 0) -> dict:
     made: list[_TimedController] = []
     original = runner.make_controller
 
-    def timed(config, s, start_network=None):
-        made.append(_TimedController(original(config, s, start_network)))
+    def timed(config, s, start_network=None, restoring=False):
+        made.append(_TimedController(original(config, s, start_network, restoring=restoring)))
         return made[-1]
 
     runner.make_controller = timed
