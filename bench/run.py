@@ -210,8 +210,8 @@ def worker(cycles: int, seed: int = 0) -> dict:
     made: list[_TimedController] = []
     original = runner.make_controller
 
-    def timed(config, s, start_network=None, restoring=False):
-        made.append(_TimedController(original(config, s, start_network, restoring=restoring)))
+    def timed(*args, **kwargs):  # make_controller's own arguments, whatever they are
+        made.append(_TimedController(original(*args, **kwargs)))
         return made[-1]
 
     runner.make_controller = timed
