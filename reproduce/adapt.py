@@ -32,7 +32,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -426,18 +426,16 @@ def sonar_main(argv: Sequence[str]) -> dict[str, Any]:
         summary = {f"summary.{k}": None if v is None else float(v) for k, v in s.items()}
         return Report(summary | _test_metrics(doc), doc, js, artifacts=[png, js])
 
-    done = run_script(plan, args, build)
-    doc = done.report.doc
-    assert doc is not None
-    rows = [
-        f"  sonar {p['sonar']} seed {p['seed']}: late {p['late_broken']:+.3f} vs twin "
-        f"{p['late_intact']:+.3f}, right after the failure {p['after_broken']:+.3f}"
-        f"{'' if p['affected'] else ' (unaffected)'}"
-        for p in doc["pairs"]
-    ]
-    head = f"adapt.py sonar: {len(doc['pairs'])} pairs ({args.seeds} seeds x sonars {args.sonars})"
-    _print_result(head, done, args.out, rows)
-    return doc
+    def row(p: Mapping[str, Any]) -> str:
+        return (
+            f"  sonar {p['sonar']} seed {p['seed']}: late {p['late_broken']:+.3f} vs twin "
+            f"{p['late_intact']:+.3f}, right after the failure {p['after_broken']:+.3f}"
+            f"{'' if p['affected'] else ' (unaffected)'}"
+        )
+
+    pairs = len(sonars) * args.seeds
+    head = f"adapt.py sonar: {pairs} pairs ({args.seeds} seeds x sonars {args.sonars})"
+    return _run_and_print(plan, args, build, head, "pairs", row)
 
 
 # ---------------------------------------------------------------------- world
@@ -586,20 +584,15 @@ def world_main(argv: Sequence[str]) -> dict[str, Any]:
         summary |= {f"crashes.{k}.mean": v for k, v in doc["summary"]["crashes_mean"].items()}
         return Report(summary | _test_metrics(doc), doc, js, artifacts=[png, js])
 
-    done = run_script(plan, args, build)
-    doc = done.report.doc
-    assert doc is not None
-    rows = [
-        f"  seed {p['seed']}: "
-        + ", ".join(f"{arm} {p['reward'][arm]:+.3f} ({p['crashes'][arm]} crashes)" for arm in ARMS)
-        for p in doc["per_seed"]
-    ]
+    def row(p: Mapping[str, Any]) -> str:
+        arms = (f"{arm} {p['reward'][arm]:+.3f} ({p['crashes'][arm]} crashes)" for arm in ARMS)
+        return f"  seed {p['seed']}: " + ", ".join(arms)
+
     head = (
         f"adapt.py world: {args.seeds} seeds, {base.cycles} cycles in {world_a}, "
         f"{b_cycles} in {world_b}"
     )
-    _print_result(head, done, args.out, rows)
-    return doc
+    return _run_and_print(plan, args, build, head, "per_seed", row)
 
 
 def _test_metrics(doc: Mapping[str, Any]) -> dict[str, float | None]:
@@ -613,19 +606,30 @@ def _test_metrics(doc: Mapping[str, Any]) -> dict[str, float | None]:
     return out
 
 
-def _print_result(head: str, done: Any, out: Path, rows: Sequence[str]) -> None:
-    """What a finished command prints: a head line, the reuse line, one row per pair or
-    seed, the tests, the targets met or not, and the files written."""
+def _run_and_print(
+    plan: Plan,
+    args: Any,
+    build: Callable[[Sweep], Report],
+    head: str,
+    items: str,
+    row: Callable[[Mapping[str, Any]], str],
+) -> dict[str, Any]:
+    """Run a command's plan (:func:`reproduce.experiment.run_script`) and print what it
+    found: a head line, the reuse line, ``row`` of each of the document's ``items`` (pairs or
+    seeds), the tests, the targets met or not, and the files written. Returns the document."""
+    done = run_script(plan, args, build)
     doc = done.report.doc
+    assert doc is not None
     print(head)
-    print(reuse_line(done.sweep, out))
-    print("\n".join(rows))
+    print(reuse_line(done.sweep, args.out))
+    print("\n".join(row(p) for p in doc[items]))
     for test in doc["tests"].values():
         print(describe_paired(test))
     met = [name for name, t in doc["targets"].items() if t["met"]]
     missed = [name for name, t in doc["targets"].items() if not t["met"]]
     print(f"targets met: {', '.join(met) or 'none'}; not met: {', '.join(missed) or 'none'}")
     print(f"wrote {', '.join(str(p) for p in done.report.artifacts)}")
+    return doc
 
 
 # ---------------------------------------------------------------------- regression

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from reproduce import cli
-from reproduce.config import OFFICE, ConfigError, ExperimentConfig
+from reproduce.config import OFFICE, ConfigError, ExperimentConfig, parse_assignment
 from reproduce.experiment import Plan, Report, run_script
 from reproduce.parallel import Sweep
 from reproduce.runner import RunResult
@@ -239,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     worlds = training_worlds(args.worlds)
     try:
         check_training_runs(seeds, worlds)
-        fixed = {k for k in SPACE if any(s.split("=")[0].strip() == k for s in args.set)}
+        fixed = set(SPACE) & {parse_assignment(text)[0] for text in args.set}
         if fixed:
             raise ConfigError(f"--set {sorted(fixed)[0]}: that key is searched; leave it out")
     except ConfigError as exc:
@@ -272,10 +272,7 @@ def _run_trial(
     values: Mapping[str, Any],
     number: int,
 ) -> dict[str, float]:
-    configs = {
-        w: trial_config(ExperimentConfig.from_dict(base.to_dict() | {"world": w}), values)
-        for w in worlds
-    }
+    configs = {w: trial_config(base.replace(world=w), values) for w in worlds}
     plan = Plan.of_variants(
         "search",
         "constants search",
