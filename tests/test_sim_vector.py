@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import pickle
 import subprocess
@@ -13,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from kinkit import POSES, plain, robot_info
 
 import sim
 from sim import PeoplebotWanderEnv, PeoplebotWanderVectorEnv, SensorFault, WanderConfig
@@ -27,16 +27,6 @@ LINES
 6000 4000 0 4000
 0 4000 0 0
 """
-#: start poses in the office (x, y, yaw): near walls, boxes and in the open hall
-POSES = (
-    (3.6, 7.6, math.pi),
-    (10.0, 10.0, math.pi / 2),
-    (6.0, 12.3, 0.4),
-    (16.4, 24.4, 2.0),
-    (7.0, 16.4, -1.0),
-    (12.3, 3.0, 1.2),
-    (2.5, 3.0, -2.5),
-)
 
 
 def actions(n: int, robots: int, seed: int) -> np.ndarray:
@@ -44,26 +34,6 @@ def actions(n: int, robots: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     a = rng.uniform(-1, 1, (n // 10 + 1, robots, 2))
     return np.repeat(a, 10, axis=0)[:n].astype(np.float32)
-
-
-def plain(x: Any) -> Any:
-    """Arrays, numpy scalars and tuples → Python lists and scalars (pickled bit for bit)."""
-    if isinstance(x, dict):
-        return {k: plain(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray | np.generic):
-        return x.tolist()
-    if isinstance(x, tuple | list):
-        return [plain(v) for v in x]
-    return x
-
-
-def robot_info(infos: dict[str, Any], i: int) -> dict[str, Any]:
-    """Robot i's info dict out of a vector env's dict of arrays (its ``_key`` masks set)."""
-    return {
-        k: robot_info(v, i) if isinstance(v, dict) else plain(v[i])
-        for k, v in infos.items()
-        if not k.startswith("_") and infos[f"_{k}"][i]
-    }
 
 
 def solo(cfg: WanderConfig, seed: int, acts: np.ndarray) -> list:
