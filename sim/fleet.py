@@ -126,7 +126,8 @@ class KinematicFleet:
         self._max_cycles = np.array([c.max_cycles for c in configs])
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.x, self.y, self.yaw = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.ramps = [rb.VelocityRamp(c.drive) for c in configs]
+        #: the speed controllers' ramped (v m/s, ω rad/s), (2, N)
+        self.speeds = np.zeros((2, n))
         self.cycle = np.zeros(n, np.int64)
         self.crashes = np.zeros(n, np.int64)
         self.distance_m = np.zeros(n)
@@ -155,7 +156,7 @@ class KinematicFleet:
                 "wall or box; expected a free pose"
             )
         self.x[i], self.y[i], self.yaw[i] = x[0], y[0], yaw[0]
-        self.ramps[i].reset()
+        self.speeds[:, i] = 0.0
         self.cycle[i] = self.crashes[i] = 0
         self.distance_m[i] = 0.0
         self.pressed_prev[i] = False
@@ -241,13 +242,19 @@ class KinematicFleet:
         lim = self.limits if len(idx) == len(self) else self.limits.take(idx)
         targets = lim.targets(a[:, 0], a[:, 1])
         x0, y0, yaw0 = self.x[idx], self.y[idx], self.yaw[idx]
-        ramps = [self.ramps[i] for i in idx.tolist()]
-        (x, y, yaw), front, rear = drive_cycle(
-            self.contact, idx, (x0, y0, yaw0), ramps, targets, lim, self.substeps, self.dt_sub
+        (x, y, yaw), speeds, front, rear = drive_cycle(
+            self.contact,
+            idx,
+            (x0, y0, yaw0),
+            self.speeds[:, idx],
+            targets,
+            lim,
+            self.substeps,
+            self.dt_sub,
         )
         self.x[idx], self.y[idx], self.yaw[idx] = x, y, yaw
-        v = np.array([r.v for r in ramps])
-        w = np.array([r.w for r in ramps])
+        self.speeds[:, idx] = speeds
+        v, w = speeds
         self.cycle[idx] += 1
         dx, dy, dyaw = x - x0, y - y0, yaw - yaw0  # yaw is not wrapped: dyaw is the turn
         cm, sm = cos_sin(yaw0 + dyaw / 2)
@@ -312,7 +319,7 @@ class KinematicFleet:
         return {
             "physics": "kinematic",
             "pose": (float(self.x[i]), float(self.y[i]), float(self.yaw[i])),
-            "ramp": (self.ramps[i].v, self.ramps[i].w),
+            "ramp": (float(self.speeds[0, i]), float(self.speeds[1, i])),
             "cycle": int(self.cycle[i]),
             "crashes": int(self.crashes[i]),
             "distance_m": float(self.distance_m[i]),
@@ -329,7 +336,7 @@ class KinematicFleet:
         if state.get("physics") != "kinematic":
             raise ValueError(f"state of physics={state.get('physics')!r}; expected 'kinematic'")
         self.x[i], self.y[i], self.yaw[i] = state["pose"]
-        self.ramps[i].v, self.ramps[i].w = state["ramp"]
+        self.speeds[:, i] = state["ramp"]
         self.cycle[i] = int(state["cycle"])
         self.crashes[i] = int(state["crashes"])
         self.distance_m[i] = float(state["distance_m"])

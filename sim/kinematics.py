@@ -29,9 +29,12 @@ __all__ = [
     "FOOTPRINT_HALVES",
     "ContactModel",
     "DriveArrays",
+    "PairRows",
     "arc_pose",
     "cos_sin",
     "drive_cycle",
+    "pair_separations",
+    "ramp_speeds",
 ]
 
 #: A blocked substep's time is searched on a grid of ``CONTACT_SPLITS``² = 64 equal parts, in
@@ -104,22 +107,41 @@ class DriveArrays:
     def take(self, idx: np.ndarray) -> DriveArrays:
         return DriveArrays(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
 
-    def targets(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(v m/s, ω rad/s) wanted for wheel commands in [-1, 1], as ``VelocityRamp.targets``."""
+    def steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(2, N) arrays of the most (v, ω) may rise and fall in ``dt``: (accel·dt, decel·dt)
+        of the linear and the rotational ramp, the steps of :func:`ramp_speeds`."""
+        up = np.stack([self.lin_accel * dt, self.rot_accel * dt])
+        down = np.stack([self.lin_decel * dt, self.rot_decel * dt])
+        return up, down
+
+    def targets(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """(2, N): (v m/s, ω rad/s) wanted for wheel commands in [-1, 1], as
+        ``VelocityRamp.targets``."""
         vl, vr = left * self.max_wheel, right * self.max_wheel
         v = np.minimum(np.maximum((vl + vr) / 2, -self.max_lin), self.max_lin)
         w = np.minimum(np.maximum((vr - vl) / self.track, -self.max_rot), self.max_rot)
-        return v, w
+        return np.stack([v, w])
 
 
 def cos_sin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos and sin of each element, from :mod:`math` one element at a time: the same bits
     whatever the array's length or alignment (numpy's SIMD loops need not promise that)."""
     vals = a.tolist()
+    n = len(vals)
     return (
-        np.array([math.cos(t) for t in vals], np.float64),
-        np.array([math.sin(t) for t in vals], np.float64),
+        np.fromiter(map(math.cos, vals), np.float64, n),
+        np.fromiter(map(math.sin, vals), np.float64, n),
     )
+
+
+def _sinc(h: np.ndarray) -> np.ndarray:
+    """sin(h)/h, 1 at h = 0: :func:`math.sin` per element, then an IEEE division (the bits of
+    ``math.sin(t) / t``)."""
+    sin = np.fromiter(map(math.sin, h.tolist()), np.float64, len(h))
+    zero = h == 0.0
+    if not zero.any():
+        return sin / h
+    return np.where(zero, 1.0, sin / np.where(zero, 1.0, h))
 
 
 def arc_pose(
@@ -130,11 +152,79 @@ def arc_pose(
     Chord length v·dt·sin(h)/h along the heading yaw + h, h = ω·dt/2 (a straight line for
     ω = 0); yaw advances by ω·dt and is not wrapped (no rounding of a standing robot's yaw).
     """
-    h = w * dt * 0.5
-    sinc = np.array([math.sin(t) / t if t != 0.0 else 1.0 for t in h.tolist()], np.float64)
-    chord = v * dt * sinc
+    turn = w * dt
+    h = turn * 0.5
+    chord = v * dt * _sinc(h)
     c, s = cos_sin(yaw + h)
-    return x + chord * c, y + chord * s, yaw + w * dt
+    return x + chord * c, y + chord * s, yaw + turn
+
+
+def _later(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Python's ``max(a, b)`` elementwise: ``b`` only where ``b > a`` (so ties, signed zeros
+    included, keep ``a``)."""
+    return np.where(b > a, b, a)
+
+
+def _earlier(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Python's ``min(a, b)`` elementwise: ``b`` only where ``b < a``."""
+    return np.where(b < a, b, a)
+
+
+def ramp_speeds(
+    current: np.ndarray, target: np.ndarray, up: np.ndarray, down: np.ndarray
+) -> np.ndarray:
+    """One ramp step of each speed toward its target: the rule of
+    :meth:`sim.robot.VelocityRamp.step` elementwise, with ``up`` = accel·dt and ``down`` =
+    decel·dt. |speed| grows at most ``up`` and shrinks at most ``down``; crossing zero first
+    decelerates to 0, then accelerates the other way. Only exact IEEE operations (products,
+    sums, comparisons, sign copies), so each element has the scalar rule's bits."""
+    opposite = current * target < 0
+    slowing = opposite | (np.abs(target) < np.abs(current))
+    toward_zero = current - np.copysign(down, current)
+    through = np.where(toward_zero * current <= 0, 0.0, toward_zero)
+    same_sign = np.where(
+        current > 0, _later(target, current - down), _earlier(target, current + down)
+    )
+    faster = np.where(
+        target > current, _earlier(target, current + up), _later(target, current - up)
+    )
+    out = np.where(slowing, np.where(opposite, through, same_sign), faster)
+    return np.where(current == target, current, out)
+
+
+def _robot_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The footprint halves' constants of :meth:`ContactModel.separations`, flattened over
+    (half, edge) = 12 columns: the outward edge normals and the halves' vertices (x, y) side
+    by side as (2, 24) weights of the obstacle axis (a_x, a_y) in the robot frame — row 0
+    gives a_x·n_x + a_y·n_y (and a_x·v_x + a_y·v_y), row 1 a_x·n_y − a_y·n_x (a_x·v_y −
+    a_y·v_x) — the normals (2, 12), and each half's extent along its normals (lo, hi)."""
+    nx, ny = _NX.reshape(-1), _NY.reshape(-1)
+    vx, vy = _VX.reshape(-1), _VY.reshape(-1)
+    by_ax = np.stack([np.concatenate([nx, vx]), np.concatenate([ny, vy])])
+    by_ay = np.stack([np.concatenate([ny, vy]), np.concatenate([-nx, -vx])])
+    return by_ax, by_ay, np.stack([nx, ny]), _LO.reshape(-1), _HI.reshape(-1)
+
+
+_BY_AX, _BY_AY, _NORMALS, _LO12, _HI12 = _robot_axes()
+#: the obstacle's y axis is (−a_y, a_x): its x axis (a_x, a_y) with these signs, swapped
+_FLIP = np.array([1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class PairRows:
+    """The obstacle side of (robot, obstacle) pairs, gathered once for many separation
+    tests: centre (x, y), (cos, sin) of its yaw, and half extents, each (P, 2)."""
+
+    centre: np.ndarray
+    cos_sin: np.ndarray
+    half: np.ndarray
+
+    def take(self, sel: np.ndarray) -> PairRows:
+        return PairRows(self.centre[sel], self.cos_sin[sel], self.half[sel])
+
+    def repeat(self, k: int) -> PairRows:
+        """Each pair ``k`` times in a row."""
+        return PairRows(*(np.repeat(a, k, axis=0) for a in (self.centre, self.cos_sin, self.half)))
 
 
 class ContactModel:
@@ -156,6 +246,9 @@ class ContactModel:
         self.owner = np.concatenate(owner)
         self.world_of = np.asarray(world_of)
         self._cos, self._sin = cos_sin(self.rows[:, 4])
+        # (cos, sin, sin, -cos) of each obstacle's yaw: the second half of the (c, s)-weights
+        # that give its centre and x axis in a robot's frame
+        self._axes = np.stack([self._cos, self._sin, self._sin, -self._cos], axis=1)
         #: farthest footprint point from the base frame (m)
         self.radius = float(np.sqrt((FOOTPRINT_HALVES**2).sum(axis=-1)).max())
 
@@ -175,6 +268,10 @@ class ContactModel:
         )
         return np.nonzero(near)
 
+    def pair_rows(self, pb: np.ndarray) -> PairRows:
+        """The obstacles ``pb`` of a set of pairs, for :meth:`pair_separations`."""
+        return PairRows(self.rows[pb, 0:2], self._axes[pb], self.rows[pb, 2:4])
+
     def separations(
         self, pr: np.ndarray, pb: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
     ) -> np.ndarray:
@@ -187,26 +284,7 @@ class ContactModel:
         features are an edge and a vertex or two parallel edges).
         """
         c, s = cos_sin(yaw)
-        c, s = c[pr, None], s[pr, None]
-        dx, dy = self.rows[pb, 0, None] - x[pr, None], self.rows[pb, 1, None] - y[pr, None]
-        # obstacle centre, and its x and y axes, in the robot frame: (P, 1) each
-        rx, ry = c * dx + s * dy, c * dy - s * dx
-        bc, bs = self._cos[pb, None], self._sin[pb, None]
-        ax, ay = c * bc + s * bs, c * bs - s * bc
-        # the obstacle's axes as (P, 2) rows (x axis, y axis) and its half extents along them
-        ux = np.concatenate([ax, -ay], axis=1)
-        uy = np.concatenate([ay, ax], axis=1)
-        h = self.rows[pb, 2:4]
-        # on the robot's edge normals (P, 2 halves, 6): obstacle centre ± its radius there
-        centre = rx[:, :, None] * _NX + ry[:, :, None] * _NY
-        half = h[:, 0, None, None] * np.abs(ax[:, :, None] * _NX + ay[:, :, None] * _NY)
-        half += h[:, 1, None, None] * np.abs(ax[:, :, None] * _NY - ay[:, :, None] * _NX)
-        sep = np.maximum(centre - half - _HI, _LO - centre - half).max(-1)
-        # on the obstacle's axes (P, 2 axes, 2 halves): the halves' vertex extents
-        proj = ux[:, :, None, None] * _VX + uy[:, :, None, None] * _VY
-        mid = (rx * ux + ry * uy)[:, :, None]
-        gap = np.maximum(proj.min(-1) - (mid + h[:, :, None]), (mid - h[:, :, None]) - proj.max(-1))
-        return np.maximum(sep, gap.max(axis=1))
+        return pair_separations(self.pair_rows(pb), pr, x, y, c, s)
 
     def blocked(
         self, pr: np.ndarray, pb: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
@@ -219,10 +297,49 @@ class ContactModel:
         return out
 
 
+def pair_separations(
+    rows: PairRows, pr: np.ndarray, x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray
+) -> np.ndarray:
+    """:meth:`ContactModel.separations` of the pairs (``pr``, ``rows``), the robots' yaw
+    given as its (cos, sin) ``c``, ``s``. Robot frame: x forward; (rx, ry) is the obstacle
+    centre, (ax, ay) its x axis and (−ay, ax) its y axis; each value is the one expression of
+    the separating-axis test, evaluated for many axes at once."""
+    cp, sp = c[pr, None], s[pr, None]
+    # (dx, dy, cos b, sin b) and (dy, −dx, sin b, −cos b): c·first + s·second is
+    # (rx, ry, ax, ay) = (c·dx + s·dy, c·dy − s·dx, c·cb + s·sb, c·sb − s·cb)
+    first = np.empty((len(pr), 4))
+    second = np.empty((len(pr), 4))
+    np.subtract(rows.centre[:, 0], x[pr], out=first[:, 0])
+    np.subtract(rows.centre[:, 1], y[pr], out=first[:, 1])
+    first[:, 2:] = rows.cos_sin[:, :2]
+    second[:, 0] = first[:, 1]
+    np.negative(first[:, 0], out=second[:, 1])
+    second[:, 2:] = rows.cos_sin[:, 2:]
+    m = cp * first + sp * second
+    rxy, axy = m[:, :2], m[:, 2:]
+    # on the robot's 12 edge normals: the obstacle centre ± its radius there
+    centre = m[:, 0:1] * _NORMALS[0] + m[:, 1:2] * _NORMALS[1]
+    by = m[:, 2, None, None] * _BY_AX + m[:, 3, None, None] * _BY_AY  # (P, 2, 24)
+    radius = np.abs(by[:, :, :12])
+    radius *= rows.half[:, :, None]
+    half = radius[:, 0] + radius[:, 1]
+    below = centre - half
+    below -= _HI12
+    above = _LO12 - centre
+    above -= half
+    sep = np.maximum(below, above).reshape(-1, 2, 6).max(-1)
+    # on the obstacle's two axes: the halves' vertex extents against the obstacle's
+    proj = by[:, :, 12:].reshape(-1, 2, 2, 6)
+    ux, uy = axy * _FLIP, axy[:, ::-1]
+    mid = rxy[:, 0:1] * ux + rxy[:, 1:2] * uy
+    lo, hi = mid - rows.half, mid + rows.half
+    gap = np.maximum(proj.min(-1) - hi[:, :, None], lo[:, :, None] - proj.max(-1))
+    return np.maximum(sep, gap.max(axis=1))
+
+
 def _first_contact(
-    contact: ContactModel,
+    rows: PairRows,
     pr: np.ndarray,
-    pb: np.ndarray,
     pose: tuple[np.ndarray, np.ndarray, np.ndarray],
     v: np.ndarray,
     w: np.ndarray,
@@ -242,22 +359,22 @@ def _first_contact(
     rep = np.repeat(np.arange(n), k)
     # pair (robot j, obstacle b) once for each grid point g of robot j: cell j·k + g
     cell = (pr[:, None] * k + np.arange(k)).reshape(-1)
-    cell_b = np.repeat(pb, k)
+    cell_rows = rows.repeat(k)
     x, y, yaw = (a[rep] for a in pose)
     vv, ww = v[rep], w[rep]
-    rows, pairs = np.arange(n), np.arange(len(pr))
+    robots, pairs = np.arange(n), np.arange(len(pr))
     lo, hi = np.zeros(n), np.ones(n)
     for _ in range(2):
         t = lo[:, None] + (hi - lo)[:, None] * grid  # (n, k); t[:, 0] = lo is free
         px, py, pyaw = arc_pose(x, y, yaw, vv, ww, dt * t.reshape(-1))
-        sep = contact.separations(cell, cell_b, px, py, pyaw)  # (P·k, 2)
+        sep = pair_separations(cell_rows, cell, px, py, *cos_sin(pyaw))  # (P·k, 2)
         bad = np.zeros(n * k, bool)
         bad[cell[(sep < 0).any(axis=1)]] = True
         bad = bad.reshape(n, k)
         first = np.where(bad.any(axis=1), bad.argmax(axis=1), k)  # k: the interval's end
         stop = np.maximum(first - 1, 0)  # t[:, 0] is free: first >= 1
-        hi = np.where(first < k, t[rows, np.minimum(first, k - 1)], hi)
-        lo = t[rows, stop]
+        hi = np.where(first < k, t[robots, np.minimum(first, k - 1)], hi)
+        lo = t[robots, stop]
     return lo, sep.reshape(len(pr), k, 2)[pairs, stop[pr]]
 
 
@@ -265,35 +382,34 @@ def drive_cycle(
     contact: ContactModel,
     idx: np.ndarray,
     pose: tuple[np.ndarray, np.ndarray, np.ndarray],
-    ramps: Sequence[rb.VelocityRamp],
-    targets: tuple[np.ndarray, np.ndarray],
+    speeds: np.ndarray,
+    targets: np.ndarray,
     limits: DriveArrays,
     substeps: int,
     dt: float,
-) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray]:
     """One control cycle of the robots ``idx``: ``substeps`` ramp steps of ``dt``, each
     moving to contact.
 
-    ``pose`` (x, y, yaw) and ``targets`` (v, ω) are (n,) arrays of those robots, ``ramps``
-    their speed controllers (the dynamic mode's :class:`sim.robot.VelocityRamp`, stepped in
-    place). A blocked substep leaves the ramp at the speeds the robot achieved (the fraction it
-    moved), as the dynamic mode restarts the ramp of a stalled wheel from its measured speed.
-    Returns (pose, bumper_front, bumper_rear); a bumper is pressed if after any substep its
-    separation from an obstacle is at most the switch travel.
+    ``pose`` (x, y, yaw) are (n,) arrays of those robots, ``speeds`` and ``targets`` (2, n)
+    arrays of their ramped and wanted (v, ω): the speed controller of the dynamic mode
+    (:class:`sim.robot.VelocityRamp`, here :func:`ramp_speeds`). A blocked substep leaves the
+    ramp at the speeds the robot achieved (the fraction it moved), as the dynamic mode
+    restarts the ramp of a stalled wheel from its measured speed. Returns (pose, speeds,
+    bumper_front, bumper_rear); a bumper is pressed if after any substep its separation from
+    an obstacle is at most the switch travel.
 
     Only obstacles a robot can come within the switch travel of during the cycle are checked
     per substep: no footprint point moves faster than max(|v|, |v_target|) +
     radius · max(|ω|, |ω_target|) while the ramp runs toward its targets.
     """
     x, y, yaw = pose
-    v_t, w_t = targets
-    v = np.array([r.v for r in ramps])
-    w = np.array([r.w for r in ramps])
+    vw = speeds
     n = len(x)
+    up, down = limits.steps(dt)
     span = dt * substeps
-    travel = (
-        np.maximum(np.abs(v), np.abs(v_t)) + contact.radius * np.maximum(np.abs(w), np.abs(w_t))
-    ) * span
+    fastest = np.maximum(np.abs(vw), np.abs(targets))
+    travel = (fastest[0] + contact.radius * fastest[1]) * span
     # The separation underestimates the distance by at most a factor cos(45°) (a half's edge
     # normals are at most 90° apart, the side and the cut): an obstacle farther than this can
     # neither be touched nor come within the switch travel, by distance or by separation.
@@ -301,34 +417,35 @@ def drive_cycle(
     front = np.zeros(n, bool)
     rear = np.zeros(n, bool)
     pr, pb = contact.near_pairs(idx, x, y, reach + 1e-6)
+    rows = contact.pair_rows(pb)
     if len(pr):
-        close = contact.separations(pr, pb, x, y, yaw).min(axis=1) <= reach[pr] + 1e-6
-        pr, pb = pr[close], pb[close]
+        close = pair_separations(rows, pr, x, y, *cos_sin(yaw)).min(axis=1) <= reach[pr] + 1e-6
+        pr, rows = pr[close], rows.take(close)
+    nearest = np.full((len(pr), 2), np.inf)  # each pair's least separation after a substep
     dts = np.full(n, dt)
-    goals = list(zip(v_t.tolist(), w_t.tolist(), strict=True))
     for _ in range(substeps):
-        for r, (gv, gw) in zip(ramps, goals, strict=True):
-            r.step(gv, gw, dt)
-        v = np.array([r.v for r in ramps])
-        w = np.array([r.w for r in ramps])
+        vw = ramp_speeds(vw, targets, up, down)
+        v, w = vw
         nx, ny, nyaw = arc_pose(x, y, yaw, v, w, dts)
         if len(pr):
-            sep = contact.separations(pr, pb, nx, ny, nyaw)
-            hit = np.unique(pr[(sep < 0).any(axis=1)])
-            if len(hit):
-                sel = np.isin(pr, hit)
-                local = np.searchsorted(hit, pr[sel])
+            sep = pair_separations(rows, pr, nx, ny, *cos_sin(nyaw))
+            over = (sep < 0).any(axis=1)
+            if over.any():
+                blocked = np.zeros(n, bool)
+                blocked[pr[over]] = True
+                hit = np.flatnonzero(blocked)
+                sel = blocked[pr]
+                local = (np.cumsum(blocked) - 1)[pr[sel]]
                 frac, sep[sel] = _first_contact(
-                    contact, local, pb[sel], (x[hit], y[hit], yaw[hit]), v[hit], w[hit], dt
+                    rows.take(sel), local, (x[hit], y[hit], yaw[hit]), v[hit], w[hit], dt
                 )
                 # the same expression as the grid point's pose: the same bits
                 hx, hy, hyaw = arc_pose(x[hit], y[hit], yaw[hit], v[hit], w[hit], dt * frac)
                 nx[hit], ny[hit], nyaw[hit] = hx, hy, hyaw
-                for j, f in zip(hit.tolist(), frac.tolist(), strict=True):
-                    ramps[j].v *= f
-                    ramps[j].w *= f
-            pressed = sep <= rb.BUMPER_TRAVEL_M
-            front[pr[pressed[:, 0]]] = True
-            rear[pr[pressed[:, 1]]] = True
+                vw[:, hit] *= frac
+            np.minimum(nearest, sep, out=nearest)
         x, y, yaw = nx, ny, nyaw
-    return (x, y, yaw), front, rear
+    pressed = nearest <= rb.BUMPER_TRAVEL_M
+    front[pr[pressed[:, 0]]] = True
+    rear[pr[pressed[:, 1]]] = True
+    return (x, y, yaw), vw, front, rear

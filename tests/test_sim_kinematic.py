@@ -14,7 +14,7 @@ import sim
 from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
 from sim.bullet_world import connect
 from sim.geometry import world_boxes
-from sim.kinematics import ContactModel
+from sim.kinematics import ContactModel, arc_pose, ramp_speeds
 
 p = sim.env.p
 ROOT = Path(__file__).resolve().parents[1]
@@ -200,3 +200,56 @@ def test_same_seed_same_run_and_speed_limits() -> None:
     dyaw = (turn[-1]["pose"][2] - turn[-2]["pose"][2] + math.pi) % (2 * math.pi) - math.pi
     assert dyaw / 0.1 == pytest.approx(1.74, abs=1e-9)
     env.close()
+
+
+def _speeds(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Speeds that hit every branch of the ramp: random, zeros of both signs, ties, tiny."""
+    a = rng.uniform(-1.0, 1.0, n)
+    a[rng.random(n) < 0.1] = 0.0
+    a[rng.random(n) < 0.05] = -0.0
+    a[rng.random(n) < 0.05] = 1e-310
+    return a
+
+
+def test_the_array_ramp_is_the_scalar_ramp_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 7, 16, 33, 1000):
+        current, target = _speeds(rng, n), _speeds(rng, n)
+        tie = rng.random(n) < 0.1
+        target[tie] = current[tie]
+        near = rng.random(n) < 0.2  # within one step of the target or of zero
+        target[near] = current[near] + rng.uniform(-0.02, 0.02, near.sum())
+        up, down = rng.uniform(0.001, 0.05, n), rng.uniform(0.001, 0.05, n)
+        # slowing to exactly zero toward a target of the other zero: Python's max and min
+        # keep their first argument on a tie, -0.0 against 0.0 included
+        edge = rng.random(n) < 0.1
+        current[edge] = np.where(rng.random(edge.sum()) < 0.5, 1.0, -1.0) * down[edge]
+        target[edge] = np.where(rng.random(edge.sum()) < 0.5, 0.0, -0.0)
+        got = ramp_speeds(current, target, up, down)
+        want = []
+        for c, t, u, d in zip(*(a.tolist() for a in (current, target, up, down)), strict=True):
+            ramp = sim.robot.VelocityRamp(sim.robot.DriveLimits(lin_accel=u, lin_decel=d))
+            ramp.v = c
+            ramp.step(t, 0.0, 1.0)
+            want.append(ramp.v)
+        assert got.tobytes() == np.array(want).tobytes(), f"n={n}"
+
+
+def test_arc_pose_is_the_scalar_arc_for_any_array_length() -> None:
+    # math's sine per element: no SIMD loop decides a robot's bits by its place in the batch
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 4, 5, 8, 9, 17, 64, 333):
+        x, y, yaw = rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.uniform(-9, 9, n)
+        v, w, dt = rng.uniform(-0.75, 0.75, n), rng.uniform(-1.74, 1.74, n), np.full(n, 0.02)
+        w[rng.random(n) < 0.2] = 0.0
+        got = np.stack(arc_pose(x, y, yaw, v, w, dt))
+        want = []
+        for xi, yi, ti, vi, wi, di in zip(
+            *(a.tolist() for a in (x, y, yaw, v, w, dt)), strict=True
+        ):
+            h = wi * di * 0.5
+            chord = vi * di * (math.sin(h) / h if h != 0.0 else 1.0)
+            want.append(
+                (xi + chord * math.cos(ti + h), yi + chord * math.sin(ti + h), ti + wi * di)
+            )
+        assert got.tobytes() == np.array(want).T.tobytes(), f"n={n}"
