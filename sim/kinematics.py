@@ -34,6 +34,7 @@ __all__ = [
     "cos_sin",
     "drive_cycle",
     "pair_separations",
+    "ramp_sequence",
     "ramp_speeds",
 ]
 
@@ -157,6 +158,23 @@ def arc_pose(
     chord = v * dt * _sinc(h)
     c, s = cos_sin(yaw + h)
     return x + chord * c, y + chord * s, yaw + turn
+
+
+def arc_sequence(
+    x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The poses of :func:`arc_pose` chained over substeps: (v, ω) are (n, m), one column per
+    substep of ``dt``; returns x, y, yaw as (n, m + 1), column 0 the start pose and column j
+    the pose after substep j. The sums along a row are numpy's sequential ``cumsum``: the
+    bits of applying :func:`arc_pose` m times."""
+    turn = w * dt
+    h = turn * 0.5
+    chord = v * dt * _sinc(h.reshape(-1)).reshape(h.shape)
+    yaws = np.cumsum(np.concatenate([yaw[:, None], turn], axis=1), axis=1)
+    c, s = cos_sin((yaws[:, :-1] + h).reshape(-1))
+    xs = np.cumsum(np.concatenate([x[:, None], chord * c.reshape(h.shape)], axis=1), axis=1)
+    ys = np.cumsum(np.concatenate([y[:, None], chord * s.reshape(h.shape)], axis=1), axis=1)
+    return xs, ys, yaws
 
 
 def _later(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -337,45 +355,148 @@ def pair_separations(
     return np.maximum(sep, gap.max(axis=1))
 
 
-def _first_contact(
-    rows: PairRows,
-    pr: np.ndarray,
-    pose: tuple[np.ndarray, np.ndarray, np.ndarray],
-    v: np.ndarray,
-    w: np.ndarray,
-    dt: float,
-) -> tuple[np.ndarray, np.ndarray]:
+#: The contact search's grid: the substep's time in ``CONTACT_SPLITS``² parts.
+_GRID = CONTACT_SPLITS**2
+
+
+@dataclass(frozen=True)
+class _Movers:
+    """Robots driving one substep ``dt`` from ``pose`` at (v, ω), each (n,), and their pairs
+    (``pr`` positions into those robots, ``rows`` the obstacles)."""
+
+    rows: PairRows
+    pr: np.ndarray
+    pose: tuple[np.ndarray, np.ndarray, np.ndarray]
+    v: np.ndarray
+    w: np.ndarray
+    dt: float
+
+    def take(self, robots: np.ndarray, pairs: np.ndarray) -> _Movers:
+        """The robots ``robots`` (sorted positions) and their pairs (bool mask)."""
+        local = np.full(len(self.v), -1)
+        local[robots] = np.arange(len(robots))
+        return _Movers(
+            self.rows.take(pairs),
+            local[self.pr[pairs]],
+            tuple(a[robots] for a in self.pose),  # type: ignore[arg-type]
+            self.v[robots],
+            self.w[robots],
+            self.dt,
+        )
+
+    def at(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """Each robot i driven for the fractions ``points[i] / _GRID`` of the substep, (n, q)
+        whole numbers: whether each pose overlaps an obstacle (n, q), the pairs' separations
+        there (P, q, 2), and the poses (n, q) each. A fraction j/k² is exact in binary, and
+        the pose is :func:`arc_pose` of ``dt * fraction``: the same bits whichever set of
+        points it is computed in."""
+        n, q = points.shape
+        rep = np.repeat(np.arange(n), q)
+        x, y, yaw = self.pose
+        t = points.reshape(-1) / _GRID
+        px, py, pyaw = arc_pose(x[rep], y[rep], yaw[rep], self.v[rep], self.w[rep], self.dt * t)
+        poses = (px.reshape(n, q), py.reshape(n, q), pyaw.reshape(n, q))
+        sep = _pairs_at(self.rows, self.pr, *poses)
+        bad = np.zeros((n, q), bool)
+        pair, point = np.nonzero((sep < 0).any(axis=2))
+        bad[self.pr[pair], point] = True
+        return bad, sep, poses
+
+
+def _first_bad(bad: np.ndarray) -> np.ndarray:
+    """The first True of each row of ``bad``, or the row's length if none."""
+    return np.where(bad.any(axis=1), bad.argmax(axis=1), bad.shape[1])
+
+
+def _first_contact(movers: _Movers) -> tuple[np.ndarray, np.ndarray]:
     """The substep fraction to stop at, and the pairs' separations there.
 
-    Searched on the grid of 1/``CONTACT_SPLITS``² of the substep, in ``CONTACT_SPLITS`` × 2
-    evaluations: the points lo, lo + (hi - lo)/k, ... of [lo, hi] (k = ``CONTACT_SPLITS``; lo
-    free, hi overlapping: at first the robot's pose now and the substep's end, which the caller
-    found overlapping), twice, each time keeping the cell before the first overlapping point.
-    The robot stops at the last free point, so it never passes through an obstacle.
+    Searched on the grid of 1/``CONTACT_SPLITS``² of the substep, in two rounds of
+    ``CONTACT_SPLITS`` points: the points lo, lo + (hi - lo)/k, ... of [lo, hi] (k =
+    ``CONTACT_SPLITS``; lo free, hi overlapping: at first the robot's pose now and the
+    substep's end, which the caller found overlapping), each round keeping the cell before its
+    first overlapping point. The robot stops at the last free point, so it never passes
+    through an obstacle.
     """
-    n = len(v)
-    k = CONTACT_SPLITS
-    grid = np.arange(k) / k
-    rep = np.repeat(np.arange(n), k)
-    # pair (robot j, obstacle b) once for each grid point g of robot j: cell j·k + g
-    cell = (pr[:, None] * k + np.arange(k)).reshape(-1)
-    cell_rows = rows.repeat(k)
-    x, y, yaw = (a[rep] for a in pose)
-    vv, ww = v[rep], w[rep]
-    robots, pairs = np.arange(n), np.arange(len(pr))
-    lo, hi = np.zeros(n), np.ones(n)
-    for _ in range(2):
-        t = lo[:, None] + (hi - lo)[:, None] * grid  # (n, k); t[:, 0] = lo is free
-        px, py, pyaw = arc_pose(x, y, yaw, vv, ww, dt * t.reshape(-1))
-        sep = pair_separations(cell_rows, cell, px, py, *cos_sin(pyaw))  # (P·k, 2)
-        bad = np.zeros(n * k, bool)
-        bad[cell[(sep < 0).any(axis=1)]] = True
-        bad = bad.reshape(n, k)
-        first = np.where(bad.any(axis=1), bad.argmax(axis=1), k)  # k: the interval's end
-        stop = np.maximum(first - 1, 0)  # t[:, 0] is free: first >= 1
-        hi = np.where(first < k, t[robots, np.minimum(first, k - 1)], hi)
-        lo = t[robots, stop]
-    return lo, sep.reshape(len(pr), k, 2)[pairs, stop[pr]]
+    n, k = len(movers.v), CONTACT_SPLITS
+    robots, steps = np.arange(n), np.arange(k)
+    first = _first_bad(movers.at(np.broadcast_to(steps * k, (n, k)))[0])
+    # round 2 inside [lo, hi]: the cell before the first overlapping point (t = 0 is free:
+    # first >= 1), or the last cell if none overlaps; [0, 0] if the start itself overlaps
+    lo = k * np.maximum(first - 1, 0)
+    hi = np.where(first < k, k * first, _GRID)
+    points = lo[:, None] + (hi - lo)[:, None] // k * steps
+    bad, sep, _ = movers.at(points)
+    stop = np.maximum(_first_bad(bad) - 1, 0)
+    return points[robots, stop] / _GRID, sep[np.arange(len(movers.pr)), stop[movers.pr]]
+
+
+def _running(start: np.ndarray, step: np.ndarray, m: int) -> np.ndarray:
+    """``start`` and m sequential additions of ``step`` (numpy's ``cumsum``), on a last axis."""
+    sums = np.empty((*start.shape, m + 1))
+    sums[..., 0] = start
+    sums[..., 1:] = step[..., None]
+    return np.cumsum(sums, axis=-1)
+
+
+def _stop_at(sums: np.ndarray, bound: np.ndarray, rise: np.ndarray) -> np.ndarray:
+    """``sums`` that run up (``rise``) or down toward ``bound``, stopped there: Python's
+    ``min(bound, s)`` / ``max(bound, s)`` (``bound`` on a tie)."""
+    bound, rise = bound[..., None], rise[..., None]
+    return np.where(np.where(rise, sums < bound, sums > bound), sums, bound)
+
+
+def ramp_sequence(
+    vw: np.ndarray, targets: np.ndarray, up: np.ndarray, down: np.ndarray, m: int
+) -> np.ndarray:
+    """The speeds ``vw`` (any shape) and after each of ``m`` steps of :func:`ramp_speeds`
+    toward ``targets``, stacked on a last axis of m + 1.
+
+    The steps are sequential, but between a start and its target a ramp is plain arithmetic:
+    it adds the same step (up or down, signed toward the target) each time and stops at the
+    target; reversing, it first runs down to zero, then up from zero toward the target. So the
+    candidate is a running sum stopped there. Each element's candidate is then checked step by
+    step against :func:`ramp_speeds` itself, bit for bit, in one call; an element it does not
+    match would be stepped one step at a time."""
+    equal = vw == targets
+    opposite = vw * targets < 0
+    slowing = opposite | (np.abs(targets) < np.abs(vw))
+    toward = np.where(opposite, 0.0, targets)
+    rise = toward > vw
+    step = np.where(slowing, down, up)
+    out = _stop_at(_running(vw, np.where(rise, step, -step), m), toward, rise)
+    if opposite.any():
+        # from the step that reaches zero on: up from 0.0 toward the target
+        at_zero = out == 0.0
+        zero = np.where(at_zero.any(axis=-1), at_zero.argmax(axis=-1), m + 1)[..., None]
+        rise = targets > 0.0
+        again = _stop_at(_running(np.zeros(vw.shape), np.where(rise, up, -up), m), targets, rise)
+        since = np.arange(m + 1) - zero
+        after = np.take_along_axis(again, np.maximum(since, 0), axis=-1)
+        out = np.where(opposite[..., None] & (since > 0), after, out)
+    out = np.where(equal[..., None], vw[..., None], out)
+    check = ramp_speeds(out[..., :-1], targets[..., None], up[..., None], down[..., None])
+    wrong = (check.view(np.int64) != out[..., 1:].view(np.int64)).any(axis=-1)
+    if wrong.any():
+        t, u, d = targets[wrong], up[wrong], down[wrong]
+        now = vw[wrong]
+        for j in range(m):
+            now = ramp_speeds(now, t, u, d)
+            out[wrong, j + 1] = now
+    return out
+
+
+def _pairs_at(
+    rows: PairRows, pr: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
+) -> np.ndarray:
+    """(P, q, 2): the separations of pairs (``pr``, ``rows``) at each of q poses of their
+    robots, (n, q) arrays ``x``, ``y``, ``yaw``."""
+    q = x.shape[1]
+    cell = (pr[:, None] * q + np.arange(q)).reshape(-1)
+    sep = pair_separations(
+        rows.repeat(q), cell, x.reshape(-1), y.reshape(-1), *cos_sin(yaw.reshape(-1))
+    )
+    return sep.reshape(len(pr), q, 2)
 
 
 def drive_cycle(
@@ -399,53 +520,117 @@ def drive_cycle(
     bumper_front, bumper_rear); a bumper is pressed if after any substep its separation from
     an obstacle is at most the switch travel.
 
-    Only obstacles a robot can come within the switch travel of during the cycle are checked
-    per substep: no footprint point moves faster than max(|v|, |v_target|) +
-    radius · max(|ω|, |ω_target|) while the ramp runs toward its targets.
+    Only obstacles a robot can come within the switch travel of during the cycle are checked:
+    no footprint point moves faster than max(|v|, |v_target|) + radius · max(|ω|, |ω_target|)
+    while the ramp runs toward its targets. Every robot's substeps are first driven as if
+    nothing were in its way (all substeps in a few array operations); only the robots that
+    this finds blocked in some substep drive again, substep by substep from their first
+    blocked one, each blocked substep cut back to contact. Each substep of each robot is
+    computed with the same operations either way.
     """
-    x, y, yaw = pose
-    vw = speeds
-    n = len(x)
+    x0, y0, yaw0 = pose
+    n = len(x0)
     up, down = limits.steps(dt)
-    span = dt * substeps
-    fastest = np.maximum(np.abs(vw), np.abs(targets))
-    travel = (fastest[0] + contact.radius * fastest[1]) * span
+    fastest = np.maximum(np.abs(speeds), np.abs(targets))
+    travel = (fastest[0] + contact.radius * fastest[1]) * (dt * substeps)
     # The separation underestimates the distance by at most a factor cos(45°) (a half's edge
     # normals are at most 90° apart, the side and the cut): an obstacle farther than this can
     # neither be touched nor come within the switch travel, by distance or by separation.
     reach = (travel + rb.BUMPER_TRAVEL_M) * math.sqrt(2.0)
+    vws = ramp_sequence(speeds, targets, up, down, substeps)
+    xs, ys, yaws = arc_sequence(x0, y0, yaw0, vws[0, :, 1:], vws[1, :, 1:], dt)
+    out_pose, out_vw = (xs[:, -1], ys[:, -1], yaws[:, -1]), vws[..., -1]
     front = np.zeros(n, bool)
     rear = np.zeros(n, bool)
-    pr, pb = contact.near_pairs(idx, x, y, reach + 1e-6)
+    pr, pb = contact.near_pairs(idx, x0, y0, reach + 1e-6)
+    if not len(pr):
+        return out_pose, out_vw, front, rear
     rows = contact.pair_rows(pb)
-    if len(pr):
-        close = pair_separations(rows, pr, x, y, *cos_sin(yaw)).min(axis=1) <= reach[pr] + 1e-6
-        pr, rows = pr[close], rows.take(close)
-    nearest = np.full((len(pr), 2), np.inf)  # each pair's least separation after a substep
-    dts = np.full(n, dt)
-    for _ in range(substeps):
-        vw = ramp_speeds(vw, targets, up, down)
-        v, w = vw
-        nx, ny, nyaw = arc_pose(x, y, yaw, v, w, dts)
-        if len(pr):
-            sep = pair_separations(rows, pr, nx, ny, *cos_sin(nyaw))
-            over = (sep < 0).any(axis=1)
-            if over.any():
-                blocked = np.zeros(n, bool)
-                blocked[pr[over]] = True
-                hit = np.flatnonzero(blocked)
-                sel = blocked[pr]
-                local = (np.cumsum(blocked) - 1)[pr[sel]]
-                frac, sep[sel] = _first_contact(
-                    rows.take(sel), local, (x[hit], y[hit], yaw[hit]), v[hit], w[hit], dt
-                )
-                # the same expression as the grid point's pose: the same bits
-                hx, hy, hyaw = arc_pose(x[hit], y[hit], yaw[hit], v[hit], w[hit], dt * frac)
-                nx[hit], ny[hit], nyaw[hit] = hx, hy, hyaw
-                vw[:, hit] *= frac
-            np.minimum(nearest, sep, out=nearest)
-        x, y, yaw = nx, ny, nyaw
+    sep = _pairs_at(rows, pr, xs, ys, yaws)  # (P, substeps + 1, 2); column 0: now
+    close = sep[:, 0].min(axis=1) <= reach[pr] + 1e-6
+    pr, rows, sep = pr[close], rows.take(close), sep[close, 1:]
+    # each robot's first blocked substep (substeps: none)
+    over = (sep < 0).any(axis=2)
+    blocked = np.zeros((n, substeps), bool)
+    pair_of, when = np.nonzero(over)
+    blocked[pr[pair_of], when] = True
+    hit = blocked.any(axis=1)
+    if not hit.any():
+        nearest = sep.min(axis=1)
+    else:
+        j0 = int(blocked.argmax(axis=1)[hit].min())
+        free = np.arange(substeps)[None, :] < np.where(hit, j0, substeps)[pr][:, None]
+        nearest = np.where(free[:, :, None], sep, np.inf).min(axis=1)
+        robots = np.flatnonzero(hit)
+        mine = hit[pr]
+        state = (xs[robots, j0], ys[robots, j0], yaws[robots, j0])
+        (hx, hy, hyaw), hvw, nearest[mine] = _substeps(
+            rows.take(mine),
+            (np.cumsum(hit) - 1)[pr[mine]],
+            state,
+            vws[:, robots, j0],
+            targets[:, robots],
+            (up[:, robots], down[:, robots]),
+            substeps - j0,
+            dt,
+            nearest[mine],
+        )
+        out_pose[0][robots], out_pose[1][robots], out_pose[2][robots] = hx, hy, hyaw
+        out_vw[:, robots] = hvw
     pressed = nearest <= rb.BUMPER_TRAVEL_M
     front[pr[pressed[:, 0]]] = True
     rear[pr[pressed[:, 1]]] = True
-    return (x, y, yaw), vw, front, rear
+    return out_pose, out_vw, front, rear
+
+
+#: The points :func:`_substeps` tests first, as fractions j/k² of the substep: its end, and
+#: the three that decide a search that stops at once (the start free, 1/k² and 1/k overlapping:
+#: the first round's first overlap is its second point, the second round's too).
+_END_AND_STOP_AT_ONCE = np.array([_GRID, 0, 1, CONTACT_SPLITS])
+
+
+def _substeps(
+    rows: PairRows,
+    pr: np.ndarray,
+    pose: tuple[np.ndarray, np.ndarray, np.ndarray],
+    vw: np.ndarray,
+    targets: np.ndarray,
+    steps: tuple[np.ndarray, np.ndarray],
+    count: int,
+    dt: float,
+    nearest: np.ndarray,
+) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+    """``count`` substeps of robots that may be blocked, one at a time: ramp, arc, and where
+    the arc's end overlaps an obstacle the cut back to contact (:func:`_first_contact`).
+    Returns (pose, speeds, each pair's least separation after a substep, ``nearest``
+    included).
+
+    A robot pushing an obstacle stops at once in nearly every substep; so each substep tests
+    the end of the arc together with the points that decide such a stop, and runs the
+    search only for the blocked robots those do not decide."""
+    x, y, yaw = pose
+    n = len(x)
+    robots, pairs = np.arange(n), np.arange(len(pr))
+    first = np.broadcast_to(_END_AND_STOP_AT_ONCE, (n, len(_END_AND_STOP_AT_ONCE)))
+    for _ in range(count):
+        vw = ramp_speeds(vw, targets, *steps)
+        movers = _Movers(rows, pr, (x, y, yaw), vw[0], vw[1], dt)
+        bad, seps, (px, py, pyaw) = movers.at(first)
+        blocked = bad[:, 0]
+        at_once = blocked & ~bad[:, 1] & bad[:, 2] & bad[:, 3]
+        col = np.where(at_once, 1, 0)  # the pose and separations to keep: start or end
+        nx, ny, nyaw = px[robots, col], py[robots, col], pyaw[robots, col]
+        sep = seps[pairs, col[pr]]
+        frac = np.where(at_once, 0.0, 1.0)
+        search = blocked & ~at_once
+        if search.any():
+            hit, sel = np.flatnonzero(search), search[pr]
+            stuck = movers.take(hit, sel)
+            frac[hit], sep[sel] = _first_contact(stuck)
+            # the same expression as the grid point's pose: the same bits
+            nx[hit], ny[hit], nyaw[hit] = arc_pose(*stuck.pose, stuck.v, stuck.w, dt * frac[hit])
+        if blocked.any():
+            vw[:, blocked] *= frac[blocked]
+        nearest = np.minimum(nearest, sep)
+        x, y, yaw = nx, ny, nyaw
+    return (x, y, yaw), vw, nearest

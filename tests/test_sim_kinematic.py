@@ -14,7 +14,7 @@ import sim
 from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
 from sim.bullet_world import connect
 from sim.geometry import world_boxes
-from sim.kinematics import ContactModel, arc_pose, ramp_speeds
+from sim.kinematics import ContactModel, arc_pose, arc_sequence, ramp_sequence, ramp_speeds
 
 p = sim.env.p
 ROOT = Path(__file__).resolve().parents[1]
@@ -253,3 +253,29 @@ def test_arc_pose_is_the_scalar_arc_for_any_array_length() -> None:
                 (xi + chord * math.cos(ti + h), yi + chord * math.sin(ti + h), ti + wi * di)
             )
         assert got.tobytes() == np.array(want).T.tobytes(), f"n={n}"
+
+
+def test_ramp_and_arc_sequences_are_the_substeps_one_at_a_time() -> None:
+    # a cycle's substeps computed at once: the same bits as stepping them one by one
+    rng = np.random.default_rng(5)
+    m = 5
+    for n in (1, 4, 25, 77):
+        vw, targets = _speeds(rng, 2 * n).reshape(2, n), _speeds(rng, 2 * n).reshape(2, n)
+        targets[:, ::7] = vw[:, ::7]
+        up, down = rng.uniform(0.001, 0.05, (2, n)), rng.uniform(0.001, 0.05, (2, n))
+        # a reversal whose product with the target underflows halfway: not the candidate's
+        # rule, so this element is stepped one at a time
+        vw[0, 0], targets[0, 0], down[0, 0] = 1e-150, -1e-170, 0.9999e-150
+        got = ramp_sequence(vw, targets, up, down, m)
+        now, want = vw, [vw]
+        for _ in range(m):
+            now = ramp_speeds(now, targets, up, down)
+            want.append(now)
+        assert got.tobytes() == np.stack(want, axis=-1).tobytes(), f"n={n}"
+        x, y, yaw = rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.uniform(-9, 9, n)
+        poses = arc_sequence(x, y, yaw, got[0, :, 1:], got[1, :, 1:], 0.02)
+        chain = [(x, y, yaw)]
+        for j in range(1, m + 1):
+            chain.append(arc_pose(*chain[-1], got[0, :, j], got[1, :, j], np.full(n, 0.02)))
+        for k in range(3):
+            assert poses[k].tobytes() == np.stack([c[k] for c in chain], axis=1).tobytes()
