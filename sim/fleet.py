@@ -72,7 +72,7 @@ class CycleBatch:
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     # one element at a time, as the dynamic mode wraps its yaw differences
-    return np.array([wrap_angle(v) for v in a.tolist()], np.float64)
+    return np.fromiter(map(wrap_angle, a.tolist()), np.float64, len(a))
 
 
 class KinematicFleet:
@@ -111,18 +111,23 @@ class KinematicFleet:
         self.dt_sub = 1.0 / configs[0].physics_hz
         self.cycle_s = WanderConfig.cycle_s
         self.rays_per_sonar = configs[0].rays_per_sonar
-        local = []
-        for c in configs:
-            starts, ends = sonar_rays(c.rays_per_sonar, tuple(rb.ALL_SONARS[i] for i in c.sonars))
-            local.append(np.concatenate([starts, ends])[:, :2])
-        self._ray_x = np.stack([r[:, 0] for r in local])  # (N, 2R): starts then ends
-        self._ray_y = np.stack([r[:, 1] for r in local])
-        self._ray_points = np.full((n, *self._ray_x.shape[1:], 3), rb.SONAR_HEIGHT_M)
+        # (2, N, R): the rays' starts, then their ends, in each robot's frame
+        local = np.stack(
+            [
+                np.stack(sonar_rays(c.rays_per_sonar, tuple(rb.ALL_SONARS[i] for i in c.sonars)))
+                for c in configs
+            ],
+            axis=1,
+        )
+        self._ray_x, self._ray_y = local[..., 0].copy(), local[..., 1].copy()
+        self._ray_points = np.full((*self._ray_x.shape, 3), rb.SONAR_HEIGHT_M)
         self.reward_fns: list[RewardFunction] = [
             make_reward(c.reward, c.reward_config) for c in configs
         ]
         self._faults = [tuple(sorted(c.faults, key=lambda f: f.from_cycle)) for c in configs]
         self._noise = np.array([c.sonar_noise_std_m for c in configs])
+        self._noisy = self._noise > 0
+        self._faulty = np.array([bool(f) for f in self._faults])
         self._max_cycles = np.array([c.max_cycles for c in configs])
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.x, self.y, self.yaw = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -190,20 +195,20 @@ class KinematicFleet:
     def sonar(self, idx: np.ndarray) -> np.ndarray:
         """(n, 6) float32 sonar readings of robots ``idx`` (cones, noise, faults as the
         dynamic mode's; docs/sim.md "Sonar")."""
-        c, s = cos_sin(self.yaw[idx])
-        lx, ly = self._ray_x[idx], self._ray_y[idx]
-        points = self._ray_points[idx]  # (n, 2R, 3): starts then ends, z preset
-        points[:, :, 0] = self.x[idx, None] + c[:, None] * lx - s[:, None] * ly
-        points[:, :, 1] = self.y[idx, None] + s[:, None] * lx + c[:, None] * ly
-        half = lx.shape[1] // 2
-        frac = np.ones((len(idx), half))
+        sel = self._rows(idx)
+        n = len(idx)
+        c, s = cos_sin(self.yaw[sel])
+        c, s = c[:, None], s[:, None]
+        lx, ly = self._ray_x[:, sel], self._ray_y[:, sel]
+        points = self._ray_points[:, sel]  # (2, n, R, 3): starts, ends; z preset
+        points[..., 0] = self.x[sel, None] + c * lx - s * ly
+        points[..., 1] = self.y[sel, None] + s * lx + c * ly
+        rays = lx.shape[2]
+        frac = np.ones((n, rays))
         for k, client in enumerate(self.clients):
-            one_world = len(self.clients) == 1
-            rows = np.arange(len(idx)) if one_world else np.flatnonzero(self.world_of[idx] == k)
-            if not len(rows):
-                continue
-            starts = points[rows, :half].reshape(-1, 3)
-            ends = points[rows, half:].reshape(-1, 3)
+            rows = slice(None) if len(self.clients) == 1 else self.world_of[idx] == k
+            starts = points[0, rows].reshape(-1, 3)
+            ends = points[1, rows].reshape(-1, 3)
             got: list[float] = []
             for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
                 hits = p.rayTestBatch(  # takes the float64 arrays as they are
@@ -212,15 +217,17 @@ class KinematicFleet:
                     physicsClientId=client,
                 )
                 got += [h[2] if h[0] >= 0 else 1.0 for h in hits]
-            frac[rows] = np.array(got).reshape(len(rows), half)
-        n_sonars = half // self.rays_per_sonar
-        out = frac.reshape(len(idx), n_sonars, self.rays_per_sonar).min(axis=2) * rb.SONAR_MAX_M
-        for j, i in enumerate(idx.tolist()):
-            if self._noise[i] > 0:
-                noise = self.rngs[i].normal(0.0, self._noise[i], n_sonars)
-                out[j] = np.where(out[j] < rb.SONAR_MAX_M, out[j] + noise, out[j])
+            if got:
+                frac[rows] = np.array(got).reshape(-1, rays)
+        n_sonars = rays // self.rays_per_sonar
+        out = frac.reshape(n, n_sonars, self.rays_per_sonar).min(axis=2) * rb.SONAR_MAX_M
+        for j in np.flatnonzero(self._noisy[sel]).tolist():
+            i = int(idx[j])
+            noise = self.rngs[i].normal(0.0, self._noise[i], n_sonars)
+            out[j] = np.where(out[j] < rb.SONAR_MAX_M, out[j] + noise, out[j])
         out = np.minimum(np.maximum(out, rb.SONAR_MIN_M), rb.SONAR_MAX_M)
-        for j, i in enumerate(idx.tolist()):
+        for j in np.flatnonzero(self._faulty[sel]).tolist():
+            i = int(idx[j])
             for f in self._faults[i]:
                 if self.cycle[i] < f.from_cycle:
                     break
@@ -234,82 +241,105 @@ class KinematicFleet:
                     out[j, f.sonar] = self.stuck[i][f.sonar]
         return out.astype(np.float32)
 
+    def _rows(self, idx: np.ndarray) -> slice | np.ndarray:
+        """``idx`` as an index: every robot's as a slice (views, not copies)."""
+        return slice(None) if len(idx) == len(self) else idx
+
     # ------------------------------------------------------------------ one cycle
     def step(self, idx: np.ndarray, actions: np.ndarray) -> CycleBatch:
         """One control cycle of robots ``idx`` (sorted, distinct) with wheel commands
         ``actions`` (n, 2), clipped to [-1, 1]; the others do not move."""
+        sel = self._rows(idx)
         a = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)
         lim = self.limits if len(idx) == len(self) else self.limits.take(idx)
         targets = lim.targets(a[:, 0], a[:, 1])
-        x0, y0, yaw0 = self.x[idx], self.y[idx], self.yaw[idx]
+        x0, y0, yaw0 = self.x[sel].copy(), self.y[sel].copy(), self.yaw[sel].copy()
         (x, y, yaw), speeds, front, rear = drive_cycle(
             self.contact,
             idx,
             (x0, y0, yaw0),
-            self.speeds[:, idx],
+            self.speeds[:, sel],
             targets,
             lim,
             self.substeps,
             self.dt_sub,
         )
-        self.x[idx], self.y[idx], self.yaw[idx] = x, y, yaw
-        self.speeds[:, idx] = speeds
+        self.x[sel], self.y[sel], self.yaw[sel] = x, y, yaw
+        self.speeds[:, sel] = speeds
         v, w = speeds
-        self.cycle[idx] += 1
+        self.cycle[sel] += 1
         dx, dy, dyaw = x - x0, y - y0, yaw - yaw0  # yaw is not wrapped: dyaw is the turn
         cm, sm = cos_sin(yaw0 + dyaw / 2)
         dt = self.cycle_s
         v_meas = (dx * cm + dy * sm) / dt
         w_meas = dyaw / dt
         step_m = np.sqrt(dx * dx + dy * dy)
-        self.distance_m[idx] += step_m
+        self.distance_m[sel] += step_m
         pressed = front | rear
-        crash = pressed & ~self.pressed_prev[idx]
-        self.pressed_prev[idx] = pressed
-        self.crashes[idx] += crash
+        crash = pressed & ~self.pressed_prev[sel]
+        self.pressed_prev[sel] = pressed
+        self.crashes[sel] += crash
         half = w * lim.track / 2
-        wheels = np.stack([v - half, v + half], axis=1) * 1000.0
+        wheels = np.empty((len(idx), 2))
+        np.subtract(v, half, out=wheels[:, 0])
+        np.add(v, half, out=wheels[:, 1])
+        wheels *= 1000.0
         obs = self.sonar(idx)
-        self.last_obs[idx] = obs
+        self.last_obs[sel] = obs
         v_norm = np.minimum(np.maximum(v_meas / lim.max_lin, -1.0), 1.0).tolist()
         w_norm = np.minimum(np.maximum(w_meas / lim.max_rot, -1.0), 1.0).tolist()
-        reward = np.empty(len(idx))
-        terms = []
-        cyc, dist = self.cycle[idx].tolist(), self.distance_m[idx].tolist()
-        steps, xs, ys = step_m.tolist(), x.tolist(), y.tolist()
-        fl, rl, cl = front.tolist(), rear.tolist(), crash.tolist()
-        for j, i in enumerate(idx.tolist()):
-            out = self.reward_fns[i](
+        cycle, distance = self.cycle[sel].copy(), self.distance_m[sel].copy()
+        values, terms = [], []
+        fns = self.reward_fns if len(idx) == len(self) else [self.reward_fns[i] for i in idx]
+        measured = zip(
+            crash.tolist(),
+            front.tolist(),
+            rear.tolist(),
+            v_norm,
+            w_norm,
+            step_m.tolist(),
+            distance.tolist(),
+            cycle.tolist(),
+            x.tolist(),
+            y.tolist(),
+            strict=True,
+        )
+        for fn, (crashed, front_on, rear_on, v_n, w_n, step, total, cyc, x_m, y_m) in zip(
+            fns, measured, strict=True
+        ):
+            out = fn(
                 RewardInput(
-                    crash=cl[j],
-                    bumper_front=fl[j],
-                    bumper_rear=rl[j],
-                    v_norm=v_norm[j],
-                    w_norm=w_norm[j],
-                    distance_step_m=steps[j],
-                    distance_total_m=dist[j],
-                    cycle=cyc[j],
+                    crash=crashed,
+                    bumper_front=front_on,
+                    bumper_rear=rear_on,
+                    v_norm=v_n,
+                    w_norm=w_n,
+                    distance_step_m=step,
+                    distance_total_m=total,
+                    cycle=cyc,
                     dt=dt,
-                    x_m=xs[j],
-                    y_m=ys[j],
+                    x_m=x_m,
+                    y_m=y_m,
                 )
             )
-            reward[j] = out.value
+            values.append(out.value)
             terms.append(out.terms)
+        pose = np.empty((len(idx), 3))
+        pose[:, 0], pose[:, 1], pose[:, 2] = x, y, _wrap(yaw)
         return CycleBatch(
             idx=idx,
             obs=obs,
-            reward=reward,
-            truncated=self.cycle[idx] >= self._max_cycles[idx],
+            reward=np.array(values, np.float64),
+            truncated=cycle >= self._max_cycles[sel],
             front=front,
             rear=rear,
             crash=crash,
-            crashes=self.crashes[idx].copy(),
+            crashes=self.crashes[sel].copy(),
             speed_mm_s=v_meas * 1000.0,
             wheels_mm_s=wheels,
-            pose=np.stack([x, y, _wrap(yaw)], axis=1),
-            distance_m=self.distance_m[idx].copy(),
-            cycle=self.cycle[idx].copy(),
+            pose=pose,
+            distance_m=distance,
+            cycle=cycle,
             terms=terms,
         )
 

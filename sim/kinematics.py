@@ -589,6 +589,11 @@ def drive_cycle(
 _END_AND_STOP_AT_ONCE = np.array([_GRID, 0, 1, CONTACT_SPLITS])
 
 
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Elementwise: the two float64 arrays hold the same bits (signed zeros apart)."""
+    return a.view(np.int64) == b.view(np.int64)
+
+
 def _substeps(
     rows: PairRows,
     pr: np.ndarray,
@@ -607,14 +612,21 @@ def _substeps(
 
     A robot pushing an obstacle stops at once in nearly every substep; so each substep tests
     the end of the arc together with the points that decide such a stop, and runs the
-    search only for the blocked robots those do not decide."""
+    search only for the blocked robots those do not decide. A substep is a function of the
+    robot's pose and speeds alone (its targets and obstacles hold for the cycle): a robot
+    that a substep leaves with the very same bits is left so by every later one, and drops
+    out (a pushing robot, from its second or third substep on)."""
     x, y, yaw = pose
+    up, down = steps
     n = len(x)
-    robots, pairs = np.arange(n), np.arange(len(pr))
-    first = np.broadcast_to(_END_AND_STOP_AT_ONCE, (n, len(_END_AND_STOP_AT_ONCE)))
+    out_x, out_y, out_yaw, out_vw = np.empty(n), np.empty(n), np.empty(n), np.empty((2, n))
+    ids, pair_ids = np.arange(n), np.arange(len(pr))
     for _ in range(count):
-        vw = ramp_speeds(vw, targets, *steps)
-        movers = _Movers(rows, pr, (x, y, yaw), vw[0], vw[1], dt)
+        m = len(ids)
+        robots, pairs = np.arange(m), np.arange(len(pr))
+        first = np.broadcast_to(_END_AND_STOP_AT_ONCE, (m, len(_END_AND_STOP_AT_ONCE)))
+        now = ramp_speeds(vw, targets, up, down)
+        movers = _Movers(rows, pr, (x, y, yaw), now[0], now[1], dt)
         bad, seps, (px, py, pyaw) = movers.at(first)
         blocked = bad[:, 0]
         at_once = blocked & ~bad[:, 1] & bad[:, 2] & bad[:, 3]
@@ -630,7 +642,22 @@ def _substeps(
             # the same expression as the grid point's pose: the same bits
             nx[hit], ny[hit], nyaw[hit] = arc_pose(*stuck.pose, stuck.v, stuck.w, dt * frac[hit])
         if blocked.any():
-            vw[:, blocked] *= frac[blocked]
-        nearest = np.minimum(nearest, sep)
-        x, y, yaw = nx, ny, nyaw
-    return (x, y, yaw), vw, nearest
+            now[:, blocked] *= frac[blocked]
+        nearest[pair_ids] = np.minimum(nearest[pair_ids], sep)
+        still = _same(nx, x) & _same(ny, y) & _same(nyaw, yaw)
+        still &= _same(now[0], vw[0]) & _same(now[1], vw[1])
+        x, y, yaw, vw = nx, ny, nyaw, now
+        if still.any():
+            done = ids[still]
+            out_x[done], out_y[done], out_yaw[done] = x[still], y[still], yaw[still]
+            out_vw[:, done] = vw[:, still]
+            moving = ~still
+            if not moving.any():
+                return (out_x, out_y, out_yaw), out_vw, nearest
+            ids = ids[moving]
+            x, y, yaw, vw = x[moving], y[moving], yaw[moving], vw[:, moving]
+            targets, up, down = targets[:, moving], up[:, moving], down[:, moving]
+            mine = moving[pr]
+            rows, pr, pair_ids = rows.take(mine), (np.cumsum(moving) - 1)[pr[mine]], pair_ids[mine]
+    out_x[ids], out_y[ids], out_yaw[ids], out_vw[:, ids] = x, y, yaw, vw
+    return (out_x, out_y, out_yaw), out_vw, nearest

@@ -184,12 +184,22 @@ class PeoplebotWanderVectorEnv(VectorEnv):
             infos["pose"][idx] = out.pose
             infos["distance_m"][idx] = out.distance_m
             infos["cycle"][idx] = out.cycle
-            for key in dict.fromkeys(k for t in out.terms for k in t):
-                have = np.zeros(n, bool)
-                have[idx] = [key in t for t in out.terms]
-                values = np.zeros(n)
-                values[idx] = [t.get(key, 0.0) for t in out.terms]
-                terms[key], terms[f"_{key}"] = values, have
+            keys = tuple(out.terms[0]) if out.terms else ()
+            if all(tuple(t) == keys for t in out.terms):  # one reward's terms: a table
+                table = np.array([list(t.values()) for t in out.terms], np.float64)
+                for col, key in enumerate(keys):
+                    have = np.zeros(n, bool)
+                    have[idx] = True
+                    values = np.zeros(n)
+                    values[idx] = table[:, col]
+                    terms[key], terms[f"_{key}"] = values, have
+            else:
+                for key in dict.fromkeys(k for t in out.terms for k in t):
+                    have = np.zeros(n, bool)
+                    have[idx] = [key in t for t in out.terms]
+                    values = np.zeros(n)
+                    values[idx] = [t.get(key, 0.0) for t in out.terms]
+                    terms[key], terms[f"_{key}"] = values, have
         infos["reward_terms"] = terms
         everyone = np.ones(n, bool)
         for key in list(infos):
