@@ -505,7 +505,7 @@ def drive_cycle(
     pose: tuple[np.ndarray, np.ndarray, np.ndarray],
     speeds: np.ndarray,
     targets: np.ndarray,
-    limits: DriveArrays,
+    steps: tuple[np.ndarray, np.ndarray],
     substeps: int,
     dt: float,
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray]:
@@ -513,7 +513,8 @@ def drive_cycle(
     moving to contact.
 
     ``pose`` (x, y, yaw) are (n,) arrays of those robots, ``speeds`` and ``targets`` (2, n)
-    arrays of their ramped and wanted (v, ω): the speed controller of the dynamic mode
+    arrays of their ramped and wanted (v, ω), ``steps`` their ramps' (up, down) per substep
+    (:meth:`DriveArrays.steps` of ``dt``): the speed controller of the dynamic mode
     (:class:`sim.robot.VelocityRamp`, here :func:`ramp_speeds`). A blocked substep leaves the
     ramp at the speeds the robot achieved (the fraction it moved), as the dynamic mode
     restarts the ramp of a stalled wheel from its measured speed. Returns (pose, speeds,
@@ -530,7 +531,7 @@ def drive_cycle(
     """
     x0, y0, yaw0 = pose
     n = len(x0)
-    up, down = limits.steps(dt)
+    up, down = steps
     fastest = np.maximum(np.abs(speeds), np.abs(targets))
     travel = (fastest[0] + contact.radius * fastest[1]) * (dt * substeps)
     # The separation underestimates the distance by at most a factor cos(45°) (a half's edge
