@@ -109,7 +109,6 @@ class KinematicFleet:
         self.limits = DriveArrays.of([c.drive for c in configs])
         self.substeps = configs[0].physics_hz // 10
         self.dt_sub = 1.0 / configs[0].physics_hz
-        self._ramp_steps = self.limits.steps(self.dt_sub)
         self.cycle_s = WanderConfig.cycle_s
         self.rays_per_sonar = configs[0].rays_per_sonar
         # (2, N, R): the rays' starts, then their ends, in each robot's frame
@@ -253,7 +252,6 @@ class KinematicFleet:
         sel = self._rows(idx)
         a = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)
         lim = self.limits if len(idx) == len(self) else self.limits.take(idx)
-        steps = tuple(a[:, sel] for a in self._ramp_steps)
         targets = lim.targets(a[:, 0], a[:, 1])
         x0, y0, yaw0 = self.x[sel].copy(), self.y[sel].copy(), self.yaw[sel].copy()
         (x, y, yaw), speeds, front, rear = drive_cycle(
@@ -262,7 +260,7 @@ class KinematicFleet:
             (x0, y0, yaw0),
             self.speeds[:, sel],
             targets,
-            steps,
+            lim,
             self.substeps,
             self.dt_sub,
         )

@@ -35,7 +35,6 @@ __all__ = [
     "drive_cycle",
     "pair_separations",
     "ramp_sequence",
-    "ramp_speeds",
 ]
 
 #: A blocked substep's time is searched on a grid of ``CONTACT_SPLITS``² = 64 equal parts, in
@@ -108,13 +107,6 @@ class DriveArrays:
     def take(self, idx: np.ndarray) -> DriveArrays:
         return DriveArrays(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
 
-    def steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(2, N) arrays of the most (v, ω) may rise and fall in ``dt``: (accel·dt, decel·dt)
-        of the linear and the rotational ramp, the steps of :func:`ramp_speeds`."""
-        up = np.stack([self.lin_accel * dt, self.rot_accel * dt])
-        down = np.stack([self.lin_decel * dt, self.rot_decel * dt])
-        return up, down
-
     def targets(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """(2, N): (v m/s, ω rad/s) wanted for wheel commands in [-1, 1], as
         ``VelocityRamp.targets``."""
@@ -175,39 +167,6 @@ def arc_sequence(
     xs = np.cumsum(np.concatenate([x[:, None], chord * c.reshape(h.shape)], axis=1), axis=1)
     ys = np.cumsum(np.concatenate([y[:, None], chord * s.reshape(h.shape)], axis=1), axis=1)
     return xs, ys, yaws
-
-
-def _later(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Python's ``max(a, b)`` elementwise: ``b`` only where ``b > a`` (so ties, signed zeros
-    included, keep ``a``)."""
-    return np.where(b > a, b, a)
-
-
-def _earlier(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Python's ``min(a, b)`` elementwise: ``b`` only where ``b < a``."""
-    return np.where(b < a, b, a)
-
-
-def ramp_speeds(
-    current: np.ndarray, target: np.ndarray, up: np.ndarray, down: np.ndarray
-) -> np.ndarray:
-    """One ramp step of each speed toward its target: the rule of
-    :meth:`sim.robot.VelocityRamp.step` elementwise, with ``up`` = accel·dt and ``down`` =
-    decel·dt. |speed| grows at most ``up`` and shrinks at most ``down``; crossing zero first
-    decelerates to 0, then accelerates the other way. Only exact IEEE operations (products,
-    sums, comparisons, sign copies), so each element has the scalar rule's bits."""
-    opposite = current * target < 0
-    slowing = opposite | (np.abs(target) < np.abs(current))
-    toward_zero = current - np.copysign(down, current)
-    through = np.where(toward_zero * current <= 0, 0.0, toward_zero)
-    same_sign = np.where(
-        current > 0, _later(target, current - down), _earlier(target, current + down)
-    )
-    faster = np.where(
-        target > current, _earlier(target, current + up), _later(target, current - up)
-    )
-    out = np.where(slowing, np.where(opposite, through, same_sign), faster)
-    return np.where(current == target, current, out)
 
 
 def _robot_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -431,59 +390,29 @@ def _first_contact(movers: _Movers) -> tuple[np.ndarray, np.ndarray]:
     return points[robots, stop] / _GRID, sep[np.arange(len(movers.pr)), stop[movers.pr]]
 
 
-def _running(start: np.ndarray, step: np.ndarray, m: int) -> np.ndarray:
-    """``start`` and m sequential additions of ``step`` (numpy's ``cumsum``), on a last axis."""
-    sums = np.empty((*start.shape, m + 1))
-    sums[..., 0] = start
-    sums[..., 1:] = step[..., None]
-    return np.cumsum(sums, axis=-1)
-
-
-def _stop_at(sums: np.ndarray, bound: np.ndarray, rise: np.ndarray) -> np.ndarray:
-    """``sums`` that run up (``rise``) or down toward ``bound``, stopped there: Python's
-    ``min(bound, s)`` / ``max(bound, s)`` (``bound`` on a tie)."""
-    bound, rise = bound[..., None], rise[..., None]
-    return np.where(np.where(rise, sums < bound, sums > bound), sums, bound)
-
-
 def ramp_sequence(
-    vw: np.ndarray, targets: np.ndarray, up: np.ndarray, down: np.ndarray, m: int
+    speeds: np.ndarray, targets: np.ndarray, limits: DriveArrays, m: int, dt: float
 ) -> np.ndarray:
-    """The speeds ``vw`` (any shape) and after each of ``m`` steps of :func:`ramp_speeds`
-    toward ``targets``, stacked on a last axis of m + 1.
-
-    The steps are sequential, but between a start and its target a ramp is plain arithmetic:
-    it adds the same step (up or down, signed toward the target) each time and stops at the
-    target; reversing, it first runs down to zero, then up from zero toward the target. So the
-    candidate is a running sum stopped there. Each element's candidate is then checked step by
-    step against :func:`ramp_speeds` itself, bit for bit, in one call; an element it does not
-    match would be stepped one step at a time."""
-    equal = vw == targets
-    opposite = vw * targets < 0
-    slowing = opposite | (np.abs(targets) < np.abs(vw))
-    toward = np.where(opposite, 0.0, targets)
-    rise = toward > vw
-    step = np.where(slowing, down, up)
-    out = _stop_at(_running(vw, np.where(rise, step, -step), m), toward, rise)
-    if opposite.any():
-        # from the step that reaches zero on: up from 0.0 toward the target
-        at_zero = out == 0.0
-        zero = np.where(at_zero.any(axis=-1), at_zero.argmax(axis=-1), m + 1)[..., None]
-        rise = targets > 0.0
-        again = _stop_at(_running(np.zeros(vw.shape), np.where(rise, up, -up), m), targets, rise)
-        since = np.arange(m + 1) - zero
-        after = np.take_along_axis(again, np.maximum(since, 0), axis=-1)
-        out = np.where(opposite[..., None] & (since > 0), after, out)
-    out = np.where(equal[..., None], vw[..., None], out)
-    check = ramp_speeds(out[..., :-1], targets[..., None], up[..., None], down[..., None])
-    wrong = (check.view(np.int64) != out[..., 1:].view(np.int64)).any(axis=-1)
-    if wrong.any():
-        t, u, d = targets[wrong], up[wrong], down[wrong]
-        now = vw[wrong]
-        for j in range(m):
-            now = ramp_speeds(now, t, u, d)
-            out[wrong, j + 1] = now
-    return out
+    """(2, n, m + 1): the robots' ramped (v, ω) ``speeds`` (2, n), then after each of ``m``
+    steps of ``dt`` toward ``targets`` (2, n): the speed controller's own rule,
+    :func:`sim.robot.ramp_speed`, one robot and step at a time (a few scalar operations per
+    step cost less than numpy's per-call overhead on arrays of tens of robots)."""
+    lin, rot = [], []
+    for v, w, v_t, w_t, lin_up, lin_down, rot_up, rot_down in zip(
+        *(a.tolist() for a in (speeds[0], speeds[1], targets[0], targets[1])),
+        *(a.tolist() for a in (limits.lin_accel, limits.lin_decel)),
+        *(a.tolist() for a in (limits.rot_accel, limits.rot_decel)),
+        strict=True,
+    ):
+        vs, ws = [v], [w]
+        for _ in range(m):
+            v = rb.ramp_speed(v, v_t, lin_up, lin_down, dt)
+            w = rb.ramp_speed(w, w_t, rot_up, rot_down, dt)
+            vs.append(v)
+            ws.append(w)
+        lin.append(vs)
+        rot.append(ws)
+    return np.array([lin, rot], np.float64).reshape(2, len(lin), m + 1)
 
 
 def _pairs_at(
@@ -505,7 +434,7 @@ def drive_cycle(
     pose: tuple[np.ndarray, np.ndarray, np.ndarray],
     speeds: np.ndarray,
     targets: np.ndarray,
-    steps: tuple[np.ndarray, np.ndarray],
+    limits: DriveArrays,
     substeps: int,
     dt: float,
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray, np.ndarray]:
@@ -513,9 +442,8 @@ def drive_cycle(
     moving to contact.
 
     ``pose`` (x, y, yaw) are (n,) arrays of those robots, ``speeds`` and ``targets`` (2, n)
-    arrays of their ramped and wanted (v, ω), ``steps`` their ramps' (up, down) per substep
-    (:meth:`DriveArrays.steps` of ``dt``): the speed controller of the dynamic mode
-    (:class:`sim.robot.VelocityRamp`, here :func:`ramp_speeds`). A blocked substep leaves the
+    arrays of their ramped and wanted (v, ω), ``limits`` their drive limits: the speed
+    controller of the dynamic mode (:func:`sim.robot.ramp_speed`). A blocked substep leaves the
     ramp at the speeds the robot achieved (the fraction it moved), as the dynamic mode
     restarts the ramp of a stalled wheel from its measured speed. Returns (pose, speeds,
     bumper_front, bumper_rear); a bumper is pressed if after any substep its separation from
@@ -531,14 +459,13 @@ def drive_cycle(
     """
     x0, y0, yaw0 = pose
     n = len(x0)
-    up, down = steps
     fastest = np.maximum(np.abs(speeds), np.abs(targets))
     travel = (fastest[0] + contact.radius * fastest[1]) * (dt * substeps)
     # The separation underestimates the distance by at most a factor cos(45°) (a half's edge
     # normals are at most 90° apart, the side and the cut): an obstacle farther than this can
     # neither be touched nor come within the switch travel, by distance or by separation.
     reach = (travel + rb.BUMPER_TRAVEL_M) * math.sqrt(2.0)
-    vws = ramp_sequence(speeds, targets, up, down, substeps)
+    vws = ramp_sequence(speeds, targets, limits, substeps, dt)
     xs, ys, yaws = arc_sequence(x0, y0, yaw0, vws[0, :, 1:], vws[1, :, 1:], dt)
     out_pose, out_vw = (xs[:, -1], ys[:, -1], yaws[:, -1]), vws[..., -1]
     front = np.zeros(n, bool)
@@ -571,7 +498,7 @@ def drive_cycle(
             state,
             vws[:, robots, j0],
             targets[:, robots],
-            (up[:, robots], down[:, robots]),
+            limits.take(robots),
             substeps - j0,
             dt,
             nearest[mine],
@@ -601,7 +528,7 @@ def _substeps(
     pose: tuple[np.ndarray, np.ndarray, np.ndarray],
     vw: np.ndarray,
     targets: np.ndarray,
-    steps: tuple[np.ndarray, np.ndarray],
+    limits: DriveArrays,
     count: int,
     dt: float,
     nearest: np.ndarray,
@@ -618,7 +545,6 @@ def _substeps(
     that a substep leaves with the very same bits is left so by every later one, and drops
     out (a pushing robot, from its second or third substep on)."""
     x, y, yaw = pose
-    up, down = steps
     n = len(x)
     out_x, out_y, out_yaw, out_vw = np.empty(n), np.empty(n), np.empty(n), np.empty((2, n))
     ids, pair_ids = np.arange(n), np.arange(len(pr))
@@ -626,7 +552,7 @@ def _substeps(
         m = len(ids)
         robots, pairs = np.arange(m), np.arange(len(pr))
         first = np.broadcast_to(_END_AND_STOP_AT_ONCE, (m, len(_END_AND_STOP_AT_ONCE)))
-        now = ramp_speeds(vw, targets, up, down)
+        now = ramp_sequence(vw, targets, limits, 1, dt)[..., 1]
         movers = _Movers(rows, pr, (x, y, yaw), now[0], now[1], dt)
         bad, seps, (px, py, pyaw) = movers.at(first)
         blocked = bad[:, 0]
@@ -657,7 +583,7 @@ def _substeps(
                 return (out_x, out_y, out_yaw), out_vw, nearest
             ids = ids[moving]
             x, y, yaw, vw = x[moving], y[moving], yaw[moving], vw[:, moving]
-            targets, up, down = targets[:, moving], up[:, moving], down[:, moving]
+            targets, limits = targets[:, moving], limits.take(moving)
             mine = moving[pr]
             rows, pr, pair_ids = rows.take(mine), (np.cumsum(moving) - 1)[pr[mine]], pair_ids[mine]
     out_x[ids], out_y[ids], out_yaw[ids], out_vw[:, ids] = x, y, yaw, vw

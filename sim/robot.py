@@ -14,6 +14,7 @@ __all__ = [
     "SONARS",
     "DriveLimits",
     "VelocityRamp",
+    "ramp_speed",
 ]
 
 #: Footprint (m): 513 x 425 mm octagon; the URDF's bumper shells reproduce it.
@@ -85,7 +86,7 @@ class DriveLimits:
                 raise ValueError(f"DriveLimits.{name}={v!r}; expected a finite number > 0")
 
 
-def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
+def ramp_speed(current: float, target: float, accel: float, decel: float, dt: float) -> float:
     """Move ``current`` toward ``target``: |speed| grows at most ``accel``·dt, shrinks ``decel``·dt.
 
     Crossing zero first decelerates to 0 (at ``decel``), then accelerates the other way.
@@ -130,7 +131,7 @@ class VelocityRamp:
     def step(self, v_target: float, w_target: float, dt: float) -> tuple[float, float]:
         """Advance the ramp by ``dt``; returns the (left, right) wheel surface speeds, m/s."""
         lim = self.limits
-        self.v = _ramp(self.v, v_target, lim.lin_accel, lim.lin_decel, dt)
-        self.w = _ramp(self.w, w_target, lim.rot_accel, lim.rot_decel, dt)
+        self.v = ramp_speed(self.v, v_target, lim.lin_accel, lim.lin_decel, dt)
+        self.w = ramp_speed(self.w, w_target, lim.rot_accel, lim.rot_decel, dt)
         half = self.w * lim.track_m / 2
         return self.v - half, self.v + half

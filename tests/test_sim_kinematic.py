@@ -14,7 +14,7 @@ import sim
 from sim import PeoplebotWanderEnv, SensorFault, WanderConfig
 from sim.bullet_world import connect
 from sim.geometry import world_boxes
-from sim.kinematics import ContactModel, arc_pose, arc_sequence, ramp_sequence, ramp_speeds
+from sim.kinematics import ContactModel, DriveArrays, arc_pose, arc_sequence, ramp_sequence
 
 p = sim.env.p
 ROOT = Path(__file__).resolve().parents[1]
@@ -202,39 +202,6 @@ def test_same_seed_same_run_and_speed_limits() -> None:
     env.close()
 
 
-def _speeds(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Speeds that hit every branch of the ramp: random, zeros of both signs, ties, tiny."""
-    a = rng.uniform(-1.0, 1.0, n)
-    a[rng.random(n) < 0.1] = 0.0
-    a[rng.random(n) < 0.05] = -0.0
-    a[rng.random(n) < 0.05] = 1e-310
-    return a
-
-
-def test_the_array_ramp_is_the_scalar_ramp_bit_for_bit() -> None:
-    rng = np.random.default_rng(3)
-    for n in (1, 2, 3, 7, 16, 33, 1000):
-        current, target = _speeds(rng, n), _speeds(rng, n)
-        tie = rng.random(n) < 0.1
-        target[tie] = current[tie]
-        near = rng.random(n) < 0.2  # within one step of the target or of zero
-        target[near] = current[near] + rng.uniform(-0.02, 0.02, near.sum())
-        up, down = rng.uniform(0.001, 0.05, n), rng.uniform(0.001, 0.05, n)
-        # slowing to exactly zero toward a target of the other zero: Python's max and min
-        # keep their first argument on a tie, -0.0 against 0.0 included
-        edge = rng.random(n) < 0.1
-        current[edge] = np.where(rng.random(edge.sum()) < 0.5, 1.0, -1.0) * down[edge]
-        target[edge] = np.where(rng.random(edge.sum()) < 0.5, 0.0, -0.0)
-        got = ramp_speeds(current, target, up, down)
-        want = []
-        for c, t, u, d in zip(*(a.tolist() for a in (current, target, up, down)), strict=True):
-            ramp = sim.robot.VelocityRamp(sim.robot.DriveLimits(lin_accel=u, lin_decel=d))
-            ramp.v = c
-            ramp.step(t, 0.0, 1.0)
-            want.append(ramp.v)
-        assert got.tobytes() == np.array(want).tobytes(), f"n={n}"
-
-
 def test_arc_pose_is_the_scalar_arc_for_any_array_length() -> None:
     # math's sine per element: no SIMD loop decides a robot's bits by its place in the batch
     rng = np.random.default_rng(4)
@@ -256,22 +223,26 @@ def test_arc_pose_is_the_scalar_arc_for_any_array_length() -> None:
 
 
 def test_ramp_and_arc_sequences_are_the_substeps_one_at_a_time() -> None:
-    # a cycle's substeps computed at once: the same bits as stepping them one by one
+    # a cycle's substeps computed at once: the speed controller's ramp stepped m times, and
+    # the arcs the same bits as chaining arc_pose
     rng = np.random.default_rng(5)
     m = 5
-    for n in (1, 4, 25, 77):
-        vw, targets = _speeds(rng, 2 * n).reshape(2, n), _speeds(rng, 2 * n).reshape(2, n)
-        targets[:, ::7] = vw[:, ::7]
-        up, down = rng.uniform(0.001, 0.05, (2, n)), rng.uniform(0.001, 0.05, (2, n))
-        # a reversal whose product with the target underflows halfway: not the candidate's
-        # rule, so this element is stepped one at a time
-        vw[0, 0], targets[0, 0], down[0, 0] = 1e-150, -1e-170, 0.9999e-150
-        got = ramp_sequence(vw, targets, up, down, m)
-        now, want = vw, [vw]
-        for _ in range(m):
-            now = ramp_speeds(now, targets, up, down)
-            want.append(now)
-        assert got.tobytes() == np.stack(want, axis=-1).tobytes(), f"n={n}"
+    for n in (1, 4, 25):
+        vw, targets = rng.uniform(-1, 1, (2, n)), rng.uniform(-1, 1, (2, n))
+        targets[:, ::3] = 0.0
+        drives = [
+            sim.robot.DriveLimits(lin_accel=a, rot_decel=d)
+            for a, d in rng.uniform(0.1, 3.0, (n, 2)).tolist()
+        ]
+        got = ramp_sequence(vw, targets, DriveArrays.of(drives), m, 0.02)
+        for i, drive in enumerate(drives):
+            ramp = sim.robot.VelocityRamp(drive)
+            ramp.v, ramp.w = vw[:, i].tolist()
+            want = [(ramp.v, ramp.w)]
+            for _ in range(m):
+                ramp.step(*targets[:, i].tolist(), 0.02)
+                want.append((ramp.v, ramp.w))
+            assert got[:, i].T.tobytes() == np.array(want).tobytes(), f"robot {i} of {n}"
         x, y, yaw = rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.uniform(-9, 9, n)
         poses = arc_sequence(x, y, yaw, got[0, :, 1:], got[1, :, 1:], 0.02)
         chain = [(x, y, yaw)]
