@@ -1,15 +1,17 @@
 """Kinematic drive of N PeopleBots against static walls and boxes (numpy only, no pybullet).
 
 The MobileSim model (docs/sim.md, "Kinematic physics"): every physics substep the PeopleBot's
-speed controller ramps (v, ω) toward the commanded targets (the arithmetic of
-:func:`sim.robot.VelocityRamp.step`, over arrays), the pose follows the exact arc of constant
-(v, ω) over the substep, and a substep whose end pose would make the footprint octagon overlap a
-wall or box is cut back, by bisection of its time, to the last free pose: the robot stops *at*
+speed controller ramps (v, ω) toward the commanded targets (:func:`sim.robot.ramp_speed`, the
+rule of :meth:`sim.robot.VelocityRamp.step`), the pose follows the exact arc of constant (v, ω)
+over the substep, and a substep whose end pose would make the footprint octagon overlap a wall
+or box is cut back, by a grid search of its time, to the last free pose: the robot stops *at*
 the obstacle, never in it. A bumper (front / rear half of the octagon) is pressed while an
 obstacle is within :data:`sim.robot.BUMPER_TRAVEL_M` of that half.
 
 Every operation is elementwise over robots (no reduction across robots, sines and cosines
-from :mod:`math`), so a robot's trajectory does not depend on the other robots of its batch.
+from :mod:`math`), so a robot's trajectory does not depend on the other robots of its batch;
+and each substep is the same floating-point operations however :func:`drive_cycle` groups
+the substeps and robots (so the trajectories are those of stepping one substep at a time).
 """
 
 from __future__ import annotations
@@ -190,7 +192,8 @@ _FLIP = np.array([1.0, -1.0])
 @dataclass(frozen=True)
 class PairRows:
     """The obstacle side of (robot, obstacle) pairs, gathered once for many separation
-    tests: centre (x, y), (cos, sin) of its yaw, and half extents, each (P, 2)."""
+    tests: centre (x, y) and half extents, (P, 2) each, and (cos, sin, sin, −cos) of its yaw,
+    (P, 4)."""
 
     centre: np.ndarray
     cos_sin: np.ndarray
