@@ -11,12 +11,15 @@ Prints robot-cycles per second (run-cycles per wall second) of
   one ``PeoplebotWanderVectorEnv``, one ``Population``, coding on ``[N, ...]`` arrays), in
   each physics mode, at N = 1, 10, 25 and 50;
 
-each as a ratio to ``alone`` dynamic (today's default run) and to ``alone`` in the same mode.
+each as a ratio to ``alone`` dynamic (today's default run) and to ``alone`` in the same mode,
+and as the process CPU time per robot-cycle (less moved than the wall clock by other jobs on a
+shared machine).
 Every measurement is C cycles of the default Table 1 config (growsnn, growth and learning
 live, fresh networks), seeds 0..N-1, env built and warm-up done before the clock starts;
 the measurements are interleaved and repeated R times, and the median is shown (the machine
 may be shared: compare the ratios, not the absolute figures). Per batch: the network's share
-(``Population.step``, µs per run-cycle), the physics' (``env.step``, µs per robot-cycle), the
+(``Population.step``, µs per run-cycle), the physics' (``env.step``, µs per robot-cycle: the
+median cycle's wall time, and the mean CPU time), the
 latency of one population cycle (p50 / p99.9 / max over all repeats, ms), the latency of one
 whole loop cycle (p99.9, ms: coding, network, physics and records), and the resident memory
 of a fresh process (as a worker is) after 50 cycles of that batch (MB). Single-threaded
@@ -62,8 +65,8 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def alone(physics: str, cycles: int) -> float:
-    """Robot-cycles per second of one run stepped alone (seed 0)."""
+def alone(physics: str, cycles: int) -> tuple[float, float]:
+    """Robot-cycles per second of one run stepped alone (seed 0), and its CPU µs per cycle."""
     config = config_of(physics, cycles)
     env = PeoplebotWanderEnv(config.env)
     try:
@@ -72,23 +75,28 @@ def alone(physics: str, cycles: int) -> float:
         obs, _ = env.reset(seed=0)
         state = resume.LoopState(env, controller, 0, obs, 0.0, {}, 0.0)
         records = RunRecords.empty(cycles, config.record_every)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run_cycles(env, controller, state, records, config.record_every, cycles, [])
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         env.close()
-    return cycles / wall
+    return cycles / wall, 1e6 * cpu / cycles
 
 
 def _timed(
-    fn: Callable[..., Any], into: list[float], starts: list[float] | None = None
+    fn: Callable[..., Any],
+    into: list[float],
+    starts: list[float] | None = None,
+    cpu: list[float] | None = None,
 ) -> Callable[..., Any]:
     def call(*args: Any) -> Any:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn(*args)
         into.append(time.perf_counter() - t)
         if starts is not None:
             starts.append(t)
+        if cpu is not None:
+            cpu.append(time.process_time() - c)
         return out
 
     return call
@@ -101,20 +109,23 @@ def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
     network: list[float] = []
     starts: list[float] = []
     physics_: list[float] = []
+    physics_cpu: list[float] = []
     # (instance attributes: step_batch looks the methods up on the objects)
-    batch.population.step = _timed(batch.population.step, network, starts)  # type: ignore[method-assign]
-    batch.env.step = _timed(batch.env.step, physics_)  # type: ignore[method-assign]
+    batch.population.step = _timed(batch.population.step, network, starts)  # type: ignore[method-assign,union-attr]
+    batch.env.step = _timed(batch.env.step, physics_, cpu=physics_cpu)  # type: ignore[method-assign]
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         step_batch(batch)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         batch.env.close()
     loop = np.diff(starts)  # one whole cycle: coding, network, physics, records
     return {
         "rate": n * cycles / wall,
+        "cpu": 1e6 * cpu / (n * cycles),
         "network": network,
         "physics": physics_,
+        "physics_cpu": 1e6 * sum(physics_cpu) / (n * cycles),
         "loop": loop,
     }
 
@@ -145,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     sizes, cycles, repeats = SIZES, args.cycles, args.repeats
     if args.quick:
         sizes, cycles, repeats = (1, 3), 30, 1
-    solo: dict[str, list[float]] = {m: [] for m in MODES}
+    solo: dict[str, list[tuple[float, float]]] = {m: [] for m in MODES}
     runs: dict[tuple[str, int], list[dict[str, Any]]] = {(m, n): [] for m in MODES for n in sizes}
     for _ in range(repeats):
         for mode in MODES:
@@ -153,14 +164,16 @@ def main(argv: list[str] | None = None) -> None:
             for n in sizes:
                 runs[mode, n].append(batched(mode, n, cycles))
     memory = {(m, n): worker_rss(m, n, min(cycles, 50)) for m in MODES for n in sizes}
-    base = {m: statistics.median(v) for m, v in solo.items()}
+    base = {m: statistics.median(r for r, _ in v) for m, v in solo.items()}
+    base_cpu = {m: statistics.median(c for _, c in v) for m, v in solo.items()}
     print(f"{cycles} cycles per measurement, median of {repeats}; ratios to alone dynamic / "
           f"alone in the same mode")  # fmt: skip
-    head = ("loop", "robot-cycles/s", "x dyn", "x mode", "net us/run", "phys us/robot",
-            "pop p50 ms", "pop p99.9 ms", "pop max ms", "loop p99.9 ms", "worker MB")  # fmt: skip
+    head = ("loop", "robot-cycles/s", "x dyn", "x mode", "CPU us/robot", "net us/run",
+            "phys us/robot", "phys CPU us", "pop p50 ms", "pop p99.9 ms", "pop max ms",
+            "loop p99.9 ms", "worker MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
     for mode in MODES:
-        row = (f"alone {mode[:3]}", base[mode], base[mode] / base["dynamic"], 1.0)
+        row = (f"alone {mode[:3]}", base[mode], base[mode] / base["dynamic"], 1.0, base_cpu[mode])
         print("  ".join(f"{v:>13.4g}" if not isinstance(v, str) else f"{v:>13}" for v in row))
         for n in sizes:
             done = runs[mode, n]
@@ -173,8 +186,10 @@ def main(argv: list[str] | None = None) -> None:
                 rate,
                 rate / base["dynamic"],
                 rate / base[mode],
+                statistics.median(d["cpu"] for d in done),
                 1e6 * float(np.median(net)) / n,
                 1e6 * float(np.median(phys)) / n,
+                statistics.median(d["physics_cpu"] for d in done),
                 1e3 * float(np.median(net)),
                 1e3 * float(np.quantile(net, 0.999)),
                 1e3 * float(net.max()),

@@ -167,5 +167,5 @@ def test_bench_batch_loop_quick_prints_every_loop(tmp_path):
     assert list(rows) == ["alone dyn", "batch dyn 1", "batch dyn 3", "alone kin", "batch kin 1",
                           "batch kin 3"]  # fmt: skip
     for name, values in rows.items():
-        assert len(values) == (3 if name.startswith("alone") else 10), name
+        assert len(values) == (4 if name.startswith("alone") else 12), name
         assert all(math.isfinite(v) and v > 0 for v in values), name
