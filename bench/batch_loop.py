@@ -1,6 +1,6 @@
 """The whole closed loop, runs stepped one at a time against runs stepped together.
 
-    python bench/batch_loop.py [--cycles C] [--repeats R] [--quick]
+    python bench/batch_loop.py [--cycles C] [--repeats R] [--modes M,..] [--sizes N,..] [--quick]
 
 Prints robot-cycles per second (run-cycles per wall second) of
 
@@ -9,11 +9,11 @@ Prints robot-cycles per second (run-cycles per wall second) of
   physics mode;
 - ``batch N``: N runs of the same config stepped together (``reproduce.batch.step_batch``:
   one ``PeoplebotWanderVectorEnv``, one ``Population``, coding on ``[N, ...]`` arrays), in
-  each physics mode, at N = 1, 10, 25 and 50;
+  each physics mode, at N = 1, 10, 25 and 50 (``--modes``, ``--sizes``: fewer);
 
 each as a ratio to ``alone`` dynamic (today's default run) and to ``alone`` in the same mode,
 and as the process CPU time per robot-cycle (less moved than the wall clock by other jobs on a
-shared machine).
+shared machine; "x dyn" is nan without the dynamic mode).
 Every measurement is C cycles of the default Table 1 config (growsnn, growth and learning
 live, fresh networks), seeds 0..N-1, env built and warm-up done before the clock starts;
 the measurements are interleaved and repeated R times, and the median is shown (the machine
@@ -29,6 +29,7 @@ torch, as in a worker. Nothing here asserts a speed.
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import subprocess
 import sys
@@ -143,6 +144,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cycles", type=int, default=300, help="cycles per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats")
+    parser.add_argument("--modes", default=",".join(MODES), help="physics modes, comma-separated")
+    parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="batch sizes N")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 30 cycles, N = 1, 3")
     parser.add_argument("--rss-of", nargs=2, metavar=("PHYSICS", "N"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -153,27 +156,37 @@ def main(argv: list[str] | None = None) -> None:
         step_batch(batch)
         print(rss_mb())
         return
-    sizes, cycles, repeats = SIZES, args.cycles, args.repeats
+    modes = tuple(args.modes.split(","))
+    if not modes or any(m not in MODES for m in modes):
+        parser.error(f"--modes={args.modes!r}; expected some of {','.join(MODES)}")
+    try:
+        sizes = tuple(int(n) for n in args.sizes.split(","))
+    except ValueError:
+        parser.error(f"--sizes={args.sizes!r}; expected comma-separated ints")
+    if any(n < 1 for n in sizes):
+        parser.error(f"--sizes={args.sizes!r}; expected batch sizes >= 1")
+    cycles, repeats = args.cycles, args.repeats
     if args.quick:
-        sizes, cycles, repeats = (1, 3), 30, 1
-    solo: dict[str, list[tuple[float, float]]] = {m: [] for m in MODES}
-    runs: dict[tuple[str, int], list[dict[str, Any]]] = {(m, n): [] for m in MODES for n in sizes}
+        modes, sizes, cycles, repeats = MODES, (1, 3), 30, 1
+    solo: dict[str, list[tuple[float, float]]] = {m: [] for m in modes}
+    runs: dict[tuple[str, int], list[dict[str, Any]]] = {(m, n): [] for m in modes for n in sizes}
     for _ in range(repeats):
-        for mode in MODES:
+        for mode in modes:
             solo[mode].append(alone(mode, cycles))
             for n in sizes:
                 runs[mode, n].append(batched(mode, n, cycles))
-    memory = {(m, n): worker_rss(m, n, min(cycles, 50)) for m in MODES for n in sizes}
+    memory = {(m, n): worker_rss(m, n, min(cycles, 50)) for m in modes for n in sizes}
     base = {m: statistics.median(r for r, _ in v) for m, v in solo.items()}
     base_cpu = {m: statistics.median(c for _, c in v) for m, v in solo.items()}
+    dyn = base.get("dynamic", math.nan)
     print(f"{cycles} cycles per measurement, median of {repeats}; ratios to alone dynamic / "
           f"alone in the same mode")  # fmt: skip
     head = ("loop", "robot-cycles/s", "x dyn", "x mode", "CPU us/robot", "net us/run",
             "phys us/robot", "phys CPU us", "pop p50 ms", "pop p99.9 ms", "pop max ms",
             "loop p99.9 ms", "worker MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
-    for mode in MODES:
-        row = (f"alone {mode[:3]}", base[mode], base[mode] / base["dynamic"], 1.0, base_cpu[mode])
+    for mode in modes:
+        row = (f"alone {mode[:3]}", base[mode], base[mode] / dyn, 1.0, base_cpu[mode])
         print("  ".join(f"{v:>13.4g}" if not isinstance(v, str) else f"{v:>13}" for v in row))
         for n in sizes:
             done = runs[mode, n]
@@ -184,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
             row = (
                 f"batch {mode[:3]} {n}",
                 rate,
-                rate / base["dynamic"],
+                rate / dyn,
                 rate / base[mode],
                 statistics.median(d["cpu"] for d in done),
                 1e6 * float(np.median(net)) / n,
