@@ -40,10 +40,23 @@ READY = "Ray runtime started."
 RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 
 
+_HANDED_OUT: set[int] = set()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A free port on 127.0.0.1 that this process has not handed out before.
+
+    The kernel may give a just-closed port again, and the nodes' ports are all picked before
+    any node binds them: without the memory of earlier picks two components of one node can
+    get the same port, and Ray refuses to start ("used by other components").
+    """
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _HANDED_OUT:
+            _HANDED_OUT.add(port)
+            return port
 
 
 def session(sid: int) -> list[int]:

@@ -233,3 +233,12 @@ def test_a_killed_driver_started_again_reuses_runs_resumes_checkpoints_and_its_p
     parent = assert_each_run_logged_once(url, tmp_path / "out")
     assert parent.info.run_id == first_parent.info.run_id
     assert parent.data.tags["attempts"] == "2"
+
+
+def test_the_cluster_never_hands_one_port_to_two_components():
+    """Every node's ports are picked before any node binds them; a port the kernel gives twice
+    made Ray refuse to start a head ("used by other components")."""
+    from raycluster import free_port
+
+    ports = [free_port() for _ in range(500)]
+    assert len(set(ports)) == len(ports)
