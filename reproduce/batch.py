@@ -1,17 +1,20 @@
 """Several runs of one config stepped together: :func:`run_batch` (config, seeds) → results.
 
 The runs of one :class:`~reproduce.config.ExperimentConfig` that differ only in their seed
-share one :class:`sim.PeoplebotWanderVectorEnv` (one robot per run) and one
-:class:`growsnn_torch.Population` (one network per run), so that each cycle's tensor ops and
-the kinematic world's ray test are paid once for all of them. Coding runs on ``[N, ...]``
-arrays with the elementwise float32 operations of the single controller.
+share one :class:`sim.PeoplebotWanderVectorEnv` (one robot per run), so that the kinematic
+world's ray test is paid once for all of them. The network controllers' networks step as one
+:class:`growsnn_torch.Population` (one network per run), so that each cycle's tensor ops are
+paid once too, with coding on ``[N, ...]`` arrays with the elementwise float32 operations of
+the single controller; the baselines without a network (random, Braitenberg) step one
+controller per run on its own row of the batch's observations.
 
 The contract: each run's :class:`~reproduce.runner.RunResult` (records, Table 1 values, final
 network, event log) is the one :func:`reproduce.runner.run_one` gives for that (config, seed)
 alone, whatever the batch and the run's position in it (``tests/test_batch.py``): the robots of
-a vector env are their solo envs, a run in a population is that network alone, every run draws
-its random numbers from its own generators (its network's torch generator, its robot's numpy
-generator), and nothing in a run draws from the global generators that
+a vector env are their solo envs, a run in a population is that network alone, a baseline
+steps on its own robot's observations only, every run draws its random numbers from its own
+generators (its network's torch generator or the random baseline's numpy generator, its
+robot's numpy generator), and nothing in a run draws from the global generators that
 :func:`~reproduce.runner.seed_everything` seeds (which is why seeding them once per batch,
 with the first seed, is enough).
 
@@ -26,8 +29,9 @@ file: a batch steps runs that stand at one cycle, so the runs are grouped by the
 continue from and the groups run one after another, each a batch. A file written alone
 resumes in a batch and one written in a batch resumes alone (``tests/test_batch_resume.py``).
 
-Only the network controllers are batched (:data:`BATCHED_CONTROLLERS`); a batch of another
-controller runs its seeds one after another with :func:`~reproduce.runner.run_one`.
+Every controller of :data:`reproduce.config.CONTROLLERS` is batched
+(:data:`BATCHED_CONTROLLERS`); a config of a controller not in it would run its seeds one
+after another with :func:`~reproduce.runner.run_one`.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from growsnn_torch import checkpoint as net_ckpt
 from sim import PeoplebotWanderVectorEnv
 
 from . import resume as resume_
+from .baselines import Controller
 from .config import NUM_SONARS, ExperimentConfig
 from .runner import (
     CYCLE_COLUMNS,
@@ -68,8 +73,8 @@ from .runner import (
 )
 from .store import Job
 
-#: Controllers whose runs :func:`run_batch` steps together (the others run one at a time).
-BATCHED_CONTROLLERS = ("growsnn", "handwired", "handwired_learning")
+#: Controllers whose runs :func:`run_batch` steps together (any other would run one at a time).
+BATCHED_CONTROLLERS = ("growsnn", "handwired", "handwired_learning", "random", "braitenberg")
 
 
 #: One worker's task: a config and the seeds of its runs (more than one: one batch).
@@ -249,8 +254,11 @@ def _run_group(
     population = batch.population
     results = []
     for i, seed in enumerate(seeds):
-        # a network of its own (tables no longer views of the batch's storage), the same bytes
-        network = net_ckpt.from_bytes(net_ckpt.to_bytes(population.network(i)))
+        network = None
+        if population is not None:
+            # a network of its own (tables no longer views of the batch's storage), the same
+            # bytes
+            network = net_ckpt.from_bytes(net_ckpt.to_bytes(population.network(i)))
         results.append(
             RunResult(
                 config=config,
@@ -258,7 +266,7 @@ def _run_group(
                 records=runs[i],
                 table1=table1_values(runs[i], network),
                 network=network,
-                events=network.events.to_records(),
+                events=network.events.to_records() if network is not None else [],
                 wall_s=float(batch.wall_s[i]) + elapsed,
             )
         )
@@ -325,9 +333,11 @@ class Batch:
     config: ExperimentConfig
     env: PeoplebotWanderVectorEnv
     """Robot i is run i's."""
-    controllers: list[SpikingController]
-    """Run i's coding and network (its network is run i of :attr:`population`)."""
-    population: Population
+    controllers: list[Controller]
+    """Run i's controller: coding and network (its network is run i of :attr:`population`),
+    or a baseline."""
+    population: Population | None
+    """The runs' networks (None for the baselines without one)."""
     obs: np.ndarray
     """``[N, sonars]``: the observations the next cycle acts on."""
     reward: np.ndarray
@@ -346,11 +356,12 @@ def start_batch(
     start_networks: Sequence[Network | None] | None = None,
 ) -> Batch:
     """The env reset with ``seeds`` (robot i with seeds[i], as ``run_one`` resets its env),
-    the controllers made as ``run_one`` makes them, their networks in one population; with
-    ``checkpoints``, run i continued from the run checkpoint file ``checkpoints[i]`` (None:
-    from the start). Every run must stand at the same cycle. A run from the start of a config
-    that continues other runs (``config.continues``) starts from ``start_networks[i]``; one
-    continued from its checkpoint needs none (the checkpoint holds its whole network)."""
+    the controllers made as ``run_one`` makes them, their networks (if any) in one
+    population; with ``checkpoints``, run i continued from the run checkpoint file
+    ``checkpoints[i]`` (None: from the start). Every run must stand at the same cycle. A run
+    from the start of a config that continues other runs (``config.continues``) starts from
+    ``start_networks[i]``; one continued from its checkpoint needs none (the checkpoint holds
+    its whole network)."""
     if not batchable(config):
         raise ValueError(
             f"controller={config.controller!r}: expected one of {BATCHED_CONTROLLERS} in a batch"
@@ -387,8 +398,9 @@ def start_batch(
     except BaseException:
         env.close()
         raise
-    population = Population([c.network for c in controllers])  # type: ignore[union-attr]
-    return Batch(config, env, controllers, population, obs, reward, records, cycles[0], wall)  # type: ignore[arg-type]
+    networks = [c.network for c in controllers]
+    population = None if networks[0] is None else Population(networks)  # type: ignore[arg-type]
+    return Batch(config, env, controllers, population, obs, reward, records, cycles[0], wall)
 
 
 def step_batch(
@@ -399,36 +411,30 @@ def step_batch(
     stop: list[int] | None = None,
 ) -> None:
     """The closed loop of :func:`reproduce.runner.run_cycles` for every run at once, from
-    ``batch.cycle`` to the end of the records: robot i driven by run i's coding and network,
-    every cycle written into ``batch.records``, the reporters' ``on_cycle_block`` called for
+    ``batch.cycle`` to the end of the records: robot i driven by run i's controller, every
+    cycle written into ``batch.records``, the reporters' ``on_cycle_block`` called for
     each run after every ``block`` cycles. With ``writers`` (run i's in ``writers[i]``), each
     run checkpoints as it would alone, and when ``stop`` (signal numbers appended by a
     handler) is not empty (bench code calls this with the defaults to time the loop alone)."""
-    env, controllers, population, obs = batch.env, batch.controllers, batch.population, batch.obs
-    n = len(controllers)
-    encoder, decoder = controllers[0].encoder, controllers[0].decoder
-    current = torch.zeros((n, encoder.num_inputs), dtype=torch.float32)
-    current_np = current.numpy()  # (the same memory)
-    rates = np.stack([c.decoder.rates.numpy() for c in controllers])
+    env, obs, n = batch.env, batch.obs, len(batch.controllers)
+    act = _NetworkActions(batch) if batch.population is not None else _BaselineActions(batch)
     reward = batch.reward.copy()
     c, sonar = batch.records.cycle, batch.records.sonar
     rew, spd, crash = c["reward"], c["speed_mm_s"], c["crash"]
     bf, br, px, py, pyaw = c["bumper_front"], c["bumper_rear"], c["x"], c["y"], c["yaw"]
     al, ar = c["action_left"], c["action_right"]
     every, sizes = batch.records.every, batch.records.size
-    networks = population.members
+    networks = batch.population.members if batch.population is not None else []
     runs = [batch.records.run(i) for i in range(n)] if reporters else []
     seen = [-1] * n
     rows = [(0, 0, 0, 0, 0)] * n
     cycles, start = rew.shape[1], batch.cycle
-    due = _Due(batch, writers, stop, rates)
+    due = _Due(batch, writers, stop, act)
     while start < cycles:
         end = min((start // block + 1) * block, cycles)
         for t in range(start, end):
             sonar[:, :, t] = obs
-            encoder.encode_array(obs, current_np)
-            spikes = population.step(current, reward)
-            action = decoder.decode_rates(spikes.numpy(), rates)
+            action = act(obs, reward)
             obs, reward, _, _, info = env.step(action)
             rew[:, t] = reward
             spd[:, t] = info["speed_mm_s"]
@@ -452,8 +458,53 @@ def step_batch(
             for i in range(n):
                 r.on_cycle_block(runs[i], start, end)
         start = end
-    for i, ctl in enumerate(controllers):  # the decoders' state, as a lone run leaves it
-        ctl.decoder.rates.copy_(torch.from_numpy(rates[i]))
+    for i in range(n):  # each controller's state, as a lone run leaves it
+        act.write_back(i)
+
+
+class _NetworkActions:
+    """One cycle of the network runs' controllers as one call: coding on ``[N, ...]`` arrays,
+    the population's step, decoding. The decoders' rates live in one ``[N, ...]`` array
+    meanwhile; :meth:`write_back` puts run i's into its controller."""
+
+    def __init__(self, batch: Batch) -> None:
+        assert batch.population is not None
+        self.controllers: list[SpikingController] = batch.controllers  # type: ignore[assignment]
+        self.population = batch.population
+        self.encoder, self.decoder = self.controllers[0].encoder, self.controllers[0].decoder
+        n = len(self.controllers)
+        self.current = torch.zeros((n, self.encoder.num_inputs), dtype=torch.float32)
+        self.current_np = self.current.numpy()  # (the same memory)
+        self.rates = np.stack([c.decoder.rates.numpy() for c in self.controllers])
+
+    def __call__(self, obs: np.ndarray, reward: np.ndarray) -> np.ndarray:
+        self.encoder.encode_array(obs, self.current_np)
+        spikes = self.population.step(self.current, reward)
+        return self.decoder.decode_rates(spikes.numpy(), self.rates)
+
+    def write_back(self, i: int) -> None:
+        """Run i's controller as its lone run holds it: its decoder's rates, its network's
+        counters."""
+        self.population.network(i)  # (its counters written back into its network)
+        self.controllers[i].decoder.rates.copy_(torch.from_numpy(self.rates[i]))
+
+
+class _BaselineActions:
+    """One cycle of baseline controllers: each steps on its own run's observation and
+    reward, as in its lone run, and holds its own state (a random controller's generator
+    and held command, a Braitenberg controller's turn)."""
+
+    def __init__(self, batch: Batch) -> None:
+        self.controllers = batch.controllers
+        self.action = np.zeros((len(self.controllers), 2), np.float32)
+
+    def __call__(self, obs: np.ndarray, reward: np.ndarray) -> np.ndarray:
+        for i, (ctl, r) in enumerate(zip(self.controllers, reward.tolist(), strict=True)):
+            self.action[i] = ctl.step(obs[i], r)
+        return self.action.copy()
+
+    def write_back(self, i: int) -> None:
+        """(Nothing to write: each controller stepped itself.)"""
 
 
 class _Due:
@@ -465,10 +516,10 @@ class _Due:
         batch: Batch,
         writers: Sequence[CheckpointWriter] | None,
         stop: list[int] | None,
-        rates: np.ndarray,
+        act: _NetworkActions | _BaselineActions,
     ) -> None:
         n, cycles = len(batch.controllers), batch.records.cycle["reward"].shape[1]
-        self.batch, self.writers, self.rates = batch, writers, rates
+        self.batch, self.writers, self.act = batch, writers, act
         self.stop = stop if stop is not None else []
         self.every = writers[0].every if writers and writers[0].every > 0 else 0
         first = (batch.cycle // self.every + 1) * self.every if self.every else cycles + 1
@@ -517,11 +568,9 @@ class _Due:
                 raise resume_.RunInterrupted(self.stop[0], saved)
 
     def _save(self, i: int, done: int, obs: np.ndarray, reward: float) -> None:
+        self.act.write_back(i)
         batch = self.batch
-        controller = batch.controllers[i]
-        batch.population.network(i)  # (its counters written back into its network)
-        controller.decoder.rates.copy_(torch.from_numpy(self.rates[i]))
-        self.writers[i].save(Robot(batch.env, i), controller, done, obs, reward)  # type: ignore[index]
+        self.writers[i].save(Robot(batch.env, i), batch.controllers[i], done, obs, reward)  # type: ignore[index]
 
 
 __all__ = [

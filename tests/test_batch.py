@@ -1,6 +1,7 @@
 """reproduce.batch: runs of one config stepped together give each run exactly what it gives
 alone — records, Table 1 values, final network bytes and event log — whatever the batch and
-the run's position in it, in both physics modes, growth included."""
+the run's position in it, in both physics modes, growth included, and the baselines without
+a network (random, Braitenberg) too."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import torch
 
 from growsnn_torch.checkpoint import to_bytes
 from reproduce.batch import MAX_DYNAMIC_BATCH, batchable, max_batch, run_batch, split
-from reproduce.config import ExperimentConfig
+from reproduce.config import CONTROLLERS, ExperimentConfig
 from reproduce.executors import tasks_of
 from reproduce.runner import RunResult, run_one
 
@@ -78,11 +79,33 @@ def test_a_run_is_the_same_alone_and_in_batches_of_1_3_and_7(alone) -> None:
     assert first.cycle == CYCLES + 1 and to_bytes(second) == before
 
 
-def test_other_controllers_run_one_at_a_time_with_the_same_results() -> None:
-    config = tiny("kinematic", "random").replace(cycles=200)
-    assert not batchable(config) and batchable(tiny("kinematic", "handwired"))
-    for result, seed in zip(run_batch(config, [2, 1]), [2, 1], strict=True):
-        assert_same_result(result, run_one(config, seed))
+def baseline(physics: str, controller: str) -> ExperimentConfig:
+    """A baseline's tiny config; sonar noise, so that the Braitenberg runs of different seeds
+    differ too (a noise-free world gives it one run for every seed)."""
+    cycles = CYCLES if physics == "kinematic" else 200
+    config = tiny(physics, controller).replace(cycles=cycles)
+    return config.with_overrides(["sonar_noise_std_m=0.02"])
+
+
+@pytest.mark.parametrize("physics", ["kinematic", "dynamic"])
+@pytest.mark.parametrize("controller", ["random", "braitenberg"])
+def test_a_baseline_run_is_the_same_alone_and_in_batches(physics, controller) -> None:
+    config = baseline(physics, controller)
+    assert batchable(config)
+    seeds = [0, 1, 2, 3]
+    alone = {s: run_one(config, s) for s in seeds}
+    assert len({r.table1["total_reward"] for r in alone.values()}) == len(seeds)
+    for batch in ([2], [3, 0, 1], [1, 2, 3, 0]):
+        results = run_batch(config, batch)
+        assert [r.seed for r in results] == batch
+        for result in results:
+            assert_same_result(result, alone[result.seed])
+            assert result.network is None and result.events == []
+            assert result.table1["neurons"] is None
+
+
+def test_every_controller_is_batched() -> None:
+    assert all(batchable(tiny("kinematic", c)) for c in CONTROLLERS)
 
 
 def test_split_keeps_the_order_and_balances_the_batches() -> None:

@@ -1,7 +1,9 @@
 """Checkpoints inside a batch (reproduce/batch.py): each run of a batch writes its own run
 checkpoint at the cycles it writes it alone, a batch stopped by an error or a signal
 continues from those files, in batches or alone, and every run ends bit-identical to the
-same run that never stopped and ran alone; a lone run's checkpoint continues in a batch."""
+same run that never stopped and ran alone; a lone run's checkpoint continues in a batch. For
+the growing network and for the baselines without one (a random run's generator and held
+command, a Braitenberg run's turn), in both physics modes."""
 
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from scriptkit import finish, signal_when, start_script
 from test_batch import FAST_GROWTH, assert_same_result
 
 from reproduce import resume
+from reproduce.baselines import BraitenbergController
 from reproduce.batch import run_batch, start_batch
 from reproduce.config import ExperimentConfig
 from reproduce.executors import tasks_of
@@ -24,17 +27,26 @@ from reproduce.runner import SIGNAL_GRACE_CYCLES, Reporter, run_one
 CYCLES = 400
 SEEDS = [0, 1, 2]  # seed 2 touches a wall for many cycles in both modes
 EVERY = 97
+#: A baseline's world: sonar noise, so that the seeds of a Braitenberg run differ too, and a
+#: start 0.6 m from the hall's south wall, facing it, so that random runs touch it.
+BASELINE_WORLD = ("sonar_noise_std_m=0.02", "start_pose=[8.0,7.5,-1.5708]")
 
 
-def tiny(physics: str, cycles: int = CYCLES) -> ExperimentConfig:
-    config = ExperimentConfig(cycles=cycles)
-    return config.with_overrides([f"physics={physics}", *FAST_GROWTH])
+def tiny(physics: str, cycles: int = CYCLES, controller: str = "growsnn") -> ExperimentConfig:
+    config = ExperimentConfig(cycles=cycles, controller=controller)
+    world = FAST_GROWTH if controller == "growsnn" else BASELINE_WORLD
+    return config.with_overrides([f"physics={physics}", *world])
 
 
-@pytest.fixture(scope="module", params=["kinematic", "dynamic"])
+@pytest.fixture(
+    scope="module",
+    params=[(p, c) for c in ("growsnn", "random") for p in ("kinematic", "dynamic")],
+    ids=lambda pc: "-".join(pc),
+)
 def alone(request):
     """The runs alone, never stopped."""
-    config = tiny(request.param)
+    physics, controller = request.param
+    config = tiny(physics, controller=controller)
     runs = {s: run_one(config, s) for s in SEEDS}
     c = runs[2].records.cycle
     assert (c["bumper_front"] | c["bumper_rear"]).sum() > 20  # a dynamic checkpoint waits
@@ -59,6 +71,17 @@ def comparable(path: Path) -> tuple[dict, dict]:
     return meta, {k: v for k, v in tensors.items() if not k.startswith("global.")}
 
 
+def assert_same_checkpoint(got: Path, want: Path) -> None:
+    """The same cycle, reward, records, env and controller state (:func:`comparable`)."""
+    meta_got, tensors_got = comparable(got)
+    meta_want, tensors_want = comparable(want)
+    assert meta_got == meta_want
+    assert tensors_got.keys() == tensors_want.keys()
+    for key, value in tensors_want.items():
+        assert tensors_got[key].dtype == value.dtype, key
+        assert tensors_got[key].numpy().tobytes() == value.numpy().tobytes(), key
+
+
 class FailAfter(Reporter):
     """Raises once the run of ``seed`` has written ``count`` checkpoints (a crash)."""
 
@@ -81,13 +104,9 @@ def test_a_batch_writes_each_run_the_checkpoint_it_writes_alone(alone, tmp_path)
     for s in SEEDS:
         run_one(config, s, checkpoint=path_of(tmp_path / "a", config, s), checkpoint_every=EVERY)
         assert CYCLES - EVERY - 60 < cycle_of(tmp_path / "b", config, s) < CYCLES
-        meta_b, tensors_b = comparable(path_of(tmp_path / "b", config, s))
-        meta_a, tensors_a = comparable(path_of(tmp_path / "a", config, s))
-        assert meta_b == meta_a  # the same cycle, reward, env and controller state
-        assert tensors_b.keys() == tensors_a.keys()
-        for key, value in tensors_a.items():
-            assert tensors_b[key].dtype == value.dtype, key
-            assert tensors_b[key].numpy().tobytes() == value.numpy().tobytes(), key
+        assert_same_checkpoint(
+            path_of(tmp_path / "b", config, s), path_of(tmp_path / "a", config, s)
+        )
 
 
 def test_a_batch_stopped_in_its_loop_continues_in_a_batch_and_alone_bit_identical(
@@ -183,6 +202,46 @@ def test_a_kinematic_checkpoint_during_contact_resumes_exactly(tmp_path) -> None
         run_one(config, 2, [FailAfter(2, 1)], checkpoint=path, checkpoint_every=due)
     assert cycle_of(tmp_path, config, 2) == due and pressed[due - 1]
     assert_same_result(run_one(config, 2, checkpoint=path, resume=True), whole)
+
+
+#: A Braitenberg world with turns in it (sonar noise, so that its seeds differ), and a cycle
+#: after which its run of seed 0 is mid-turn with its four front sonars beyond the stop
+#: distance: only the turn's own state keeps the robot turning on the next cycle.
+BRAITENBERG_WORLD = ("sonar_noise_std_m=0.02", "world=gen:3:clutter=0.8")
+MID_TURN = {"kinematic": 305, "dynamic": 342}
+
+
+@pytest.mark.parametrize("physics", ["kinematic", "dynamic"])
+def test_a_braitenberg_batch_stopped_mid_turn_continues_its_turn(physics, tmp_path) -> None:
+    """A batch stopped while a run turns on the spot writes that run's turn into its
+    checkpoint as alone, and every run continues from its file, in a batch and alone, to
+    the run that never stopped."""
+    config = ExperimentConfig(cycles=CYCLES, controller="braitenberg")
+    config = config.with_overrides([f"physics={physics}", *BRAITENBERG_WORLD])
+    runs = {s: run_one(config, s) for s in SEEDS}
+    cut = MID_TURN[physics]
+    c = runs[0].records.cycle
+    left, right = c["action_left"][cut - 1 : cut + 1], c["action_right"][cut - 1 : cut + 1]
+    assert (np.abs(left) == 0.5).all() and (left == -right).all()  # turning on the spot
+    assert min(c[f"sonar_{k}"][cut] for k in range(4)) > BraitenbergController().stop_m
+    (tmp_path / "b").mkdir()
+    last = FailAfter(SEEDS[-1], 1)  # (the batch writes its runs' files in order)
+    with pytest.raises(RuntimeError, match=f"crash after cycle {cut}"):
+        run_batch(config, SEEDS, [last], checkpoints=tmp_path / "b", checkpoint_every=cut)
+    for s in SEEDS:
+        with pytest.raises(RuntimeError, match=f"crash after cycle {cut}"):
+            run_one(config, s, [FailAfter(s, 1)], checkpoint=path_of(tmp_path / "a", config, s),
+                    checkpoint_every=cut)  # fmt: skip
+        assert_same_checkpoint(
+            path_of(tmp_path / "b", config, s), path_of(tmp_path / "a", config, s)
+        )
+    assert resume.verify(path_of(tmp_path / "b", config, 0), config, 0)["controller"]["spin"]
+    got = run_batch(config, [2, 0, 1], checkpoints=tmp_path / "b", resume=True)
+    for result in got:
+        assert_same_result(result, runs[result.seed])
+    for s in SEEDS:
+        path = path_of(tmp_path / "a", config, s)
+        assert_same_result(run_one(config, s, checkpoint=path, resume=True), runs[s])
 
 
 def test_resumed_tasks_batch_the_runs_that_continue_from_one_cycle() -> None:
