@@ -36,6 +36,7 @@ after another with :func:`~reproduce.runner.run_one`.
 
 from __future__ import annotations
 
+import heapq
 import os
 import time
 from collections.abc import Sequence
@@ -52,7 +53,7 @@ from sim import PeoplebotWanderVectorEnv
 
 from . import resume as resume_
 from .baselines import Controller
-from .config import NUM_SONARS, ExperimentConfig
+from .config import NETWORK_CONTROLLERS, NUM_SONARS, ExperimentConfig
 from .runner import (
     CYCLE_COLUMNS,
     DEFAULT_BLOCK,
@@ -87,6 +88,29 @@ Task = tuple[ExperimentConfig, list[int]]
 MAX_DYNAMIC_BATCH = 8
 
 
+#: Rough CPU µs of one cycle of a batch of n runs, as (fixed, per run): the world's, by
+#: physics mode (one kinematic world serves all robots; each dynamic robot is a pybullet
+#: world of its own), and the networks' population, for the controllers with a network
+#: (~112 tensor ops per cycle whatever n): CPU time of :func:`step_batch` on a 2-core machine,
+#: robot-size networks. Only their ratios matter: they size and order the tasks
+#: (:func:`tasks_of`), never a result.
+WORLD_CYCLE_US = {"kinematic": (440.0, 60.0), "dynamic": (70.0, 440.0)}
+NETWORK_CYCLE_US = (450.0, 20.0)
+#: A split into more batches is taken only if it ends the tasks this much sooner (estimated):
+#: each batch more costs its fixed part again.
+SPLIT_GAIN = 0.01
+
+
+def batch_cost(config: ExperimentConfig, runs: int, cycles: int | None = None) -> float:
+    """The estimated CPU seconds of a batch of ``runs`` runs of ``config`` stepping
+    ``cycles`` cycles (default: all of them): :data:`WORLD_CYCLE_US`, plus
+    :data:`NETWORK_CYCLE_US` for a controller with a network."""
+    fixed, per_run = WORLD_CYCLE_US[config.env.physics]
+    if config.controller in NETWORK_CONTROLLERS or config.continues is not None:
+        fixed, per_run = fixed + NETWORK_CYCLE_US[0], per_run + NETWORK_CYCLE_US[1]
+    return 1e-6 * (config.cycles if cycles is None else cycles) * (fixed + per_run * runs)
+
+
 def max_batch(config: ExperimentConfig) -> int | None:
     """The most runs of ``config`` that one batch should hold (None: no limit)."""
     return MAX_DYNAMIC_BATCH if config.env.physics == "dynamic" else None
@@ -114,23 +138,63 @@ def split(seeds: Sequence[int], batches: int) -> list[list[int]]:
 def tasks_of(
     todo: Sequence[Job], workers: int, batch: bool, start: Sequence[int] | None = None
 ) -> list[Task]:
-    """The jobs as worker tasks: with ``batch``, the runs of each batchable config that
-    continue from one cycle (``start[i]``: job i's, from its checkpoint; default 0) in
-    ``workers`` batches (more when a batch would exceed the config's :func:`max_batch`), the
-    largest first; otherwise one run each."""
+    """The jobs as worker tasks: without ``batch``, one run each in job order. With
+    ``batch``, the costliest first (:func:`batch_cost`), and the runs of each batchable
+    config that continue from one cycle (``start[i]``: job i's, from its checkpoint; default
+    0) split into batches of sizes differing by at most one (none above the config's
+    :func:`max_batch`): of the splits that keep every batch's estimated cost under one
+    bound, the one that ``workers`` workers, each taking the next task when free, are
+    estimated to end soonest (more batches only if they end :data:`SPLIT_GAIN` sooner than
+    the best of fewer). So a big config is split about once per worker, while small ones
+    (Table 1's baselines) stay whole and fill the workers' ends. Results do not depend on
+    it: each run of a batch is its lone run."""
     if not batch:
         return [(config, [seed]) for config, seed in todo]
-    groups: dict[tuple[str, int], Task] = {}
+    groups: dict[tuple[str, int], tuple[ExperimentConfig, int, list[int]]] = {}
     for i, (config, seed) in enumerate(todo):
-        key = (config.config_hash(), start[i] if start is not None else 0)
-        groups.setdefault(key, (config, []))[1].append(seed)
-    tasks: list[Task] = []
-    for config, seeds in groups.values():
-        limit = max_batch(config) or len(seeds)
-        batches = max(workers, -(-len(seeds) // limit))
-        chunks = split(seeds, batches) if batchable(config) else [[s] for s in seeds]
-        tasks += [(config, chunk) for chunk in chunks]
-    return sorted(tasks, key=lambda t: -len(t[1]))
+        cycle = start[i] if start is not None else 0
+        groups.setdefault((config.config_hash(), cycle), (config, cycle, []))[2].append(seed)
+    plans = [
+        _Plan(config, seeds, config.cycles - cycle) for config, cycle, seeds in groups.values()
+    ]
+    best: list[tuple[float, Task]] = []
+    best_end = float("inf")
+    for bound in sorted({c for plan in plans for c in plan.costs.values()}, reverse=True):
+        tasks = [t for plan in plans for t in plan.tasks(bound)]
+        end = _end(sorted((c for c, _ in tasks), reverse=True), workers)
+        if end < best_end * (1 - SPLIT_GAIN):
+            best, best_end = tasks, end
+    return [task for _, task in sorted(best, key=lambda ct: -ct[0])]
+
+
+class _Plan:
+    """The runs of one config that continue from one cycle, and the batch sizes their splits
+    into k = 1..n batches may give (none above :func:`max_batch`) with their costs."""
+
+    def __init__(self, config: ExperimentConfig, seeds: list[int], cycles: int) -> None:
+        self.config, self.seeds, self.cycles = config, seeds, cycles
+        n = len(seeds)
+        limit = max_batch(config) or n
+        sizes = sorted({-(-n // k) for k in range(-(-n // limit), n + 1)})
+        self.costs = {m: batch_cost(config, m, cycles) for m in sizes}
+        """The largest batch of each split → its estimated cost (each run ``cycles`` left)."""
+
+    def tasks(self, bound: float) -> list[tuple[float, Task]]:
+        """(cost, task) of the fewest batches whose costs stay under ``bound`` (one run each
+        for a config that is not batchable, or if one run costs more)."""
+        fits = [m for m, cost in self.costs.items() if cost <= bound]
+        chunks = split(self.seeds, -(-len(self.seeds) // max(fits, default=1)))
+        if not batchable(self.config):
+            chunks = [[s] for s in self.seeds]
+        return [(batch_cost(self.config, len(c), self.cycles), (self.config, c)) for c in chunks]
+
+
+def _end(costs: Sequence[float], workers: int) -> float:
+    """When ``workers`` workers end tasks of these costs, each taking the next when free."""
+    free = [0.0] * max(1, workers)
+    for cost in costs:
+        heapq.heapreplace(free, free[0] + cost)
+    return max(free)
 
 
 def start_cycles(todo: Sequence[Job], runs_dir: str | os.PathLike[str]) -> list[int]:

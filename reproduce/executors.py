@@ -10,7 +10,7 @@ resume, MLflow logging from the stored files) is the same whatever the executor:
     sweep = run_many(jobs, "out", executor=RayExecutor(address="ray://head:10001"))
 
 * :class:`LocalExecutor` — the spawn process pool of :func:`run_pool`; with ``batch``, each
-  worker steps its share of the runs of one network config together
+  worker steps its share of the runs of one config together
   (:func:`reproduce.batch.run_batch`, the same results, each run checkpointed and resumed
   from its own file as alone).
 * :class:`RayExecutor` — each run, or with ``batch`` each batch of runs, is a Ray task of
@@ -142,10 +142,11 @@ def run_pool(
     started yet are cancelled (finished ones stay stored). :class:`reproduce.executors.
     LocalExecutor` is this function. ``checkpoint_every`` / ``resume``: see :func:`run_many`.
 
-    With ``batch``, the runs of one network config are split into one batch per worker
-    (:func:`tasks_of`), each stepped together and stored run by run when the batch ends, with
-    the same results. Each run of a batch checkpoints into its own file as it would alone;
-    with ``resume``, the runs that continue from one cycle are batched together.
+    With ``batch``, the runs of each config are split into batches (:func:`tasks_of`: a big
+    config about one per worker, small ones whole, the costliest first), each stepped
+    together and stored run by run when the batch ends, with the same results. Each run of
+    a batch checkpoints into its own file as it would alone; with ``resume``, the runs that
+    continue from one cycle are batched together.
 
     SIGTERM to this process (main thread) raises ``SystemExit(143)`` here; on that, Ctrl-C or
     any failure the running workers get SIGTERM, write their checkpoints and exit."""
@@ -217,7 +218,7 @@ class LocalExecutor(Executor):
     ) -> None:
         self.workers = workers
         self.batch = batch
-        """Step the runs of one network config together, one batch per worker (see
+        """Step the runs of one config together, in batches sized for the workers (see
         :func:`run_pool`)."""
         self.checkpoint_every = checkpoint_every
         """Cycles between run checkpoints (0: only on SIGINT/SIGTERM); see reproduce/resume.py."""
@@ -243,8 +244,8 @@ def ray_available() -> bool:
 
 
 class RayExecutor(Executor):
-    """Each run, or with ``batch`` each batch of a network config's runs (about one per CPU
-    of the cluster, :func:`reproduce.batch.tasks_of`), is a Ray task of one CPU
+    """Each run, or with ``batch`` each batch of a config's runs (sized for the CPUs of the
+    cluster, :func:`reproduce.batch.tasks_of`), is a Ray task of one CPU
     (``num_cpus=1``). A task whose worker or node is lost is submitted again, up to
     ``max_retries`` times, with its unfinished runs, each from its latest checkpoint (written
     every ``checkpoint_every`` cycles; 0: none, a lost run starts again). With ``resume``,

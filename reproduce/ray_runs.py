@@ -184,8 +184,8 @@ def map_runs_on_ray(
     batch: bool = False,
 ) -> None:
     """Run every job in Ray tasks of ``task`` (see the module docstring) on the connected
-    ``ray``: one run each, or with ``batch`` the runs of each network config in about one
-    batch per CPU of the cluster (:func:`reproduce.batch.tasks_of`). Store each finished run
+    ``ray``: one run each, or with ``batch`` the runs of each config in batches sized for
+    the CPUs of the cluster (:func:`reproduce.batch.tasks_of`). Store each finished run
     under ``runs_dir`` and call ``on_done()``. The unfinished runs of a lost task are
     submitted again up to ``max_retries`` times, each from its latest checkpoint. The first
     failure is raised; the tasks still running are then cancelled (their runs' latest

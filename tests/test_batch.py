@@ -16,7 +16,14 @@ import pytest
 import torch
 
 from growsnn_torch.checkpoint import to_bytes
-from reproduce.batch import MAX_DYNAMIC_BATCH, batchable, max_batch, run_batch, split
+from reproduce.batch import (
+    MAX_DYNAMIC_BATCH,
+    batch_cost,
+    batchable,
+    max_batch,
+    run_batch,
+    split,
+)
 from reproduce.config import CONTROLLERS, ExperimentConfig
 from reproduce.executors import tasks_of
 from reproduce.runner import RunResult, run_one
@@ -124,25 +131,67 @@ def test_run_batch_refuses_an_empty_or_repeated_seed_list() -> None:
         run_batch(config, [1, 1])
 
 
-def test_tasks_split_each_network_config_into_one_batch_per_worker() -> None:
-    grown, random_ = tiny("kinematic"), tiny("kinematic", "random")
-    jobs = [(grown, s) for s in range(5)] + [(random_, 0), (random_, 1)]
+def assert_tasks_hold_each_job_once(tasks: list, jobs: list) -> None:
+    """Every job in one task; a config's batches of sizes differing by at most one (within
+    its max_batch), in seed order; the costliest task first."""
+    assert sorted((c.config_hash(), s) for c, seeds in tasks for s in seeds) == sorted(
+        (c.config_hash(), s) for c, s in jobs
+    )
+    for config in {c for c, _ in tasks}:
+        sizes = [len(seeds) for c, seeds in tasks if c == config]
+        assert max(sizes) - min(sizes) <= 1 and max(sizes) <= (max_batch(config) or max(sizes))
+        assert [s for c, seeds in tasks if c == config for s in seeds] == sorted(
+            s for c, s in jobs if c == config
+        )
+    costs = [batch_cost(c, len(seeds)) for c, seeds in tasks]
+    assert costs == sorted(costs, reverse=True)
+
+
+def test_table1s_tasks_split_the_network_runs_per_worker_and_keep_the_baselines_whole() -> None:
+    """Table 1's 57 runs (kinematic): the 50 network runs in about one batch per worker, the
+    cheap baseline batches whole behind them, the lone hand-wired run (the costliest of
+    them) first, so that they fill the ends of the two workers' loads."""
+    config = ExperimentConfig()
+    assert config.cycles == 20000 and config.env.physics == "kinematic"
+    random_, braitenberg, handwired = (
+        config.replace(controller=c) for c in ("random", "braitenberg", "handwired")
+    )
+    jobs = [(config, s) for s in range(50)] + [(random_, s) for s in range(5)]
+    jobs += [(braitenberg, 0), (handwired, 0)]
     assert tasks_of(jobs, 2, batch=True) == [
-        (grown, [0, 1, 2]),
-        (grown, [3, 4]),
-        (random_, [0]),
-        (random_, [1]),
+        (config, list(range(25))),
+        (config, list(range(25, 50))),
+        (handwired, [0]),
+        (random_, [0, 1, 2, 3, 4]),
+        (braitenberg, [0]),
     ]
+    for workers in (1, 2, 3, 4, 8, 64):
+        tasks = tasks_of(jobs, workers, batch=True)
+        assert_tasks_hold_each_job_once(tasks, jobs)
+        assert (random_, [0, 1, 2, 3, 4]) in tasks
+        network_batches = len([t for t in tasks if t[0] == config])
+        assert network_batches <= workers and (network_batches > 1) == (workers > 1)
     assert tasks_of(jobs, 2, batch=False) == [(c, [s]) for c, s in jobs]
+
+
+def test_a_config_is_split_only_where_the_split_ends_sooner() -> None:
+    grown, random_ = tiny("kinematic"), tiny("kinematic", "random")
+    # alone, its runs share the workers
+    assert tasks_of([(grown, s) for s in range(3)], 2, batch=True) == [
+        (grown, [0, 1]),
+        (grown, [2]),
+    ]
+    assert tasks_of([(grown, s) for s in range(3)], 1, batch=True) == [(grown, [0, 1, 2])]
+    # beside a batch that fills the other worker, a batch of 5 is cheaper than 3 + 2
+    jobs = [(grown, s) for s in range(5)] + [(random_, 0), (random_, 1)]
+    assert tasks_of(jobs, 2, batch=True) == [(grown, [0, 1, 2, 3, 4]), (random_, [0, 1])]
+    assert tasks_of([], 2, batch=True) == []
     # a dynamic world is a pybullet client per robot: batches of at most MAX_DYNAMIC_BATCH
     dynamic = tiny("dynamic")
-    many = tasks_of([(dynamic, s) for s in range(2 * MAX_DYNAMIC_BATCH + 1)], 2, batch=True)
-    sizes = [len(seeds) for _, seeds in many]
-    assert (
-        len(sizes) == 3
-        and max(sizes) <= MAX_DYNAMIC_BATCH
-        and sum(sizes) == 2 * MAX_DYNAMIC_BATCH + 1
-    )
+    jobs = [(dynamic, s) for s in range(2 * MAX_DYNAMIC_BATCH + 1)]
+    many = tasks_of(jobs, 2, batch=True)
+    assert_tasks_hold_each_job_once(many, jobs)
+    assert len(many) >= 3
     assert max_batch(grown) is None
 
 
@@ -150,7 +199,7 @@ def _table1(cwd: Path, out: str, extra: list[str]) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
     proc = subprocess.run(
         [sys.executable, str(REPO / "reproduce" / "table1.py"), "--runs", "3", "--cycles", "300",
-         "--baseline-runs", "1", "--no-mlflow", "--no-progress", "--out", out, *extra],
+         "--baseline-runs", "2", "--no-mlflow", "--no-progress", "--out", out, *extra],
         cwd=cwd, env={**env, "MPLBACKEND": "Agg"}, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -158,17 +207,20 @@ def _table1(cwd: Path, out: str, extra: list[str]) -> dict:
 
 
 def test_table1_gives_the_same_document_batched_and_one_run_at_a_time(tmp_path) -> None:
-    """table1.py --batch auto on 2 workers (a batch of 2, a lone run, the baselines) and
-    --batch off on 1: the same table1.json, every run's records the same bytes."""
+    """table1.py --batch auto on 2 workers (the 3 network runs in one batch, the 2 random
+    runs in another, the lone Braitenberg and hand-wired runs) and --batch off on 1: the
+    same table1.json, every run's records the same bytes."""
     batched = _table1(tmp_path, "batched", ["--workers", "2", "--batch", "auto"])
     alone = _table1(tmp_path, "alone", ["--workers", "1", "--batch", "off"])
     assert batched == alone
     runs = sorted((tmp_path / "alone" / "runs").glob("*.npz"))
-    assert len(runs) == 6
+    assert len(runs) == 7
     for path in runs:
         a, b = np.load(path), np.load(tmp_path / "batched" / "runs" / path.name)
         assert a.files == b.files and all(a[k].tobytes() == b[k].tobytes() for k in a.files)
-    # (the runs of one batch end together: seeds 0 and 1 share their wall time, seed 2 ran alone)
+    # (the runs of one batch end together and share their wall time)
     docs = [json.loads(p.read_text()) for p in (tmp_path / "batched" / "runs").glob("*.json")]
-    wall = {d["seed"]: d["wall_s"] for d in docs if d["config"]["controller"] == "growsnn"}
-    assert wall[0] == wall[1] != wall[2]
+    wall = {(d["config"]["controller"], d["seed"]): d["wall_s"] for d in docs}
+    assert wall["growsnn", 0] == wall["growsnn", 1] == wall["growsnn", 2]
+    assert wall["random", 0] == wall["random", 1] != wall["growsnn", 0]
+    assert len(set(wall.values())) == 4

@@ -248,12 +248,13 @@ def test_resumed_tasks_batch_the_runs_that_continue_from_one_cycle() -> None:
     grown, random_ = tiny("kinematic"), tiny("kinematic").replace(controller="random")
     jobs = [(grown, s) for s in range(5)] + [(random_, 0)]
     start = [300, 0, 300, 120, 300, 40]
+    # one batch per cycle the runs continue from, the most cycles to go first (the three
+    # runs with 100 cycles left are cheaper together than any of the others)
     assert tasks_of(jobs, 2, batch=True, start=start) == [
-        (grown, [0, 2]),
-        (grown, [4]),
         (grown, [1]),
         (grown, [3]),
         (random_, [0]),
+        (grown, [0, 2, 4]),
     ]
     assert tasks_of(jobs, 2, batch=True) == tasks_of(jobs, 2, batch=True, start=[0] * 6)
 

@@ -234,14 +234,15 @@ def test_without_ray_executor_ray_exits_2_with_the_install_hint(tmp_path):
 
 
 def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_path):
-    """On Ray's 2 CPUs the 3 growing runs are a batch of 2 and a lone run (--batch auto, the
-    default), locally one run at a time: the same numbers and files."""
-    args = ["--runs", "3", "--baseline-runs", "1", "--no-mlflow", *TINY]
+    """On Ray's 2 CPUs the 3 growing runs are one batch and the 2 random runs another beside
+    the lone Braitenberg and hand-wired runs (--batch auto, the default), locally one run at
+    a time: the same numbers and files."""
+    args = ["--runs", "3", "--baseline-runs", "2", "--no-mlflow", *TINY]
     local = table1.main(
         [*args, "--workers", "1", "--batch", "off", "--out", str(tmp_path / "local")]
     )
     on_ray = table1.main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")])
-    assert on_ray["sweep"] == {"ran": 6, "skipped": 0}
+    assert on_ray["sweep"] == {"ran": 7, "skipped": 0}
     for key in ("rows", "runs", "baselines", "extra_rows", "learning", "config_hash"):
         assert json.dumps(on_ray[key]) == json.dumps(local[key]), key  # bit for bit (repr)
     # the stored runs too: same files, same records, events and networks
@@ -256,9 +257,13 @@ def test_table1_is_identical_on_the_local_and_the_ray_executor(ray_address, tmp_
             stem = name.removesuffix(".json")
             files = [tmp_path / d / "runs" / f"{stem}.safetensors" for d in ("local", "ray")]
             assert files[0].read_bytes() == files[1].read_bytes()
-    wall = [json.loads((tmp_path / "ray" / "runs" / n).read_text())["wall_s"] for n in names
+    docs = [json.loads((tmp_path / "ray" / "runs" / n).read_text()) for n in names
             if n.endswith(".json")]  # fmt: skip
-    assert len(wall) - len(set(wall)) == 1  # the two runs of the batch ended together
+    wall = {(d["config"]["controller"], d["seed"]): d["wall_s"] for d in docs}
+    # the runs of a batch ended together
+    assert wall["growsnn", 0] == wall["growsnn", 1] == wall["growsnn", 2]
+    assert wall["random", 0] == wall["random", 1] != wall["growsnn", 0]
+    assert len(set(wall.values())) == 4
 
 
 def dies_on_first_attempt(folder: Path, seed_to_kill: int):

@@ -139,9 +139,10 @@ def test_a_restarted_reproduction_resumes_its_parent_and_logs_each_run_once(tmp_
 
 
 def test_a_sigkilled_batched_sweep_restarted_gives_the_numbers_of_runs_alone(tmp_path):
-    """--batch auto (batches of 2 on 2 workers, each run checkpointing every 100 cycles)
-    SIGKILLed at a random moment and started again with --resume: every run stored once, the
-    same table1.json numbers as the same sweep run one at a time."""
+    """--batch auto (on 2 workers a batch of the 4 network runs beside the lone baselines,
+    each run checkpointing every 100 cycles) SIGKILLed at a random moment and started again
+    with --resume: every run stored once, the same table1.json numbers as the same sweep run
+    one at a time."""
     ref_dir, dir_ = tmp_path / "ref", tmp_path / "killed"
     ref_dir.mkdir()
     dir_.mkdir()
