@@ -320,8 +320,7 @@ def _run_group(
     for i, seed in enumerate(seeds):
         network = None
         if population is not None:
-            # a network of its own (tables no longer views of the batch's storage), the same
-            # bytes
+            # a network of its own (no views of the batch's storage), the same bytes
             network = net_ckpt.from_bytes(net_ckpt.to_bytes(population.network(i)))
         results.append(
             RunResult(
@@ -640,10 +639,14 @@ class _Due:
 __all__ = [
     "BATCHED_CONTROLLERS",
     "MAX_DYNAMIC_BATCH",
+    "NETWORK_CYCLE_US",
+    "SPLIT_GAIN",
+    "WORLD_CYCLE_US",
     "Batch",
     "BatchRecords",
     "Robot",
     "Task",
+    "batch_cost",
     "batchable",
     "max_batch",
     "run_batch",
