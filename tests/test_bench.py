@@ -169,3 +169,74 @@ def test_bench_batch_loop_quick_prints_every_loop(tmp_path):
     for name, values in rows.items():
         assert len(values) == (4 if name.startswith("alone") else 12), name
         assert all(math.isfinite(v) and v > 0 for v in values), name
+
+
+def test_c_floor_computes_the_simulators_rays_and_footprint_checks(tmp_path):
+    """The C floor times the kinematic world's own geometry: its ray fractions are pybullet's
+    for the same rays (but for a ray that grazes a corner, which Bullet's tolerance counts as
+    a hit), and each bumper half's least separation over a cycle's substep poses is the one
+    sim.kinematics computes for the same poses and rectangles. Without a C compiler there is
+    no C floor, and the reason names the missing compiler."""
+    import shutil
+
+    import numpy as np
+    from c_floor import compile_library, learning_path, scene
+
+    from sim.resolve import resolve_world
+
+    path, config = learning_path(10, 300)  # (robot 8 of these reaches a wall by cycle 200)
+    driven = scene(path, config)
+    so, why = compile_library(tmp_path)
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        assert so is None and "compiler" in why
+        return
+    assert so is not None, why
+    # and robots at random poses, alone in their cycle: many near, some in a wall or box
+    x0, y0, x1, y1 = resolve_world(config.world).bounds
+    rng = np.random.default_rng(0)
+    scattered = rng.uniform((x0, y0, -np.pi), (x1, y1, np.pi), (6, 500, 1, 3))
+    for s, least_near in ((driven, 1), (dataclasses.replace(driven, poses=scattered), 300)):
+        rays_off, rays, hits, near = _check_c_floor(so, s, config.world)
+        assert hits > rays // 10 and near >= least_near  # rays hit walls; robots near some
+        assert rays_off <= rays // 1000
+
+
+def _check_c_floor(so, s, world_name: str) -> tuple[int, int, int, int]:
+    """Scene ``s`` cycle by cycle: C against pybullet's rays and sim.kinematics' footprint
+    separations (asserted); (rays off, rays, rays that hit, robot-cycles near a rectangle)."""
+    import numpy as np
+    import pybullet as p
+    from c_floor import CGeometry, ray_points
+
+    import sim.robot as rb
+    from sim.bullet_world import build_static_world, connect
+    from sim.kinematics import ContactModel
+    from sim.resolve import resolve_world
+
+    geometry = CGeometry(so, s)
+    cycles, n, q, _ = s.poses.shape
+    world = resolve_world(world_name)
+    contact = ContactModel([world], np.zeros(n * q, int))
+    client = connect()
+    build_static_world(client, world)
+    rays_off, rays, hits, near = 0, 0, 0, 0
+    try:
+        for t in range(cycles):
+            frac, sep = geometry.cycle(t)
+            found = p.rayTestBatch(*ray_points(s, t), physicsClientId=client)
+            ref = np.array([h[2] if h[0] >= 0 else 1.0 for h in found]).reshape(frac.shape)
+            rays_off += int((np.abs(ref - frac) > 1e-9).sum())
+            rays, hits = rays + ref.size, hits + int((ref < 1).sum())
+            poses = s.poses[t].reshape(-1, 3)
+            pr, pb = contact.near_pairs(
+                np.arange(n * q), poses[:, 0], poses[:, 1], np.full(n * q, rb.BUMPER_TRAVEL_M)
+            )
+            least = np.full((n, 2), np.inf)
+            if len(pr):
+                np.minimum.at(least, pr // q, contact.separations(pr, pb, *poses.T))
+            assert (np.isfinite(least) == np.isfinite(sep)).all(), t
+            np.testing.assert_allclose(sep[np.isfinite(sep)], least[np.isfinite(least)], atol=1e-12)
+            near += int(np.isfinite(sep).any(axis=1).sum())
+    finally:
+        p.disconnect(physicsClientId=client)
+    return rays_off, rays, hits, near
