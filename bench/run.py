@@ -14,8 +14,9 @@ none). Figures:
   measured in the same run: what any eager design with that many operations costs at least;
 - ``closed_loop_cycle_ms``: wall time per control cycle of ``reproduce.runner.run_one`` with
   the growsnn controller, against the physics floor (``bench/sim_floor.measure_sim_cycle``,
-  same world and cycles, fixed wheel commands, no controller); ``closed_loop_cycle_cpu_ms``:
-  the same in process CPU time (a loaded machine inflates wall time, much less CPU time);
+  same world, physics mode and cycles, fixed wheel commands, no controller);
+  ``closed_loop_cycle_cpu_ms``: the same in process CPU time (a loaded machine inflates wall
+  time, much less CPU time);
   ``closed_loop_without_controller_ms``: that loop minus the controller's mean step time,
   against the same floor: what the loop would cost with a free controller. ``meta`` gives
   ``controller_budget_us``, the controller time per cycle that 1.3× leaves after it;
@@ -228,6 +229,7 @@ def worker(cycles: int, seed: int = 0) -> dict:
     return {
         "cycles": cycles,
         "physics_hz": config.env.physics_hz,
+        "physics": config.env.physics,
         "wall_s": result.wall_s,
         "per_cycle_ms": result.wall_s / cycles * 1e3,
         "cpu_per_cycle_ms": cpu_s / cycles * 1e3,
@@ -271,7 +273,7 @@ def measure_closed_loop(cycles: int) -> tuple[list[dict], dict]:
     from sim_floor import measure_sim_cycle
 
     loop = _run_worker(cycles)
-    floor = measure_sim_cycle(cycles, "office", loop["physics_hz"])
+    floor = measure_sim_cycle(cycles, "office", loop["physics_hz"], physics=loop["physics"])
     floor_ms = floor["mean_ms"]
     lat = loop["latency_us"]
     # the loop without the controller's own time: physics (slower than the floor's, as the

@@ -23,20 +23,28 @@ COMMANDS = ((1.0, 1.0), (0.8, 0.5), (0.5, 0.8), (1.0, -1.0), (-0.5, -0.5))
 
 
 def measure_sim_cycle(
-    cycles: int, world: str = "office", physics_hz: int | None = None, block: int = 50
+    cycles: int,
+    world: str = "office",
+    physics_hz: int | None = None,
+    block: int = 50,
+    physics: str = "dynamic",
 ) -> dict[str, object]:
-    """Run ``cycles`` control cycles and return their wall times.
+    """Run ``cycles`` control cycles in ``physics`` (``"dynamic"`` or ``"kinematic"``) and
+    return their wall times.
 
     The wheel commands change every ``block`` cycles through :data:`COMMANDS`, so the robot
     drives, turns, bumps into things and backs off like a learning robot would. Returns
-    ``{"world", "cycles", "physics_hz", "per_cycle_s" (list), "mean_ms", "cpu_mean_ms"
-    (process CPU time per cycle), "median_ms", "p95_ms", "crashes", "distance_m", "reset_s"}``.
+    ``{"world", "physics", "cycles", "physics_hz", "per_cycle_s" (list), "mean_ms",
+    "cpu_mean_ms" (process CPU time per cycle), "median_ms", "p95_ms", "crashes",
+    "distance_m", "reset_s"}``.
     """
     if cycles < 1:
         raise ValueError(f"cycles={cycles}; expected >= 1")
-    cfg = WanderConfig(world=world, max_cycles=cycles + 1)
+    cfg = WanderConfig(world=world, max_cycles=cycles + 1, physics=physics)
     if physics_hz is not None:
-        cfg = WanderConfig(world=world, max_cycles=cycles + 1, physics_hz=physics_hz)
+        cfg = WanderConfig(
+            world=world, max_cycles=cycles + 1, physics_hz=physics_hz, physics=physics
+        )
     env = PeoplebotWanderEnv(cfg)
     t0 = time.perf_counter()
     env.reset(seed=0)
@@ -56,6 +64,7 @@ def measure_sim_cycle(
     ms = times * 1000
     return {
         "world": world,
+        "physics": physics,
         "cycles": cycles,
         "physics_hz": cfg.physics_hz,
         "per_cycle_s": times.tolist(),
@@ -83,9 +92,10 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=3000)
     ap.add_argument("--world", action="append", help="'office' or a .map path (repeatable)")
     ap.add_argument("--physics-hz", type=int, default=None)
+    ap.add_argument("--physics", choices=("dynamic", "kinematic"), default="dynamic")
     args = ap.parse_args()
     for world in args.world or _default_worlds():
-        r = measure_sim_cycle(args.cycles, world, args.physics_hz)
+        r = measure_sim_cycle(args.cycles, world, args.physics_hz, physics=args.physics)
         print(
             f"{Path(str(r['world'])).name:>16}  {r['physics_hz']} Hz  {r['cycles']} cycles: "
             f"mean {r['mean_ms']:.3f} ms, median {r['median_ms']:.3f} ms, "
