@@ -34,7 +34,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -63,10 +62,12 @@ def config_of(physics: str, cycles: int) -> ExperimentConfig:
     return ExperimentConfig(cycles=cycles).with_overrides([f"physics={physics}"])
 
 
-def rss_mb() -> float:
-    """Resident memory of this process now (MB)."""
+def rss_mb(field: str = "VmRSS") -> float:
+    """Resident memory of this process (MB): now (``VmRSS``) or at its peak (``VmHWM``; the
+    peak of this process image alone, where ``getrusage``'s ``ru_maxrss`` keeps the parent's
+    peak across ``fork`` and ``exec``)."""
     for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
 
@@ -248,8 +249,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.worker_of:  # (the child of worker)
         mode, n = args.worker_of[0], int(args.worker_of[1])
         figures = batch_figures([batched(mode, n, args.cycles)], n)
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-        print(json.dumps({**figures, "rss_mb": rss_mb(), "peak_rss_mb": peak}))
+        print(json.dumps({**figures, "rss_mb": rss_mb(), "peak_rss_mb": rss_mb("VmHWM")}))
         return
     modes = tuple(args.modes.split(","))
     if not modes or any(m not in MODES for m in modes):

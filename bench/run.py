@@ -24,7 +24,9 @@ none). Figures:
   learning run (growth and pruning cycles included); ``controller_latency_cpu_*_us``: the
   same in the thread's CPU time (on a shared machine a step's wall time includes waiting
   for a core);
-- ``peak_rss_mb``: peak resident memory of the worker process that did that run;
+- ``peak_rss_mb``: peak resident memory of the worker process that did that run (its
+  ``VmHWM``: ``getrusage``'s ``ru_maxrss`` reported the bench process's own peak when that
+  was higher, as Linux keeps it across ``fork`` and ``exec``);
 - ``scaling_<N>_synapses_ms``: median ms of ``Network.step`` on networks built to N synapses
   (10 per neuron, ``bench/scaling.py``) against the numpy reference on the same network, and
   ``scaling_loglog_slope`` (fit over all sizes); ``dense_<N>_synapses_ms``: the
@@ -54,7 +56,6 @@ import gc
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -69,6 +70,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(1, str(HERE.parent))  # reproduce/ and sim/ when not installed
 
+from batch_loop import rss_mb  # noqa: E402
 from numpy_reference import NumpyReference, grow_network  # noqa: E402
 from scaling import measure_scaling  # noqa: E402
 
@@ -247,7 +249,7 @@ def worker(cycles: int, seed: int = 0) -> dict:
             "max": float(cpu_us.max()),
         },
         "controller_share": float(lat_us.sum() / 1e6 / result.wall_s),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": rss_mb("VmHWM"),
         "final_network": {
             "neurons": s.neurons,
             "axons": s.excitatory_axons + s.inhibitory_axons,
