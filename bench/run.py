@@ -45,6 +45,38 @@ none). Figures:
   cycles in ``--quick``), its physics floor (for the baselines) and the tracked run's hook
   time, not timed.
 
+Runs stepped together (``bench/batch_loop.py``'s functions; the default Table 1 config,
+growsnn with growth and learning live, fresh networks, seeds 0..N-1):
+
+- ``alone_{dynamic,kinematic}_robot_cycles_per_s``: one run stepped at a time, the loop of
+  ``reproduce.runner.run_cycles`` with one env and one controller, in each physics mode (how
+  every run was stepped before batches);
+- ``population_{dynamic,kinematic}_<N>_robot_cycles_per_s``, N = 1, 10, 25, 50: N runs
+  stepped together (``reproduce.batch.step_batch``: one vector env, one ``Population``),
+  against the run alone in the same physics mode; these loops are interleaved, 3 × 1000
+  cycles each (1 × 100 in ``--quick``), medians;
+- ``physics_{dynamic,kinematic}_50_us_per_robot_cycle`` (and ``_cpu_``): ``env.step`` of
+  those batches of 50, mean wall (process CPU) µs per robot-cycle;
+  ``population_kinematic_50_us_per_robot_cycle``: the whole kinematic loop at N = 50;
+  both kinematic figures against the C floor;
+- ``floor_pybullet_us_per_robot_cycle`` and ``floor_c_us_per_robot_cycle``: the floors under
+  the kinematic world's geometry (``bench/c_floor.py``, on the poses of that batch of 50):
+  its rays and footprint checks as pybullet's C calls and nothing else (one
+  ``rayTestBatch`` per cycle, one ``getClosestPoints`` per robot and substep), and written
+  in C, compiled when the bench runs (absent without a C compiler);
+- from a worker process that steps 50 kinematic runs of 20000 cycles (300 in ``--quick``;
+  ``batch_loop.worker``): ``network_us_per_run_cycle``, ``Population.step``'s mean µs per
+  run-cycle over the whole run (growth included; ``network_median_*`` the median cycle's);
+  ``population_cycle_latency_{p50,p99.9,max}_ms``: one whole cycle of the batch (coding,
+  network, physics, records), ``population_cycle_cpu_latency_*`` the same in thread CPU
+  time, ``population_step_latency_*`` one ``Population.step``;
+  ``worker_kinematic_50_peak_rss_mb``: that process's peak resident memory, and
+  ``worker_dynamic_<M>_peak_rss_mb`` the same of a worker stepping M dynamic runs, M =
+  ``reproduce.batch.MAX_DYNAMIC_BATCH`` (the largest dynamic batch a worker is given).
+
+Those figures' targets (:data:`BATCH_TARGETS`) are printed with met / not met, and are in
+``meta.targets``.
+
 The closed-loop run happens in a child process (``--worker``) so its memory is its own.
 Timings are single-threaded torch; nothing here asserts a speed.
 """
@@ -61,6 +93,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +103,22 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(1, str(HERE.parent))  # reproduce/ and sim/ when not installed
 
-from batch_loop import rss_mb  # noqa: E402
+from batch_loop import (  # noqa: E402
+    MODES,
+    config_of,
+    loop_table,
+    measure_loops,
+    print_loop_table,
+    rss_mb,
+)
+from batch_loop import SIZES as BATCH_SIZES  # noqa: E402
+from batch_loop import worker as batch_worker  # noqa: E402
+from c_floor import measure_floors  # noqa: E402
 from numpy_reference import NumpyReference, grow_network  # noqa: E402
 from scaling import measure_scaling  # noqa: E402
 
 from growsnn_torch import warm_up  # noqa: E402
+from reproduce.batch import MAX_DYNAMIC_BATCH  # noqa: E402
 
 #: the per-run targets, by figure name: (comparison, bound) on value or ratio. The
 #: per-run network-cycle and closed-loop bounds are kept for comparison only: the way to
@@ -464,6 +508,108 @@ def table1_estimate(
     return _entry("table1_wall_min", total_s / 60.0, "min"), info
 
 
+# ---------------------------------------------------------------------- runs stepped together
+@dataclass(frozen=True)
+class Target:
+    """A named target of the issue's: ``field`` (``"value"`` or ``"ratio"``) ``op`` ``bound``."""
+
+    field: str
+    op: str
+    bound: float
+    unit: str
+
+    def met(self, entry: dict) -> bool | None:
+        x = entry[self.field]
+        if x is None:
+            return None
+        return x <= self.bound if self.op == "<=" else x >= self.bound
+
+    def text(self) -> str:
+        return f"{self.field} {self.op} {self.bound:g}{self.unit}"
+
+
+#: robot-cycles per second of the population against runs stepped one at a time, by physics
+SPEEDUP = {"kinematic": 5.0, "dynamic": 1.5}
+#: the targets of runs stepped together, by figure name
+BATCH_TARGETS: dict[str, Target] = {
+    **{
+        f"population_{mode}_{n}_robot_cycles_per_s": Target("ratio", ">=", x, "x")
+        for mode, x in SPEEDUP.items()
+        for n in BATCH_SIZES
+    },
+    "network_us_per_run_cycle": Target("value", "<=", 10.0, " us"),
+    "population_cycle_latency_p99.9_ms": Target("value", "<=", 10.0, " ms"),
+    "population_step_latency_p99.9_ms": Target("value", "<=", 10.0, " ms"),
+    "worker_kinematic_50_peak_rss_mb": Target("value", "<=", 500.0, " MB"),
+    f"worker_dynamic_{MAX_DYNAMIC_BATCH}_peak_rss_mb": Target("value", "<=", 500.0, " MB"),
+}
+
+
+def measure_batches(cycles: int, repeats: int, worker_cycles: int) -> tuple[list[dict], dict]:
+    """Runs stepped one at a time and together, side by side (``bench/batch_loop.py``): the
+    loops of :func:`batch_loop.measure_loops` in both physics modes at N = 1, 10, 25, 50
+    (``cycles`` cycles, ``repeats`` interleaved repeats, medians); two full-size worker
+    processes (:func:`batch_loop.worker`, ``worker_cycles`` cycles: 50 kinematic runs, and
+    the largest dynamic batch a worker is given, ``reproduce.batch.MAX_DYNAMIC_BATCH``); and
+    the floors under the kinematic world's geometry (``bench/c_floor.py``) on the path of the
+    kinematic batch of 50."""
+    solo, runs = measure_loops(MODES, BATCH_SIZES, cycles, repeats)
+    rows = loop_table(solo, runs)
+    path = runs["kinematic", 50][-1]["path"]
+    floors = measure_floors(path, config_of("kinematic", cycles).env, repeats=3)
+    kin = batch_worker("kinematic", 50, worker_cycles)
+    dyn = batch_worker("dynamic", MAX_DYNAMIC_BATCH, worker_cycles)
+    row = {(r["loop"], r["physics"], r["n"]): r for r in rows}
+    alone = {m: row["alone", m, 1]["rate"] for m in MODES}
+    c_us = floors["c"]["us"] if floors["c"] else None
+    pyb_us = floors["pybullet"]["us"]
+    per_s = "1/s"
+    entries = [
+        _entry("alone_dynamic_robot_cycles_per_s", alone["dynamic"], per_s),
+        _entry("alone_kinematic_robot_cycles_per_s", alone["kinematic"], per_s, alone["dynamic"]),
+    ]
+    for mode in MODES:
+        for n in BATCH_SIZES:
+            rate = row["batch", mode, n]["rate"]
+            name = f"population_{mode}_{n}_robot_cycles_per_s"
+            entries.append(_entry(name, rate, per_s, alone[mode]))
+    kin50, dyn50 = row["batch", "kinematic", 50], row["batch", "dynamic", 50]
+    entries += [
+        _entry("population_kinematic_50_us_per_robot_cycle", 1e6 / kin50["rate"], "us", c_us),
+        _entry("physics_kinematic_50_us_per_robot_cycle", kin50["physics_mean_us"], "us", c_us),
+        _entry("physics_kinematic_50_cpu_us_per_robot_cycle", kin50["physics_cpu_us"], "us"),
+        _entry("physics_dynamic_50_us_per_robot_cycle", dyn50["physics_mean_us"], "us"),
+        _entry("physics_dynamic_50_cpu_us_per_robot_cycle", dyn50["physics_cpu_us"], "us"),
+        _entry("floor_pybullet_us_per_robot_cycle", pyb_us, "us", c_us),
+    ]
+    if c_us is not None:
+        entries.append(_entry("floor_c_us_per_robot_cycle", c_us, "us"))
+    entries += [
+        _entry("network_us_per_run_cycle", kin["network_mean_us"], "us"),
+        _entry("network_median_us_per_run_cycle", kin["network_us"], "us"),
+        *(
+            _entry(f"population_{what}_latency_{q}_ms", kin[key][q], "ms")
+            for what, key in (
+                ("cycle", "loop_ms"),
+                ("cycle_cpu", "loop_cpu_ms"),
+                ("step", "population_ms"),
+            )  # fmt: skip
+            for q in ("p50", "p99.9", "max")
+        ),
+        _entry("worker_kinematic_50_peak_rss_mb", kin["peak_rss_mb"], "MB"),
+        _entry(f"worker_dynamic_{MAX_DYNAMIC_BATCH}_peak_rss_mb", dyn["peak_rss_mb"], "MB"),
+    ]
+    info = {
+        "cycles": cycles,
+        "repeats": repeats,
+        "loops": rows,
+        "floors": floors,
+        "workers": {"kinematic_50": kin, f"dynamic_{MAX_DYNAMIC_BATCH}": dyn},
+        "worker_cycles": worker_cycles,
+    }
+    return entries, info
+
+
 # ---------------------------------------------------------------------- main
 def _fmt(x: float | None) -> str:
     if x is None:
@@ -473,7 +619,7 @@ def _fmt(x: float | None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short runs (about a minute)")
+    ap.add_argument("--quick", action="store_true", help="short runs (a few minutes)")
     ap.add_argument("--out", default=str(HERE / "out"), help="directory for bench.json")
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -483,6 +629,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     warm_up()  # torch's one-off costs, before anything is timed
     t_start = time.perf_counter()
+    load_start = os.getloadavg()
     net_cycles, repeats = (500, 3) if args.quick else (2000, 5)
     loop_cycles = 2000 if args.quick else 20000
     cycle_entry, size = measure_network_cycle(net_cycles, repeats)
@@ -491,6 +638,9 @@ def main(argv: list[str] | None = None) -> int:
     scale_entries, scale_info = scaling_entries(sizes, 100 if args.quick else 200, 10**4)
     # the paper's run length in the full bench: the reporter's cost is mostly per run
     track_entries, track_info = measure_tracking(*((1000, 1) if args.quick else (20000, 2)))
+    batch_entries, batch_info = measure_batches(
+        *((100, 1, 300) if args.quick else (1000, 3, 20000))
+    )
     t1_entry, t1_info = table1_estimate(
         loop_info, loop_info["floor_mean_ms"], min(track_info["hook_s"])
     )
@@ -498,6 +648,15 @@ def main(argv: list[str] | None = None) -> int:
         "network_cycle_op_floor_us", size["torch_ops_per_cycle"] * size["one_op_us"], "us"
     )
     entries = [cycle_entry, op_floor, *loop_entries, *scale_entries, *track_entries, t1_entry]
+    entries += batch_entries
+    verdicts = {
+        e["name"]: {
+            "target": BATCH_TARGETS[e["name"]].text(),
+            "met": BATCH_TARGETS[e["name"]].met(e),
+        }
+        for e in batch_entries
+        if e["name"] in BATCH_TARGETS
+    }
     for e in entries:
         for k in ("value", "baseline", "ratio"):
             if e[k] is not None and not math.isfinite(e[k]):
@@ -508,6 +667,7 @@ def main(argv: list[str] | None = None) -> int:
         "quick": args.quick,
         "machine": " ".join(os.uname()),
         "nproc": os.cpu_count(),
+        "loadavg_start": load_start,
         "loadavg": os.getloadavg(),
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
@@ -517,6 +677,8 @@ def main(argv: list[str] | None = None) -> int:
         "scaling": scale_info,
         "tracking": track_info,
         "table1_estimate": t1_info,
+        "batches": batch_info,
+        "targets": verdicts,
         "bench_wall_s": time.perf_counter() - t_start,
     }
     (out / "bench.json").write_text(json.dumps({"figures": entries, "meta": meta}, indent=2))
@@ -526,12 +688,23 @@ def main(argv: list[str] | None = None) -> int:
         f"{size['torch_ops_per_cycle']} torch ops per cycle at >= {size['one_op_us']:.2f} us; "
         f"closed loop {loop_cycles} cycles at {loop_info['physics_hz']} Hz physics"
     )
-    print(f"{'figure':<34}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")
+    print(f"{'figure':<44}{'value':>10} {'unit':<5}{'baseline':>10}{'ratio':>8}  target")
     for e in entries:
+        target = TARGETS.get(e["name"], "")
+        if e["name"] in verdicts:
+            v = verdicts[e["name"]]
+            target = f"{v['target']}: " + {True: "met", False: "NOT met", None: "-"}[v["met"]]
         print(
-            f"{e['name']:<34}{_fmt(e['value']):>10} {e['unit']:<5}{_fmt(e['baseline']):>10}"
-            f"{_fmt(e['ratio']):>8}  {TARGETS.get(e['name'], '')}"
+            f"{e['name']:<44}{_fmt(e['value']):>10} {e['unit']:<5}{_fmt(e['baseline']):>10}"
+            f"{_fmt(e['ratio']):>8}  {target}"
         )
+    print(
+        f"runs stepped together: {batch_info['cycles']} cycles per loop, median of "
+        f"{batch_info['repeats']}; ratios to alone dynamic / alone in the same mode"
+    )
+    print_loop_table(batch_info["loops"])
+    load = "/".join(f"{x:.2f}" for x in load_start), "/".join(f"{x:.2f}" for x in meta["loadavg"])
+    print(f"load average (1/5/15 min) {load[0]} at the start, {load[1]} at the end")
     print(f"wrote {out / 'bench.json'} in {meta['bench_wall_s']:.0f} s")
     return 0
 

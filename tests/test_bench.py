@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -55,7 +56,31 @@ EXPECTED = {
     "tracking_overhead_in_run",
     "tracking_overhead_in_run_cpu",
     "table1_wall_min",
+    "alone_dynamic_robot_cycles_per_s",
+    "alone_kinematic_robot_cycles_per_s",
+    *(
+        f"population_{mode}_{n}_robot_cycles_per_s"
+        for mode in ("dynamic", "kinematic")
+        for n in (1, 10, 25, 50)
+    ),
+    "population_kinematic_50_us_per_robot_cycle",
+    "physics_kinematic_50_us_per_robot_cycle",
+    "physics_kinematic_50_cpu_us_per_robot_cycle",
+    "physics_dynamic_50_us_per_robot_cycle",
+    "physics_dynamic_50_cpu_us_per_robot_cycle",
+    "floor_pybullet_us_per_robot_cycle",
+    "network_us_per_run_cycle",
+    "network_median_us_per_run_cycle",
+    *(
+        f"population_{what}_latency_{q}_ms"
+        for what in ("cycle", "cycle_cpu", "step")
+        for q in ("p50", "p99.9", "max")
+    ),
+    "worker_kinematic_50_peak_rss_mb",
+    "worker_dynamic_8_peak_rss_mb",
 }
+#: present where a C compiler is
+C_FLOOR = "floor_c_us_per_robot_cycle"
 
 
 @pytest.mark.parametrize("punishment_trace_decay", [0.0, 0.95])
@@ -118,7 +143,8 @@ def test_bench_run_quick_writes_json(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "bench.json").read_text())
     figures = {e["name"]: e for e in data["figures"]}
-    assert set(figures) == EXPECTED
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    assert set(figures) == EXPECTED | ({C_FLOOR} if compiler else set())
     for e in figures.values():
         assert set(e) == {"name", "value", "unit", "baseline", "ratio"}
         assert math.isfinite(e["value"]) and e["value"] > 0
@@ -127,6 +153,30 @@ def test_bench_run_quick_writes_json(tmp_path):
             assert math.isfinite(e["ratio"]) and e["ratio"] > 0
     assert figures["network_cycle_us"]["baseline"] is not None
     assert figures["closed_loop_cycle_ms"]["baseline"] is not None
+    # runs stepped together: each population against the run alone in its mode, of this run;
+    # the kinematic world's figures against the C floor where there is one
+    for mode in ("dynamic", "kinematic"):
+        alone = figures[f"alone_{mode}_robot_cycles_per_s"]["value"]
+        for n in (1, 10, 25, 50):
+            assert figures[f"population_{mode}_{n}_robot_cycles_per_s"]["baseline"] == alone
+    floor = figures[C_FLOOR]["value"] if compiler else None
+    for name in ("population_kinematic_50_us_per_robot_cycle", "floor_pybullet_us_per_robot_cycle"):
+        assert figures[name]["baseline"] == floor
+    batches = data["meta"]["batches"]
+    assert [(r["loop"], r["physics"], r["n"]) for r in batches["loops"]] == [
+        (loop, mode, n)
+        for mode in ("dynamic", "kinematic")
+        for loop, n in (("alone", 1), ("batch", 1), ("batch", 10), ("batch", 25), ("batch", 50))
+    ]
+    assert (batches["floors"]["c"] is None) == (compiler is None)
+    # every target the bench names has a verdict, and the verdict is the figure's
+    targets = data["meta"]["targets"]
+    assert len(targets) == 13
+    for name, verdict in targets.items():
+        e = figures[name]
+        kind, op, bound = verdict["target"].split()[:3]
+        x, bound = e[kind], float(bound.rstrip("x"))
+        assert verdict["met"] == (x <= bound if op == "<=" else x >= bound), name
 
 
 def test_op_count_counts_every_kernel_call_of_a_network_cycle():
@@ -177,8 +227,6 @@ def test_c_floor_computes_the_simulators_rays_and_footprint_checks(tmp_path):
     a hit), and each bumper half's least separation over a cycle's substep poses is the one
     sim.kinematics computes for the same poses and rectangles. Without a C compiler there is
     no C floor, and the reason names the missing compiler."""
-    import shutil
-
     import numpy as np
     from c_floor import compile_library, learning_path, scene
 
