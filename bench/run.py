@@ -511,7 +511,8 @@ def table1_estimate(
 # ---------------------------------------------------------------------- runs stepped together
 @dataclass(frozen=True)
 class Target:
-    """A named target of the issue's: ``field`` (``"value"`` or ``"ratio"``) ``op`` ``bound``."""
+    """A speed target of runs stepped together: a figure's ``field`` (``"value"`` or
+    ``"ratio"``) ``op`` ``bound``."""
 
     field: str
     op: str
