@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -55,7 +56,31 @@ EXPECTED = {
     "tracking_overhead_in_run",
     "tracking_overhead_in_run_cpu",
     "table1_wall_min",
+    "alone_dynamic_robot_cycles_per_s",
+    "alone_kinematic_robot_cycles_per_s",
+    *(
+        f"population_{mode}_{n}_robot_cycles_per_s"
+        for mode in ("dynamic", "kinematic")
+        for n in (1, 10, 25, 50)
+    ),
+    "population_kinematic_50_us_per_robot_cycle",
+    "physics_kinematic_50_us_per_robot_cycle",
+    "physics_kinematic_50_cpu_us_per_robot_cycle",
+    "physics_dynamic_50_us_per_robot_cycle",
+    "physics_dynamic_50_cpu_us_per_robot_cycle",
+    "floor_pybullet_us_per_robot_cycle",
+    "network_us_per_run_cycle",
+    "network_median_us_per_run_cycle",
+    *(
+        f"population_{what}_latency_{q}_ms"
+        for what in ("cycle", "cycle_cpu", "step")
+        for q in ("p50", "p99.9", "max")
+    ),
+    "worker_kinematic_50_peak_rss_mb",
+    "worker_dynamic_8_peak_rss_mb",
 }
+#: present where a C compiler is
+C_FLOOR = "floor_c_us_per_robot_cycle"
 
 
 @pytest.mark.parametrize("punishment_trace_decay", [0.0, 0.95])
@@ -118,7 +143,8 @@ def test_bench_run_quick_writes_json(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "bench.json").read_text())
     figures = {e["name"]: e for e in data["figures"]}
-    assert set(figures) == EXPECTED
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    assert set(figures) == EXPECTED | ({C_FLOOR} if compiler else set())
     for e in figures.values():
         assert set(e) == {"name", "value", "unit", "baseline", "ratio"}
         assert math.isfinite(e["value"]) and e["value"] > 0
@@ -127,6 +153,30 @@ def test_bench_run_quick_writes_json(tmp_path):
             assert math.isfinite(e["ratio"]) and e["ratio"] > 0
     assert figures["network_cycle_us"]["baseline"] is not None
     assert figures["closed_loop_cycle_ms"]["baseline"] is not None
+    # runs stepped together: each population against the run alone in its mode, of this run;
+    # the kinematic world's figures against the C floor where there is one
+    for mode in ("dynamic", "kinematic"):
+        alone = figures[f"alone_{mode}_robot_cycles_per_s"]["value"]
+        for n in (1, 10, 25, 50):
+            assert figures[f"population_{mode}_{n}_robot_cycles_per_s"]["baseline"] == alone
+    floor = figures[C_FLOOR]["value"] if compiler else None
+    for name in ("population_kinematic_50_us_per_robot_cycle", "floor_pybullet_us_per_robot_cycle"):
+        assert figures[name]["baseline"] == floor
+    batches = data["meta"]["batches"]
+    assert [(r["loop"], r["physics"], r["n"]) for r in batches["loops"]] == [
+        (loop, mode, n)
+        for mode in ("dynamic", "kinematic")
+        for loop, n in (("alone", 1), ("batch", 1), ("batch", 10), ("batch", 25), ("batch", 50))
+    ]
+    assert (batches["floors"]["c"] is None) == (compiler is None)
+    # every target the bench names has a verdict, and the verdict is the figure's
+    targets = data["meta"]["targets"]
+    assert len(targets) == 13
+    for name, verdict in targets.items():
+        e = figures[name]
+        kind, op, bound = verdict["target"].split()[:3]
+        x, bound = e[kind], float(bound.rstrip("x"))
+        assert verdict["met"] == (x <= bound if op == "<=" else x >= bound), name
 
 
 def test_op_count_counts_every_kernel_call_of_a_network_cycle():
@@ -169,3 +219,72 @@ def test_bench_batch_loop_quick_prints_every_loop(tmp_path):
     for name, values in rows.items():
         assert len(values) == (4 if name.startswith("alone") else 12), name
         assert all(math.isfinite(v) and v > 0 for v in values), name
+
+
+def test_c_floor_computes_the_simulators_rays_and_footprint_checks(tmp_path):
+    """The C floor times the kinematic world's own geometry: its ray fractions are pybullet's
+    for the same rays (but for a ray that grazes a corner, which Bullet's tolerance counts as
+    a hit), and each bumper half's least separation over a cycle's substep poses is the one
+    sim.kinematics computes for the same poses and rectangles. Without a C compiler there is
+    no C floor, and the reason names the missing compiler."""
+    import numpy as np
+    from c_floor import compile_library, learning_path, scene
+
+    from sim.resolve import resolve_world
+
+    path, config = learning_path(10, 300)  # (robot 8 of these reaches a wall by cycle 200)
+    driven = scene(path, config)
+    so, why = compile_library(tmp_path)
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        assert so is None and "compiler" in why
+        return
+    assert so is not None, why
+    # and robots at random poses, alone in their cycle: many near, some in a wall or box
+    x0, y0, x1, y1 = resolve_world(config.world).bounds
+    rng = np.random.default_rng(0)
+    scattered = rng.uniform((x0, y0, -np.pi), (x1, y1, np.pi), (6, 500, 1, 3))
+    for s, least_near in ((driven, 1), (dataclasses.replace(driven, poses=scattered), 300)):
+        rays_off, rays, hits, near = _check_c_floor(so, s, config.world)
+        assert hits > rays // 10 and near >= least_near  # rays hit walls; robots near some
+        assert rays_off <= rays // 1000
+
+
+def _check_c_floor(so, s, world_name: str) -> tuple[int, int, int, int]:
+    """Scene ``s`` cycle by cycle: C against pybullet's rays and sim.kinematics' footprint
+    separations (asserted); (rays off, rays, rays that hit, robot-cycles near a rectangle)."""
+    import numpy as np
+    import pybullet as p
+    from c_floor import CGeometry, ray_points
+
+    import sim.robot as rb
+    from sim.bullet_world import build_static_world, connect
+    from sim.kinematics import ContactModel
+    from sim.resolve import resolve_world
+
+    geometry = CGeometry(so, s)
+    cycles, n, q, _ = s.poses.shape
+    world = resolve_world(world_name)
+    contact = ContactModel([world], np.zeros(n * q, int))
+    client = connect()
+    build_static_world(client, world)
+    rays_off, rays, hits, near = 0, 0, 0, 0
+    try:
+        for t in range(cycles):
+            frac, sep = geometry.cycle(t)
+            found = p.rayTestBatch(*ray_points(s, t), physicsClientId=client)
+            ref = np.array([h[2] if h[0] >= 0 else 1.0 for h in found]).reshape(frac.shape)
+            rays_off += int((np.abs(ref - frac) > 1e-9).sum())
+            rays, hits = rays + ref.size, hits + int((ref < 1).sum())
+            poses = s.poses[t].reshape(-1, 3)
+            pr, pb = contact.near_pairs(
+                np.arange(n * q), poses[:, 0], poses[:, 1], np.full(n * q, rb.BUMPER_TRAVEL_M)
+            )
+            least = np.full((n, 2), np.inf)
+            if len(pr):
+                np.minimum.at(least, pr // q, contact.separations(pr, pb, *poses.T))
+            assert (np.isfinite(least) == np.isfinite(sep)).all(), t
+            np.testing.assert_allclose(sep[np.isfinite(sep)], least[np.isfinite(least)], atol=1e-12)
+            near += int(np.isfinite(sep).any(axis=1).sum())
+    finally:
+        p.disconnect(physicsClientId=client)
+    return rays_off, rays, hits, near
