@@ -6,6 +6,8 @@ several seeds, with a 95% confidence band of that mean (Student t), and the diff
 Welch's t-test (two-sided, unequal variances), with the Mann–Whitney U test beside it.
 Runs that come in pairs (a run and its twin of the same seed, reproduce/adapt.py) are
 compared by :func:`paired`: the paired t-test, with the Wilcoxon signed-rank test beside it.
+A difference counts as significant at :data:`ALPHA`. :func:`longest_positive_phase` measures
+the paper's "phase in which significant positive feedback was received" (Fig. 6).
 """
 
 from __future__ import annotations
@@ -26,6 +28,15 @@ LATE_FRACTION = 0.25
 #: Smoothed reward above which a cycle counts as positive feedback in :func:`positive_share`:
 #: half the paper's Table 1 average reward (0.20).
 POSITIVE_LEVEL = 0.1
+#: Significance level of the tests whose outcome decides something (a target, a figure that
+#: holds): two-sided p below it.
+ALPHA = 0.05
+#: Cycles (100 s) the smoothed reward must stay above :data:`POSITIVE_LEVEL` for a *sustained
+#: positive phase* (:func:`longest_positive_phase`): five smoothing windows, a twentieth of
+#: the paper's 20000-cycle run. The paper's Fig. 6 without local inhibition shows "only short
+#: periods of positive reward ... where the robot acted appropriately by chance", and no
+#: phase of significant positive feedback.
+SUSTAINED_PHASE_CYCLES = 1000
 
 
 def smooth(reward: np.ndarray, window: int = SMOOTH_WINDOW) -> np.ndarray:
@@ -59,6 +70,21 @@ def positive_share(
     Fig. 5's "most stable" reward. A robot that stands still scores 0, one whose positive
     phases come and go scores their share, one that keeps driving scores near 1."""
     return float(np.mean(_last(smooth(reward, window), fraction) > level))
+
+
+def longest_positive_phase(
+    reward: np.ndarray, level: float = POSITIVE_LEVEL, window: int = SMOOTH_WINDOW
+) -> int:
+    """The most consecutive cycles in which the smoothed reward (:func:`smooth`) is above
+    ``level``: a run has a *sustained positive phase* when this reaches
+    :data:`SUSTAINED_PHASE_CYCLES`. A robot that stands still scores 0, one that earns
+    positive reward all the way the run's length."""
+    above = smooth(reward, window) > level
+    if not above.any():
+        return 0
+    # lengths of the runs of True: the gaps between the indices where ``above`` changes
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], above, [False]]).astype(np.int8)))
+    return int((edges[1::2] - edges[::2]).max())
 
 
 @dataclass
@@ -216,17 +242,20 @@ def _rounded(a: np.ndarray) -> list[float]:
 
 
 __all__ = [
+    "ALPHA",
     "CURVE_POINTS",
     "Curve",
     "LATE_FRACTION",
     "POSITIVE_LEVEL",
     "SMOOTH_WINDOW",
+    "SUSTAINED_PHASE_CYCLES",
     "band",
     "compare",
     "curve",
     "describe_paired",
     "describe_test",
     "late_reward",
+    "longest_positive_phase",
     "paired",
     "positive_share",
     "smooth",

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from reproduce import fig5, fig6, paper, search, table1
-from reproduce.curves import positive_share
+from reproduce.curves import SUSTAINED_PHASE_CYCLES, longest_positive_phase, positive_share
 from reproduce.runner import TABLE1_ROWS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -134,6 +134,27 @@ def test_positive_share_is_the_late_share_of_smoothed_reward_above_the_level():
     burst[3000:3500] = 0.5
     assert positive_share(burst) == pytest.approx(0.62, abs=0.002)
     assert positive_share(burst, level=0.3) < positive_share(burst)
+
+
+def test_longest_positive_phase_counts_the_cycles_the_smoothed_reward_stays_above_the_level():
+    """Fig. 6's strong form: a sustained positive phase is 1000 cycles of smoothed reward
+    above 0.1; short periods of positive reward "by chance" do not make one."""
+    assert longest_positive_phase(np.zeros(4000)) == 0
+    assert longest_positive_phase(np.full(4000, 0.5)) == 4000
+    # 0.5 in cycles 1000..1999: the 200-cycle mean exceeds 0.1 once more than 40 of its cycles
+    # earned 0.5 (from cycle 1040) and until fewer than 41 do (cycle 2158): 1119 cycles
+    burst = np.zeros(4000)
+    burst[1000:2000] = 0.5
+    assert longest_positive_phase(burst) == 1119 >= SUSTAINED_PHASE_CYCLES
+    # short periods of positive reward, each 300 cycles, 1000 apart: none is sustained
+    short = np.zeros(6000)
+    for start in range(0, 6000, 1300):
+        short[start : start + 300] = 0.5
+    assert 0 < longest_positive_phase(short) < SUSTAINED_PHASE_CYCLES
+    # the longest of two phases, not their sum
+    two = np.concatenate([burst, np.zeros(1000), np.full(500, 0.5)])
+    assert longest_positive_phase(two) == 1119
+    assert longest_positive_phase(burst, level=0.3) < 1119
 
 
 BAD = [
