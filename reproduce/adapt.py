@@ -48,9 +48,8 @@ from reproduce.config import (
     Continuation,
     ExperimentConfig,
     check_world,
-    parse_assignment,
 )
-from reproduce.curves import Curve, curve, describe_paired, paired
+from reproduce.curves import ALPHA, Curve, curve, describe_paired, paired
 from reproduce.experiment import Plan, Report, reuse_line, run_script
 from reproduce.parallel import Sweep
 from reproduce.plots import mark_cycle, plot_curves
@@ -59,8 +58,6 @@ from sim import SensorFault
 
 EXPERIMENT = "adapt"
 COMMANDS = ("sonar", "world")
-#: Significance level of the targets' paired tests.
-ALPHA = 0.05
 #: The broken-sonar target: the late reward at least this share of the intact twins'.
 TWIN_SHARE = 0.9
 ARMS = ("continued", "frozen", "fresh")
@@ -356,51 +353,70 @@ def _sonars(parser: cli.Parser, text: str) -> list[int]:
     return sonars
 
 
-def _refuse_set(parser: cli.Parser, args: cli.CommonArgs, keys: Sequence[str], why: str) -> None:
-    for text in args.set:
-        try:
-            key = parse_assignment(text)[0]
-        except ConfigError:
-            continue  # experiment_config names the mistake
-        if key.split(".")[0] in keys:
-            parser.fail(f"--set {text!r}: {why}")
+def sonar_windows(
+    cycles: int, fault_cycle: int | None, after: int | None, late: int | None
+) -> tuple[int, int, int]:
+    """The fault cycle, the window right after the failure and the late window of a run of
+    ``cycles``, each its flag's value or, when None, its default (half the run, a tenth, a
+    quarter); ``ConfigError`` (one line naming the flag) when they do not fit the run."""
+    fault_cycle = cycles // 2 if fault_cycle is None else fault_cycle
+    after = max(1, cycles // 10) if after is None else after
+    late = max(1, cycles // 4) if late is None else late
+    if not 0 < fault_cycle < cycles:
+        raise ConfigError(
+            f"--fault-cycle {fault_cycle}: expected a cycle inside the run, 1..{cycles - 1}"
+        )
+    if fault_cycle + after > cycles:
+        raise ConfigError(
+            f"--after-cycles {after}: the window after the failure (from cycle {fault_cycle}) "
+            f"ends beyond the run's {cycles} cycles"
+        )
+    if late > cycles - fault_cycle:
+        raise ConfigError(
+            f"--late-cycles {late}: expected at most the {cycles - fault_cycle} cycles after "
+            f"the failure at cycle {fault_cycle}"
+        )
+    return fault_cycle, after, late
+
+
+def sonar_configs(
+    base: ExperimentConfig,
+    sonars: Sequence[int],
+    fault: str,
+    fault_cycle: int,
+    stuck_at: float | None = None,
+) -> dict[str, ExperimentConfig]:
+    """The intact config (``base``) and, for each sonar, ``base`` with that sonar failing from
+    ``fault_cycle`` on, by label: ``intact``, ``sonar K dead from N``, ...; ``ValueError`` for
+    a ``stuck_at`` the fault refuses."""
+    configs = {INTACT: base}
+    for k in sonars:
+        sensor = SensorFault(k, fault, fault_cycle, stuck_at)  # type: ignore[arg-type]
+        configs[f"sonar {k} {fault} from {fault_cycle}"] = base.replace(faults=(sensor,))
+    return configs
 
 
 def sonar_main(argv: Sequence[str]) -> dict[str, Any]:
     prog = "adapt.py sonar"
     parser, args = cli.parse_args(SonarArgs, argv, prog, __doc__)
-    _refuse_set(
+    cli.refuse_set(
         parser, args, ("faults",), "adapt.py sonar sets the faults itself (--sonars, --fault)"
     )
     base = cli.experiment_config(parser, args, controller="growsnn")
     cycles = base.cycles
     sonars = _sonars(parser, args.sonars)
-    fault_cycle = cycles // 2 if args.fault_cycle is None else args.fault_cycle
-    after = max(1, cycles // 10) if args.after_cycles is None else args.after_cycles
-    late = max(1, cycles // 4) if args.late_cycles is None else args.late_cycles
-    if not 0 < fault_cycle < cycles:
-        parser.fail(
-            f"--fault-cycle {fault_cycle}: expected a cycle inside the run, 1..{cycles - 1}"
+    try:
+        fault_cycle, after, late = sonar_windows(
+            cycles, args.fault_cycle, args.after_cycles, args.late_cycles
         )
-    if fault_cycle + after > cycles:
-        parser.fail(
-            f"--after-cycles {after}: the window after the failure (from cycle {fault_cycle}) "
-            f"ends beyond the run's {cycles} cycles"
-        )
-    if late > cycles - fault_cycle:
-        parser.fail(
-            f"--late-cycles {late}: expected at most the {cycles - fault_cycle} cycles after "
-            f"the failure at cycle {fault_cycle}"
-        )
+    except ConfigError as exc:
+        parser.fail(str(exc))
     if args.stuck_at is not None and args.fault != "stuck":
         parser.fail("--stuck-at: only with --fault stuck")
-    configs = {INTACT: base}
-    for k in sonars:
-        try:
-            fault = SensorFault(k, args.fault, fault_cycle, args.stuck_at)  # type: ignore[arg-type]
-        except ValueError as exc:
-            parser.fail(f"--stuck-at {args.stuck_at}: {exc}")
-        configs[f"sonar {k} {args.fault} from {fault_cycle}"] = base.replace(faults=(fault,))
+    try:
+        configs = sonar_configs(base, sonars, args.fault, fault_cycle, args.stuck_at)
+    except ValueError as exc:
+        parser.fail(f"--stuck-at {args.stuck_at}: {exc}")
     seeds = cli.seeds(args.seed, args.seeds)
     plan = Plan.of_variants(
         EXPERIMENT,
@@ -522,23 +538,22 @@ def world_flag(parser: cli.Parser, flag: str, text: str) -> str:
     return world
 
 
-def world_main(argv: Sequence[str]) -> dict[str, Any]:
-    prog = "adapt.py world"
-    parser, args = cli.parse_args(WorldArgs, argv, prog, __doc__)
-    if args.map is not None or args.world is not None:
-        parser.fail(
-            f"{'--map' if args.map else '--world'}: adapt.py world takes --world-a and --world-b"
-        )
-    _refuse_set(
-        parser, args, ("world", "continues"), "adapt.py world sets it itself (--world-a, --world-b)"
-    )
-    world_a = world_flag(parser, "--world-a", args.world_a)
-    world_b = world_flag(parser, "--world-b", args.world_b)
-    base = cli.experiment_config(parser, args, controller="growsnn")
-    b_cycles = max(1, base.cycles // 2) if args.b_cycles is None else args.b_cycles
-    skip = b_cycles // 5 if args.b_skip is None else args.b_skip
+def world_windows(cycles: int, b_cycles: int | None, b_skip: int | None) -> tuple[int, int]:
+    """The cycles in world B and those left out at its start, after a phase A of ``cycles``:
+    each its flag's value or, when None, its default (half of A, a fifth of B);
+    ``ConfigError`` (one line naming the flag) when nothing of B would be compared."""
+    b_cycles = max(1, cycles // 2) if b_cycles is None else b_cycles
+    skip = b_cycles // 5 if b_skip is None else b_skip
     if skip >= b_cycles:
-        parser.fail(f"--b-skip {skip}: expected fewer than the {b_cycles} cycles in world B")
+        raise ConfigError(f"--b-skip {skip}: expected fewer than the {b_cycles} cycles in world B")
+    return b_cycles, skip
+
+
+def world_configs(
+    base: ExperimentConfig, world_a: str, world_b: str, b_cycles: int
+) -> tuple[ExperimentConfig, dict[str, ExperimentConfig]]:
+    """The run trained in world A (``base`` there) and the three arms in world B, by name
+    (:data:`ARMS`): the trained network learning on, frozen, and a fresh network."""
     trained = base.replace(world=world_a)
     b = trained.replace(cycles=b_cycles, world=world_b)
     arms = {
@@ -546,6 +561,27 @@ def world_main(argv: Sequence[str]) -> dict[str, Any]:
         "frozen": b.replace(continues=Continuation(trained, learning=False)),
         "fresh": b,
     }
+    return trained, arms
+
+
+def world_main(argv: Sequence[str]) -> dict[str, Any]:
+    prog = "adapt.py world"
+    parser, args = cli.parse_args(WorldArgs, argv, prog, __doc__)
+    if args.map is not None or args.world is not None:
+        parser.fail(
+            f"{'--map' if args.map else '--world'}: adapt.py world takes --world-a and --world-b"
+        )
+    cli.refuse_set(
+        parser, args, ("world", "continues"), "adapt.py world sets it itself (--world-a, --world-b)"
+    )
+    world_a = world_flag(parser, "--world-a", args.world_a)
+    world_b = world_flag(parser, "--world-b", args.world_b)
+    base = cli.experiment_config(parser, args, controller="growsnn")
+    try:
+        b_cycles, skip = world_windows(base.cycles, args.b_cycles, args.b_skip)
+    except ConfigError as exc:
+        parser.fail(str(exc))
+    trained, arms = world_configs(base, world_a, world_b, b_cycles)
     seeds = cli.seeds(args.seed, args.seeds)
     labels = {trained.config_hash(): "trained in A"} | {
         c.config_hash(): arm for arm, c in arms.items()
@@ -730,12 +766,16 @@ __all__ = [
     "regression_differences",
     "rerun_argv",
     "same_until",
+    "sonar_configs",
     "sonar_doc",
     "sonar_pair",
+    "sonar_windows",
     "window_mean",
+    "world_configs",
     "world_doc",
     "world_flag",
     "world_seed",
+    "world_windows",
 ]
 
 

@@ -14,7 +14,14 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, NoReturn, TypeVar
 
-from .config import GENERATED, OFFICE, ConfigError, ExperimentConfig, check_world
+from .config import (
+    GENERATED,
+    OFFICE,
+    ConfigError,
+    ExperimentConfig,
+    check_world,
+    parse_assignment,
+)
 from .executors import (
     BATCH_MODES,
     EXECUTORS,
@@ -207,6 +214,19 @@ def config_of(parser: Parser, values: dict[str, Any], overrides: Sequence[str]) 
         parser.fail(str(exc))
 
 
+def refuse_set(parser: Parser, args: BaseArgs, keys: Sequence[str], why: str) -> None:
+    """Exit 2 with one line if a ``--set`` names one of ``keys`` (a key, or the top-level key
+    of a section's field, ``network`` for ``network.eta_a``), which the script sets itself
+    (``why`` says so). A malformed ``--set`` is left to :func:`config_of` to name."""
+    for text in args.set:
+        try:
+            key = parse_assignment(text)[0]
+        except ConfigError:
+            continue
+        if key in keys or key.split(".")[0] in keys:
+            parser.fail(f"--set {text!r}: {why}")
+
+
 def world_of(parser: Parser, args: BaseArgs) -> str:
     """The world ``--map`` or ``--world`` names (checked now: a .map is parsed in full), else
     the built-in office; exits 2 with one line on a bad one."""
@@ -357,6 +377,7 @@ __all__ = [
     "open_tracker",
     "parse_args",
     "positive_int",
+    "refuse_set",
     "seeds",
     "tracking_target",
     "world_of",

@@ -18,11 +18,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from reproduce import cli
-from reproduce.config import REWARDS
+from reproduce.config import REWARDS, ExperimentConfig
 from reproduce.figures import run_figure
 
 #: Curve label -> reward variant: "Run 1 (run1)", "Run 2 (run2)", "Run 3 (run3)".
 VARIANTS = {f"Run {r[-1]} ({r})": r for r in REWARDS}
+#: The variants whose late rewards are tested: the paper's final reward against the first.
+TEST_PAIR = ("Run 3 (run3)", "Run 1 (run1)")
+
+
+def variants(config: ExperimentConfig) -> dict[str, ExperimentConfig]:
+    """The figure's curves, by label: ``config`` under each reward variant."""
+    return {label: config.replace(reward=r) for label, r in VARIANTS.items()}
 
 
 @dataclass(frozen=True)
@@ -37,13 +44,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     config = cli.experiment_config(parser, args, controller="growsnn")
     if any(s.split("=")[0].strip() == "reward" for s in args.set):
         parser.fail("--set reward=...: fig5.py runs all three reward variants itself")
-    variants = {label: config.replace(reward=r) for label, r in VARIANTS.items()}
     return run_figure(
         name="fig5",
         paper_ref="Fig. 5",
         title="Fig. 5: reward variants (smoothed reward, mean over seeds, 95% band)",
-        variants=variants,
-        test_pair=("Run 3 (run3)", "Run 1 (run1)"),
+        variants=variants(config),
+        test_pair=TEST_PAIR,
         args=args,
         metric_keys=VARIANTS,  # late_reward.run1.mean ...
     )

@@ -18,10 +18,20 @@ from dataclasses import dataclass
 from typing import Any
 
 from reproduce import cli
-from reproduce.config import REWARDS
+from reproduce.config import REWARDS, ExperimentConfig
 from reproduce.figures import run_figure
 
 OFF, ON = "Run 1: no local inhibition", "Run 2: local inhibition"
+#: The variants whose late rewards are tested: with local inhibition against without.
+TEST_PAIR = (ON, OFF)
+
+
+def variants(config: ExperimentConfig) -> dict[str, ExperimentConfig]:
+    """The figure's curves, by label: ``config`` without and with local inhibition."""
+    return {
+        OFF: config.with_overrides(["network.local_inhibition=false"]),
+        ON: config.with_overrides(["network.local_inhibition=true"]),
+    }
 
 
 @dataclass(frozen=True)
@@ -37,16 +47,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     config = cli.experiment_config(parser, args, controller="growsnn")
     if any(s.split("=")[0].strip() == "network.local_inhibition" for s in args.set):
         parser.fail("--set network.local_inhibition=...: fig6.py runs both settings itself")
-    variants = {
-        OFF: config.with_overrides(["network.local_inhibition=false"]),
-        ON: config.with_overrides(["network.local_inhibition=true"]),
-    }
     return run_figure(
         name="fig6",
         paper_ref="Fig. 6",
         title="Fig. 6: local inhibition (smoothed reward, mean over seeds, 95% band)",
-        variants=variants,
-        test_pair=(ON, OFF),
+        variants=variants(config),
+        test_pair=TEST_PAIR,
         args=args,
         metric_keys={OFF: "inhibition_off", ON: "inhibition_on"},
     )

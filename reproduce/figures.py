@@ -3,7 +3,8 @@
 Each variant is one :class:`ExperimentConfig`; every variant runs the same seeds. The figure
 shows the smoothed reward of each variant (mean over seeds, 95% band, thin per-seed lines);
 the JSON holds the curves' data, every run's late reward and Table 1 values, and the test of
-the difference in late reward between two named variants.
+the difference in late reward between two named variants; :func:`figure_holds` judges from
+it whether the figure shows what the paper says.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 from . import cli
 from .config import ExperimentConfig
 from .curves import (
+    ALPHA,
     LATE_FRACTION,
     POSITIVE_LEVEL,
     SMOOTH_WINDOW,
@@ -50,15 +52,7 @@ def run_figure(
     png, js = args.out / f"{name}.png", args.out / f"{name}.json"
 
     def build(sweep: Sweep) -> Report:
-        by_variant = {
-            label: [r for r in sweep.results if r.config == config]
-            for label, config in variants.items()
-        }
-        curves = {
-            label: curve([r.records.cycle["reward"] for r in runs])
-            for label, runs in by_variant.items()
-        }
-        doc = figure_doc(by_variant, curves, variants, test_pair, seeds)
+        doc, curves = evaluate_figure(variants, sweep.results, test_pair, seeds)
         plot_curves(curves, f"{title}\n{describe_test(doc['test'])}", png)
         summary = {
             f"{stat}.{keys[k]}.mean": v["mean"]
@@ -83,8 +77,42 @@ def run_figure(
             f"{v['mean']:.2f}"
         )
     print(describe_test(doc["test"]))
+    print(
+        f"{paper_ref} holds ({test_pair[0]} ends highest, Welch p < {ALPHA}): "
+        f"{'yes' if figure_holds(doc, test_pair) else 'no'}"
+    )
     print(f"wrote {png}, {js}")
     return doc
+
+
+def evaluate_figure(
+    variants: Mapping[str, ExperimentConfig],
+    results: Sequence[RunResult],
+    test_pair: tuple[str, str],
+    seeds: Sequence[int],
+) -> tuple[dict[str, Any], dict[str, Curve]]:
+    """The figure's document (:func:`figure_doc`) and its curves, from ``results`` holding
+    every variant's runs (any other runs among them are left out)."""
+    by_variant = {
+        label: [r for r in results if r.config == config] for label, config in variants.items()
+    }
+    curves = {
+        label: curve([r.records.cycle["reward"] for r in runs])
+        for label, runs in by_variant.items()
+    }
+    return figure_doc(by_variant, curves, variants, test_pair, seeds), curves
+
+
+def figure_holds(doc: Mapping[str, Any], test_pair: tuple[str, str]) -> bool:
+    """Whether the figure shows what the paper says of it: the first variant of ``test_pair``
+    (Fig. 5: Run 3; Fig. 6: local inhibition) has the highest mean late reward of all the
+    variants, and its difference from the second is significant (Welch's two-sided p below
+    :data:`reproduce.curves.ALPHA`)."""
+    best, _ = test_pair
+    late = {label: v["mean"] for label, v in doc["late_reward"].items()}
+    p = doc["test"]["welch_p"]
+    others = [m for label, m in late.items() if label != best]
+    return bool(late[best] > max(others) and p is not None and p < ALPHA)
 
 
 def figure_doc(
@@ -126,4 +154,4 @@ def _per_seed_and_mean(values: Mapping[str, list[float]]) -> dict[str, dict[str,
     }
 
 
-__all__ = ["figure_doc", "run_figure"]
+__all__ = ["evaluate_figure", "figure_doc", "figure_holds", "run_figure"]

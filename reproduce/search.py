@@ -42,6 +42,7 @@ from reproduce.experiment import Plan, Report, run_script
 from reproduce.parallel import Sweep
 from reproduce.runner import RunResult
 from reproduce.store import write_json, write_text
+from reproduce.table1 import growth_summary, learning_summary
 
 #: Seeds the results are reported on, never used to choose anything: Table 1's 0..49 and
 #: the fresh seeds 50..99.
@@ -144,21 +145,17 @@ def trial_config(base: ExperimentConfig, values: Mapping[str, Any]) -> Experimen
 def score(results: Sequence[RunResult], crash_cost: float) -> dict[str, float]:
     """The trial's score (see the module doc) and what it is made of, over all its runs."""
     n = len(results)
-
-    def mean(values: Sequence[float]) -> float:
-        return sum(values) / n
-
-    reward = mean([r.table1["average_reward"] for r in results])
-    crashes = mean([r.table1["crashes"] for r in results])
-    extra = [r.table1["extra"] for r in results]
+    reward = sum(r.table1["average_reward"] for r in results) / n
+    crashes = sum(r.table1["crashes"] for r in results) / n
+    growth, learning = growth_summary(results), learning_summary(results)
     return {
         "score": reward - crash_cost * crashes,
         "average_reward": reward,
         "crashes": crashes,
-        "hidden_neurons": mean([e["hidden_neurons"] for e in extra]),
-        "learned_inhibition_fraction": mean([e["inhibitory_axons_learned"] > 0 for e in extra]),
-        "reward_improved_fraction": mean([e["reward_improved"] for e in extra]),
-        "crash_rate_fell_fraction": mean([e["crashes_fell"] for e in extra]),
+        "hidden_neurons": growth["hidden_neurons_mean"],
+        "learned_inhibition_fraction": growth["learned_inhibition_fraction"],
+        "reward_improved_fraction": learning["reward_improved_fraction"],
+        "crash_rate_fell_fraction": learning["crash_rate_fell_fraction"],
     }
 
 

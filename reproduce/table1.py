@@ -65,6 +65,20 @@ def _value(result: RunResult, key: str) -> float | None:
     return None if v is None else float(v)
 
 
+def growth_summary(results: Sequence[RunResult]) -> dict[str, Any]:
+    """How much the networks grew: the mean hidden neurons per network, and how many runs
+    (and what share) ended with at least one learned inhibitory axon."""
+    n = len(results)
+    extra = [r.table1["extra"] for r in results]
+    learned = sum(e["inhibitory_axons_learned"] > 0 for e in extra)
+    return {
+        "runs": n,
+        "hidden_neurons_mean": sum(e["hidden_neurons"] for e in extra) / n,
+        "learned_inhibition_runs": learned,
+        "learned_inhibition_fraction": learned / n,
+    }
+
+
 def learning_summary(results: Sequence[RunResult]) -> dict[str, Any]:
     n = len(results)
     improved = sum(bool(r.table1["extra"]["reward_improved"]) for r in results)
@@ -141,13 +155,19 @@ def render_text(doc: dict[str, Any]) -> str:
     return "\n".join(text)
 
 
-def render_markdown(doc: dict[str, Any]) -> str:
+def rows_markdown(doc: dict[str, Any]) -> list[str]:
+    """The nine rows as a markdown table (:func:`table_lines`, the paper's row labels)."""
     lines = table_lines(doc)
     labels = ["Table 1 row"] + [paper.TABLE1_LABELS[k] for k in TABLE1_ROWS]
     out = ["| " + " | ".join([labels[0]] + lines[0][1:]) + " |"]
     out.append("|" + "---|" * len(lines[0]))
     for label, line in zip(labels[1:], lines[1:], strict=True):
         out.append("| " + " | ".join([label] + line[1:]) + " |")
+    return out
+
+
+def render_markdown(doc: dict[str, Any]) -> str:
+    out = rows_markdown(doc)
     extra = doc["extra_rows"]
     learn = doc["learning"]
     out += [

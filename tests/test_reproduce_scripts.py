@@ -14,6 +14,7 @@ import pytest
 
 from reproduce import fig5, fig6, paper, search, table1
 from reproduce.curves import SUSTAINED_PHASE_CYCLES, longest_positive_phase, positive_share
+from reproduce.figures import figure_holds
 from reproduce.runner import TABLE1_ROWS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -155,6 +156,20 @@ def test_longest_positive_phase_counts_the_cycles_the_smoothed_reward_stays_abov
     two = np.concatenate([burst, np.zeros(1000), np.full(500, 0.5)])
     assert longest_positive_phase(two) == 1119
     assert longest_positive_phase(burst, level=0.3) < 1119
+
+
+def test_a_figure_holds_when_its_variant_ends_highest_and_the_test_is_significant():
+    def doc(late: dict[str, float], p: float | None) -> dict:
+        return {"late_reward": {k: {"mean": v} for k, v in late.items()}, "test": {"welch_p": p}}
+
+    run3_first = {"Run 1 (run1)": 0.1, "Run 2 (run2)": 0.05, "Run 3 (run3)": 0.3}
+    assert figure_holds(doc(run3_first, 0.01), fig5.TEST_PAIR)
+    assert not figure_holds(doc(run3_first, 0.2), fig5.TEST_PAIR)
+    assert not figure_holds(doc(run3_first, None), fig5.TEST_PAIR)
+    run2_first = run3_first | {"Run 2 (run2)": 0.4}  # above Run 1 significantly, but not first
+    assert not figure_holds(doc(run2_first, 0.01), fig5.TEST_PAIR)
+    assert figure_holds(doc({fig6.OFF: 0.0, fig6.ON: 0.2}, 0.04), fig6.TEST_PAIR)
+    assert not figure_holds(doc({fig6.OFF: 0.3, fig6.ON: 0.2}, 0.04), fig6.TEST_PAIR)
 
 
 BAD = [
