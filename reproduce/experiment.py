@@ -400,8 +400,8 @@ def plan_lines(plan: Plan, args: Any, uri: str | None) -> list[str]:
         )
     rows = [(v["label"], _seed_text(v["seeds"]), len(v["seeds"])) for v in doc["variants"]]
     rows += [(o["label"], _seed_text(o["seeds"]), len(o["seeds"])) for o in doc["others"]]
-    width = [max(len(r[i]) for r in rows) for i in (0, 1)]
-    lines = [f"{doc['script']}: {'; '.join(parts)}"]
+    width = [max((len(r[i]) for r in rows), default=0) for i in (0, 1)]
+    lines = [f"{doc['script']}: {'; '.join(parts) or 'nothing to run'}"]
     lines += [f"  {a:<{width[0]}}  {b:<{width[1]}}  {k} run{'s' * (k != 1)}" for a, b, k in rows]
     ex = doc["executor"]
     batched = ex["batch"] == "auto"
