@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from scriptkit import signal_when, start_script
 
-from reproduce import fig5, fig6, sweep, table1, video
+from reproduce import fig5, fig6, sweep, table1, targets, video
 from reproduce.config import ExperimentConfig
 from reproduce.mlflow_server import free_port
 from reproduce.tracking import PROBE_TIMEOUT_S
@@ -146,6 +146,8 @@ DRY = [
     (fig5, ["--seeds", "2"], 6, list(fig5.VARIANTS)),
     (fig6, ["--seeds", "2"], 4, [fig6.OFF, fig6.ON]),
     (sweep, ["--grid", "eta_a=0.01,0.02", "--seeds", "2"], 4, ["eta_a=0.01", "eta_a=0.02"]),
+    (targets, ["--parts", "office,fig6", "--office-seeds", "2", "--fig-seeds", "2"], 4,
+     ["office (also Fig. 6)", f"Fig. 6: {fig6.OFF}"]),
 ]  # fmt: skip
 
 

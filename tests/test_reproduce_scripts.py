@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import fig5, fig6, paper, search, table1
+from reproduce import fig5, fig6, paper, search, table1, targets
 from reproduce.curves import SUSTAINED_PHASE_CYCLES, longest_positive_phase, positive_share
 from reproduce.figures import figure_holds
 from reproduce.runner import TABLE1_ROWS
@@ -196,6 +196,20 @@ BAD = [
     (search, ["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
     (search, ["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
     (search, ["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
+    (targets, ["--parts", "office,offfice"], "unknown part 'offfice'; expected some of office,"),
+    (targets, ["--parts", "fig5,fig5"], "--parts 'fig5,fig5': expected each part once"),
+    (targets, ["--seed", "60"], "seeds 60..109 leave the held-out seeds 0..99"),
+    (targets, ["--parts", "fig6", "--fig-seeds", "101"], "expected --seed + --fig-seeds <= 100"),
+    (targets, ["--fig-seeds", "0"], "--fig-seeds"),
+    (targets, ["--world", "gen:3"], "--world: targets.py runs its own worlds"),
+    (targets, ["--map", "x.map"], "--map: targets.py runs its own worlds"),
+    (targets, ["--set", "world=gen:3"], "'world=gen:3': targets.py sets it itself"),
+    (targets, ["--set", "start_pose=[0, 0, 0]"], "targets.py sets it itself"),
+    (targets, ["--set", "network.local_inhibition=false"], "targets.py sets it itself"),
+    (targets, ["--set", "reward=run1"], "targets.py sets it itself"),
+    (targets, ["--worlds", "1001"], "--worlds 1001: count=1001; expected an int in 0..1000"),
+    (targets, ["--amroffice", "nowhere.map"], "--amroffice 'nowhere.map'"),
+    (targets, ["--cycles", "1"], "--cycles 1: too short for the broken sonar"),
 ]
 
 
