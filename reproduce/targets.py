@@ -204,7 +204,9 @@ class Args(cli.CommonArgs):
     """Flags of this script (plus the common flags; ``--map``/``--world`` do not apply)."""
 
     parts: str = cli.flag(
-        ",".join(PARTS), "the parts to run, comma-separated (default: all)", metavar="PART,PART"
+        ",".join(PARTS),
+        f"the parts to run, comma-separated, of {', '.join(PARTS)} (default: all)",
+        metavar="PART,PART",
     )
     office_seeds: int = cli.flag(
         ISSUE_SIZES["office_seeds"],
