@@ -86,7 +86,7 @@ from sim import VALIDATION_WORLDS, load_map, resolve_world, validation_worlds
 PROG = "targets.py"
 PARTS = ("office", "amroffice", "worlds", "sonar", "world_change", "growth", "fig5", "fig6")
 #: The size each target is stated for, by the flag that sets it (also its default).
-ISSUE_SIZES = {
+TARGET_SIZES = {
     "office_seeds": 50,
     "amroffice_seeds": 50,
     "worlds": 20,
@@ -209,12 +209,12 @@ class Args(cli.CommonArgs):
         metavar="PART,PART",
     )
     office_seeds: int = cli.flag(
-        ISSUE_SIZES["office_seeds"],
+        TARGET_SIZES["office_seeds"],
         "runs in the built-in office (the growth part's too)",
         cli.positive_int,
     )
     amroffice_seeds: int = cli.flag(
-        ISSUE_SIZES["amroffice_seeds"], "runs in AMROffice", cli.positive_int
+        TARGET_SIZES["amroffice_seeds"], "runs in AMROffice", cli.positive_int
     )
     amroffice: str | None = cli.flag(
         None,
@@ -223,21 +223,21 @@ class Args(cli.CommonArgs):
         metavar="PATH",
     )
     worlds: int = cli.flag(
-        ISSUE_SIZES["worlds"], "validation worlds gen:1000.. of the worlds part", cli.positive_int
+        TARGET_SIZES["worlds"], "validation worlds gen:1000.. of the worlds part", cli.positive_int
     )
     world_seeds: int = cli.flag(
-        ISSUE_SIZES["world_seeds"], "runs in each validation world", cli.positive_int
+        TARGET_SIZES["world_seeds"], "runs in each validation world", cli.positive_int
     )
     sonar_seeds: int = cli.flag(
-        ISSUE_SIZES["sonar_seeds"],
+        TARGET_SIZES["sonar_seeds"],
         "seeds of the broken-sonar pairs (x sonars 1, 2)",
         cli.positive_int,
     )
     world_change_seeds: int = cli.flag(
-        ISSUE_SIZES["world_change_seeds"], "seeds of the world change", cli.positive_int
+        TARGET_SIZES["world_change_seeds"], "seeds of the world change", cli.positive_int
     )
     fig_seeds: int = cli.flag(
-        ISSUE_SIZES["fig_seeds"], "seeds per curve of Figs. 5 and 6", cli.positive_int
+        TARGET_SIZES["fig_seeds"], "seeds per curve of Figs. 5 and 6", cli.positive_int
     )
 
 
@@ -555,7 +555,7 @@ def make_parts(
         ),
         "sonar": lambda: Part(
             "sonar",
-            adapt.sonar_configs(base, SONARS, "dead", windows.get("fault_cycle", 0)),
+            adapt.sonar_configs(base, SONARS, "dead", windows["fault_cycle"]),
             seeds("sonar_seeds"),
             "sonar",
         ),
@@ -608,14 +608,14 @@ def plan_of(args: Args, base: ExperimentConfig, parts: Mapping[str, Part]) -> Pl
 
 # ---------------------------------------------------------------------- the document
 def size_of(args: Args, name: str, cycles: int) -> dict[str, Any]:
-    """A part's size: its flags' values against the issue's, and whether it has that size."""
+    """A part's size: its flags' values against the targets' sizes, and whether it has them."""
     ours = {f: getattr(args, f) for f in PART_SIZES[name]}
-    full = all(ours[f] >= ISSUE_SIZES[f] for f in ours) and cycles == paper.TABLE1_CYCLES
+    full = all(ours[f] >= TARGET_SIZES[f] for f in ours) and cycles == paper.TABLE1_CYCLES
     return {
         **ours,
         "cycles": cycles,
-        "issue": {f: ISSUE_SIZES[f] for f in ours} | {"cycles": paper.TABLE1_CYCLES},
-        "at_issue_size": full,
+        "target": {f: TARGET_SIZES[f] for f in ours} | {"cycles": paper.TABLE1_CYCLES},
+        "at_target_size": full,
     }
 
 
@@ -636,13 +636,12 @@ def targets_doc(
         if name not in selected:
             sections[name] = {"status": "not selected"}
             continue
-        size = size_of(args, name, base.cycles)
         if name not in parts:
             sections[name] = {"status": "not run: map missing", "map": amroffice_where}
             continue
         runs = [found[(c.config_hash(), s)] for c, s in parts[name].jobs()]
         doc, conditions = EVALUATIONS[name](parts[name], runs, setting)
-        sections[name] = {"status": "run", "size": size, **doc}
+        sections[name] = {"status": "run", "size": size_of(args, name, base.cycles), **doc}
         judged |= conditions
     targets = []
     for tname, (part, what) in TARGETS.items():
@@ -650,10 +649,10 @@ def targets_doc(
         if tname in judged:
             met = all(holds(c) for c in judged[tname])
             entry |= {"status": "met" if met else "not met", "met": met}
-            entry |= {"at_issue_size": sections[part]["size"]["at_issue_size"]}
+            entry |= {"at_target_size": sections[part]["size"]["at_target_size"]}
             entry["conditions"] = judged[tname]
         else:
-            entry |= {"status": sections[part]["status"], "met": None, "at_issue_size": None}
+            entry |= {"status": sections[part]["status"], "met": None, "at_target_size": None}
             entry["conditions"] = []
         targets.append(entry)
     done = [t for t in targets if t["met"] is not None]
@@ -666,7 +665,7 @@ def targets_doc(
             "not_met": sum(not t["met"] for t in done),
             "not_run": sum(t["status"].startswith("not run") for t in targets),
             "not_selected": sum(t["status"] == "not selected" for t in targets),
-            "at_issue_size": bool(done) and all(t["at_issue_size"] for t in done),
+            "at_target_size": bool(done) and all(t["at_target_size"] for t in done),
         },
         "selected": list(selected),
         "parts": sections,
@@ -714,12 +713,12 @@ def figures_text(t: Mapping[str, Any]) -> str:
 
 
 def size_text(size: Mapping[str, Any]) -> str:
-    ours = ", ".join(f"{k.replace('_', ' ')} {size[k]}" for k in size["issue"] if k != "cycles")
+    ours = ", ".join(f"{k.replace('_', ' ')} {size[k]}" for k in size["target"] if k != "cycles")
     text = f"{ours}, {size['cycles']} cycles"
-    if size["at_issue_size"]:
+    if size["at_target_size"]:
         return f"{text} (the targets' size)"
-    issue = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in size["issue"].items())
-    return f"{text} (reduced; the targets' size: {issue})"
+    target = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in size["target"].items())
+    return f"{text} (reduced; the targets' size: {target})"
 
 
 def section_lines(name: str, section: Mapping[str, Any]) -> list[str]:
@@ -764,7 +763,7 @@ def render_markdown(doc: Mapping[str, Any]) -> str:
         "",
         f"**{s['met']} of {s['judged']} judged targets met** ({s['not_run']} not run, "
         f"{s['not_selected']} not selected); "
-        + ("every judged part at the targets' size." if s["at_issue_size"] else "not every "
+        + ("every judged part at the targets' size." if s["at_target_size"] else "not every "
            "judged part at the targets' size, so these are a check, not the result."),
         "",
         "| target | part | asks | status | figures |",
@@ -827,7 +826,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print(
         f"targets: {s['met']} of {s['judged']} judged met, {s['not_run']} not run, "
         f"{s['not_selected']} not selected"
-        + ("" if s["at_issue_size"] else " (below the targets' size: a check, not the result)")
+        + ("" if s["at_target_size"] else " (below the targets' size: a check, not the result)")
     )
     print(reuse_line(done.sweep, args.out))
     width = max(len(t["name"]) for t in doc["targets"])

@@ -178,7 +178,7 @@ def test_every_target_is_reported_once_with_the_conditions_that_decide_it(target
             assert set(c) == {"key", "quantity", "value", "relation", "threshold"}
             assert c["relation"] in (">=", "<=", ">", "<")
         assert t["status"] == ("met" if t["met"] else "not met")
-        assert t["at_issue_size"] is False  # 2 seeds x 300 cycles is not the targets' size
+        assert t["at_target_size"] is False  # 2 seeds x 300 cycles is not the targets' size
     s = doc["summary"]
     judged = [t for t in doc["targets"] if t["met"] is not None]
     assert s["judged"] == len(judged) == s["met"] + s["not_met"]
@@ -187,8 +187,8 @@ def test_every_target_is_reported_once_with_the_conditions_that_decide_it(target
     assert doc["parts"]["office"]["size"] == {
         "office_seeds": 2,
         "cycles": 300,
-        "issue": {"office_seeds": 50, "cycles": 20000},
-        "at_issue_size": False,
+        "target": {"office_seeds": 50, "cycles": 20000},
+        "at_target_size": False,
     }
     assert doc["held_out"] == {"seeds": [0, 99], "worlds": ["gen:1000", "gen:1999"]}
     md = (tmp / "out" / "targets.md").read_text()
@@ -300,14 +300,14 @@ def test_without_amroffice_its_part_is_reported_as_not_run(tmp_path) -> None:
     for t in doc["targets"]:
         expected = "not run: map missing" if t["part"] == "amroffice" else "not selected"
         assert t["status"] == expected and t["met"] is None
-    assert doc["summary"] | {"at_issue_size": None} == {
+    assert doc["summary"] | {"at_target_size": None} == {
         "targets": len(targets.TARGETS),
         "judged": 0,
         "met": 0,
         "not_met": 0,
         "not_run": 2,
         "not_selected": len(targets.TARGETS) - 2,
-        "at_issue_size": None,
+        "at_target_size": None,
     }
     assert "no AMROffice map at nowhere/maps/AMROffice.map" in err
     assert "targets.py: nothing to run" in err and "not run: map missing" in out
