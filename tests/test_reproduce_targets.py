@@ -26,7 +26,7 @@ SIZES = ["--office-seeds", "2", "--amroffice-seeds", "2", "--worlds", "2", "--wo
 SIZES += ["--sonar-seeds", "2", "--world-change-seeds", "2", "--fig-seeds", "2"]
 TINY = [*SIZES, "--cycles", "300", "--workers", "2", "--no-progress"]
 #: What the targets ask, as stated, written out here rather than read from the script.
-ISSUE = {
+STATED = {
     "office crashes": 6.0,
     "crashes": 13.0,
     "share of runs": 0.7,
@@ -65,7 +65,7 @@ def _paired_p(a, b) -> float | None:
 
 def _longest_phase(reward: np.ndarray) -> int:
     """Cycles in a row whose trailing mean over the last 200 cycles is above 0.1."""
-    w, level = ISSUE["phase window"], ISSUE["phase level"]
+    w, level = STATED["phase window"], STATED["phase level"]
     best = run = 0
     for t in range(len(reward)):
         if reward[max(0, t - w + 1) : t + 1].mean() > level:
@@ -106,22 +106,22 @@ def _welch(a, b) -> float:
 
 def expected_verdicts(doc: dict, out: Path) -> dict[str, tuple[list, bool]]:
     """Each judged target's figures and verdict, computed here from the per-run values in
-    the document and the runs stored in ``out``, against :data:`ISSUE`'s thresholds."""
-    parts, alpha = doc["parts"], ISSUE["alpha"]
+    the document and the runs stored in ``out``, against :data:`STATED`'s thresholds."""
+    parts, alpha = doc["parts"], STATED["alpha"]
     want: dict[str, tuple[list, bool]] = {}
-    for name, most in (("office", ISSUE["office crashes"]), ("amroffice", ISSUE["crashes"])):
+    for name, most in (("office", STATED["office crashes"]), ("amroffice", STATED["crashes"])):
         if parts[name]["status"] != "run":
             continue
         f = _table_figures(parts[name])
         want[f"{name}.rows_in_band"] = ([f["rows_in_band"]], f["rows_in_band"] == 9)
         want[f"{name}.crashes"] = ([f["crashes"]], f["crashes"] <= most)
         if name == "office":
-            share = ISSUE["share of runs"]
+            share = STATED["share of runs"]
             want["office.reward_rose"] = ([f["rose"]], f["rose"] >= share)
             want["office.crash_rate_fell"] = ([f["fell"]], f["fell"] >= share)
     f = _table_figures(parts["worlds"])
     want["worlds.rows_in_band"] = ([f["rows_in_band"]], f["rows_in_band"] == 9)
-    want["worlds.crashes"] = ([f["crashes"]], f["crashes"] <= ISSUE["crashes"])
+    want["worlds.crashes"] = ([f["crashes"]], f["crashes"] <= STATED["crashes"])
 
     pairs = parts["sonar"]["pairs"]
     late_b, late_i = [p["late_broken"] for p in pairs], [p["late_intact"] for p in pairs]
@@ -129,7 +129,7 @@ def expected_verdicts(doc: dict, out: Path) -> dict[str, tuple[list, bool]]:
     ratio = _mean(late_b) / _mean(late_i) if _mean(late_i) > 0 else None
     want["sonar.late_share_of_twin"] = (
         [ratio],
-        ratio is not None and ratio >= ISSUE["twin share"],
+        ratio is not None and ratio >= STATED["twin share"],
     )
     diff, p = _mean(late_b) - _mean(after), _paired_p(late_b, after)
     want["sonar.late_above_after_failure"] = ([diff, p], diff > 0 and p is not None and p < alpha)
@@ -145,8 +145,8 @@ def expected_verdicts(doc: dict, out: Path) -> dict[str, tuple[list, bool]]:
     office = parts["office"]["runs"]
     hidden = _mean([r["extra"]["hidden_neurons"] for r in office])
     learned = _mean([r["extra"]["inhibitory_axons_learned"] > 0 for r in office])
-    want["growth.hidden_neurons"] = ([hidden], hidden >= ISSUE["hidden neurons"])
-    want["growth.learned_inhibition"] = ([learned], learned >= ISSUE["learned inhibition share"])
+    want["growth.hidden_neurons"] = ([hidden], hidden >= STATED["hidden neurons"])
+    want["growth.learned_inhibition"] = ([learned], learned >= STATED["learned inhibition share"])
 
     for name, (best, other) in (("fig5", fig5.TEST_PAIR), ("fig6", fig6.TEST_PAIR)):
         rewards = _stored_rewards(out, parts[name])
@@ -156,7 +156,7 @@ def expected_verdicts(doc: dict, out: Path) -> dict[str, tuple[list, bool]]:
         want[f"{name}.holds"] = ([margin, p], margin > 0 and p < alpha)
         if name == "fig6":
             phases = [_longest_phase(r) for r in rewards[fig6.OFF]]
-            sustained = sum(n >= ISSUE["phase cycles"] for n in phases)
+            sustained = sum(n >= STATED["phase cycles"] for n in phases)
             want["fig6.strong_form"] = ([sustained], sustained == 0)
     return want
 
