@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import fig5, fig6, paper, search, table1
-from reproduce.curves import positive_share
+from reproduce import fig5, fig6, paper, search, table1, targets
+from reproduce.curves import SUSTAINED_PHASE_CYCLES, longest_positive_phase, positive_share
+from reproduce.figures import figure_holds
 from reproduce.runner import TABLE1_ROWS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -136,6 +137,41 @@ def test_positive_share_is_the_late_share_of_smoothed_reward_above_the_level():
     assert positive_share(burst, level=0.3) < positive_share(burst)
 
 
+def test_longest_positive_phase_counts_the_cycles_the_smoothed_reward_stays_above_the_level():
+    """Fig. 6's strong form: a sustained positive phase is 1000 cycles of smoothed reward
+    above 0.1; short periods of positive reward "by chance" do not make one."""
+    assert longest_positive_phase(np.zeros(4000)) == 0
+    assert longest_positive_phase(np.full(4000, 0.5)) == 4000
+    # 0.5 in cycles 1000..1999: the 200-cycle mean exceeds 0.1 once more than 40 of its cycles
+    # earned 0.5 (from cycle 1040) and until fewer than 41 do (cycle 2158): 1119 cycles
+    burst = np.zeros(4000)
+    burst[1000:2000] = 0.5
+    assert longest_positive_phase(burst) == 1119 >= SUSTAINED_PHASE_CYCLES
+    # short periods of positive reward, each 300 cycles, 1000 apart: none is sustained
+    short = np.zeros(6000)
+    for start in range(0, 6000, 1300):
+        short[start : start + 300] = 0.5
+    assert 0 < longest_positive_phase(short) < SUSTAINED_PHASE_CYCLES
+    # the longest of two phases, not their sum
+    two = np.concatenate([burst, np.zeros(1000), np.full(500, 0.5)])
+    assert longest_positive_phase(two) == 1119
+    assert longest_positive_phase(burst, level=0.3) < 1119
+
+
+def test_a_figure_holds_when_its_variant_ends_highest_and_the_test_is_significant():
+    def doc(late: dict[str, float], p: float | None) -> dict:
+        return {"late_reward": {k: {"mean": v} for k, v in late.items()}, "test": {"welch_p": p}}
+
+    run3_first = {"Run 1 (run1)": 0.1, "Run 2 (run2)": 0.05, "Run 3 (run3)": 0.3}
+    assert figure_holds(doc(run3_first, 0.01), fig5.TEST_PAIR)
+    assert not figure_holds(doc(run3_first, 0.2), fig5.TEST_PAIR)
+    assert not figure_holds(doc(run3_first, None), fig5.TEST_PAIR)
+    run2_first = run3_first | {"Run 2 (run2)": 0.4}  # above Run 1 significantly, but not first
+    assert not figure_holds(doc(run2_first, 0.01), fig5.TEST_PAIR)
+    assert figure_holds(doc({fig6.OFF: 0.0, fig6.ON: 0.2}, 0.04), fig6.TEST_PAIR)
+    assert not figure_holds(doc({fig6.OFF: 0.3, fig6.ON: 0.2}, 0.04), fig6.TEST_PAIR)
+
+
 BAD = [
     (table1, ["--runs", "0"], "--runs"),
     (table1, ["--runs", "many"], "--runs"),
@@ -160,6 +196,20 @@ BAD = [
     (search, ["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
     (search, ["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
     (search, ["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
+    (targets, ["--parts", "office,offfice"], "unknown part 'offfice'; expected some of office,"),
+    (targets, ["--parts", "fig5,fig5"], "--parts 'fig5,fig5': expected each part once"),
+    (targets, ["--seed", "60"], "seeds 60..109 leave the held-out seeds 0..99"),
+    (targets, ["--parts", "fig6", "--fig-seeds", "101"], "expected --seed + --fig-seeds <= 100"),
+    (targets, ["--fig-seeds", "0"], "--fig-seeds"),
+    (targets, ["--world", "gen:3"], "--world: targets.py runs its own worlds"),
+    (targets, ["--map", "x.map"], "--map: targets.py runs its own worlds"),
+    (targets, ["--set", "world=gen:3"], "'world=gen:3': targets.py sets it itself"),
+    (targets, ["--set", "start_pose=[0, 0, 0]"], "targets.py sets it itself"),
+    (targets, ["--set", "network.local_inhibition=false"], "targets.py sets it itself"),
+    (targets, ["--set", "reward=run1"], "targets.py sets it itself"),
+    (targets, ["--worlds", "1001"], "--worlds 1001: count=1001; expected an int in 0..1000"),
+    (targets, ["--amroffice", "nowhere.map"], "--amroffice 'nowhere.map'"),
+    (targets, ["--cycles", "1"], "--cycles 1: too short for the broken sonar"),
 ]
 
 
