@@ -13,6 +13,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def script_env(**extra: str) -> dict[str, str]:
+    """This process's environment without ``MLFLOW_TRACKING_URI`` (a script then tracks in its
+    default local store, inside the test's folder), plus ``extra``."""
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
+    return env | extra
+
+
 def start_script(
     name: str, args: Sequence[str], cwd: Path, env: Mapping[str, str]
 ) -> subprocess.Popen:

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scriptkit import finish, start_script
+from scriptkit import finish, script_env, start_script
 
 from reproduce import adapt
 from reproduce.batch import run_batch
@@ -23,16 +22,11 @@ TINY = ["--cycles", "300", "--seeds", "2", "--workers", "2", "--no-progress"]
 TOPOLOGY = ("neurons", "excitatory_axons", "excitatory_dendrites", "inhibitory_axons")
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
-    return env | extra
-
-
 @pytest.fixture(scope="module")
 def sonar_run(tmp_path_factory):
     """``adapt.py sonar`` at 300 cycles, 2 seeds: sonars 1 and 2 dead from cycle 150."""
     tmp = tmp_path_factory.mktemp("sonar")
-    out, _ = finish(start_script("adapt", ["sonar", *TINY, "--no-mlflow"], tmp, _env()))
+    out, _ = finish(start_script("adapt", ["sonar", *TINY, "--no-mlflow"], tmp, script_env()))
     return tmp, json.loads((tmp / "out" / "adapt_sonar.json").read_text()), out
 
 
@@ -40,7 +34,7 @@ def sonar_run(tmp_path_factory):
 def world_run(tmp_path_factory):
     """``adapt.py world`` at 300 + 150 cycles, 2 seeds, tracked in the default local store."""
     tmp = tmp_path_factory.mktemp("world")
-    out, _ = finish(start_script("adapt", ["world", *TINY], tmp, _env()))
+    out, _ = finish(start_script("adapt", ["world", *TINY], tmp, script_env()))
     return tmp, json.loads((tmp / "out" / "adapt_world.json").read_text()), out
 
 
@@ -81,12 +75,12 @@ def test_sonar_pairs_every_broken_run_with_its_intact_twin(sonar_run) -> None:
 
 def test_sonar_is_resumable_and_the_same_one_run_at_a_time(sonar_run) -> None:
     tmp, doc, _ = sonar_run
-    again, _ = finish(start_script("adapt", ["sonar", *TINY, "--no-mlflow"], tmp, _env()))
+    again, _ = finish(start_script("adapt", ["sonar", *TINY, "--no-mlflow"], tmp, script_env()))
     assert "reused 6 finished ones" in again
     rerun = json.loads((tmp / "out" / "adapt_sonar.json").read_text())
     assert rerun["sweep"] == {"ran": 0, "skipped": 6}
     args = ["sonar", *TINY, "--no-mlflow", "--batch", "off", "--workers", "1", "--out", "one"]
-    finish(start_script("adapt", args, tmp, _env()))
+    finish(start_script("adapt", args, tmp, script_env()))
     one = json.loads((tmp / "one" / "adapt_sonar.json").read_text())
     for key in ("pairs", "summary", "tests", "targets", "curves", "runs", "configs"):
         assert one[key] == doc[key], key

@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 from kinkit import shared_map
 from scipy import stats
-from scriptkit import finish, start_script
+from scriptkit import finish, script_env, start_script
 
 from reproduce import adapt, fig5, fig6, paper, table1, targets
 from reproduce.config import ExperimentConfig
@@ -40,16 +39,11 @@ STATED = {
 }
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
-    return env | extra
-
-
 @pytest.fixture(scope="module")
 def targets_run(tmp_path_factory):
     """``targets.py`` at tiny size, every part, tracked in the default local store."""
     tmp = tmp_path_factory.mktemp("targets")
-    out, err = finish(start_script("targets", TINY, tmp, _env()), timeout=600)
+    out, err = finish(start_script("targets", TINY, tmp, script_env()), timeout=600)
     return tmp, json.loads((tmp / "out" / "targets.json").read_text()), out, err
 
 
@@ -266,7 +260,7 @@ def test_a_second_invocation_reuses_every_run_and_its_mlflow_parent(targets_run)
     from mlflow import MlflowClient
 
     tmp, doc, _, _ = targets_run
-    again, _ = finish(start_script("targets", TINY, tmp, _env()), timeout=600)
+    again, _ = finish(start_script("targets", TINY, tmp, script_env()), timeout=600)
     rerun = json.loads((tmp / "out" / "targets.json").read_text())
     runs = doc["sweep"]["ran"] + doc["sweep"]["skipped"]
     assert rerun["sweep"] == {"ran": 0, "skipped": runs} and f"reused {runs}" in again
@@ -291,7 +285,7 @@ def test_a_second_invocation_reuses_every_run_and_its_mlflow_parent(targets_run)
 # ---------------------------------------------------------------------- without the map
 def test_without_amroffice_its_part_is_reported_as_not_run(tmp_path) -> None:
     args = ["--parts", "amroffice", "--cycles", "300", "--no-mlflow", "--no-progress"]
-    out, err = finish(start_script("targets", args, tmp_path, _env(GROWSNN_SHARED="nowhere")))
+    out, err = finish(start_script("targets", args, tmp_path, script_env(GROWSNN_SHARED="nowhere")))
     doc = json.loads((tmp_path / "out" / "targets.json").read_text())
     assert doc["parts"]["amroffice"] == {
         "status": "not run: map missing",
