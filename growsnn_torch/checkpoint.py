@@ -29,14 +29,15 @@ from .network import Network
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 FORMAT = "growsnn-torch-network"
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 """2 added the eligibility column of dendrites and axons and the ``punishment_*`` config keys;
 a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither).
 3 added the ``class_axon*`` keys of ``class_axons_where_punished`` and the running mean reward;
 a version-2 checkpoint loads with that rule off and a zero mean. 4 added
 ``class_axon_prefers_position`` and ``class_axon_anneal_cycles``; a version-3 checkpoint loads
 with the preference on and no annealing, as its code ran. 5 added ``prune_unfireable``; a
-version-4 checkpoint loads with it off."""
+version-4 checkpoint loads with it off. 6 added ``class_axon_probation_cycles`` and the axons'
+probation columns; a version-5 checkpoint loads with the rule off and no axon on probation."""
 
 #: What a version-1 checkpoint lacks, and the values that continue it as its code ran.
 _V1_COLUMNS = ("eligibility",)
@@ -47,6 +48,9 @@ _V2_CONFIG = {"class_axons_where_punished": False, "class_axon_reward_decay": 0.
 _V3_CONFIG = {"class_axon_prefers_position": True, "class_axon_anneal_cycles": 0.0}
 #: What a version-4 checkpoint lacks (and so do versions 1 to 3).
 _V4_CONFIG = {"prune_unfireable": False}
+#: What a version-5 checkpoint lacks (and so do versions 1 to 4).
+_V5_CONFIG = {"class_axon_probation_cycles": 0}
+_V5_COLUMNS = ("on_probation", "probation_trace", "probation_credit")
 
 
 class CheckpointError(ValueError):
@@ -159,6 +163,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
             **(_V2_CONFIG if version <= 2 else {}),
             **(_V3_CONFIG if version <= 3 else {}),
             **(_V4_CONFIG if version <= 4 else {}),
+            **(_V5_CONFIG if version <= 5 else {}),
         }
         config = from_dict({**missing, **meta["config"]})
         tables: list[Table] = []
@@ -167,7 +172,10 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
             ("dendrites", DendriteTable),
             ("axons", AxonTable),
         ):
-            optional = _V1_COLUMNS if version == 1 else ()
+            optional = (
+                *(_V1_COLUMNS if version == 1 else ()),
+                *(_V5_COLUMNS if version <= 5 else ()),
+            )
             tables.append(_table(cls, prefix, tensors, int(meta["next_uid"][prefix]), optional))
         gen = torch.Generator()
         gen.set_state(tensors["generator_state"])

@@ -130,6 +130,13 @@ class NetworkConfig:
     class_axon_anneal_cycles: float = 0.0
     """Deviation (off at 0: the paper's constant "occasionally"): a class axon that is due at
     cycle t is made with probability e^(−t/T), T this many cycles; otherwise none is made."""
+    class_axon_probation_cycles: int = 0
+    """Deviation (off at 0: the paper, a class axon stays until Eq. 7 weakens it below the
+    prune threshold). P > 0: a new class axon is on probation for its first P cycles, and
+    at its end it is removed unless its own credit is positive: Σ ρ_j · m · φ_j over those
+    cycles, m what its spikes added to its dendrite's output (Eqs. 2–3:
+    O_d(I_d) − O_d(I_d − O_a w_a)), and with delayed punishment ρ_j · g_p · e in punished
+    cycles (e ← λ_p e + m · φ_j). What its class did without it earns it nothing."""
     inhibitory_weight: float = 0.5
     """Initial weight of a learned (non-local) inhibitory axon."""
     position_spread: float = 0.15
@@ -334,6 +341,7 @@ def _validate(c: NetworkConfig) -> None:
         "n_inputs",
         "n_outputs",
         "young_cycles",
+        "class_axon_probation_cycles",
         "max_neurons",
         "max_axons",
         "max_events",

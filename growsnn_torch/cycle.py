@@ -284,6 +284,8 @@ def learn(
         s.change.masked_fill_(s.frozen, k.zero)
     # (The forward pass gathered the dendrite weights; they have not changed since.)
     torch.index_select(at.weight, 0, s.learned_axon_rows, out=s.learned_axon_weight)
+    if c.class_axon_probation_cycles > 0:  # (on the weights this cycle's spikes met)
+        probation(s, nt, at, c, punished)
     s.weight.add_(s.change).clamp_(k.zero, k.one)
     # Eq. 8's normalisation follows its adaptation: with η_d = 0 no dendrite weight changed,
     # and normalising sums that are already 1 would only re-round them (a frozen network
@@ -360,6 +362,64 @@ def unfireable(slots: PopulationSlots) -> None:
     eq.cannot_fire(s.neuron_ceiling, s.firing_input, out=s.unfireable)
 
 
+def probation(
+    slots: PopulationSlots,
+    neurons: NeuronTable,
+    axons: AxonTable,
+    config: NetworkConfig,
+    punished: np.ndarray | None,
+) -> None:
+    """Reference: :func:`dynamics.own_effect`, :func:`dynamics.eligibility_trace` and the
+    form of :func:`dynamics.weight_change` (rate 1).
+
+    A deviation for Sect. 5's class axons (``NetworkConfig.class_axon_probation_cycles``):
+    add to every learned excitatory axon's own credit ``ρ_j · m · φ_j``, m what its spike
+    added to its dendrite's output this cycle (:func:`dynamics.own_effect`) — the change
+    Eq. 7 would make at rate 1 with m in place of φ_i. With delayed punishment, in a
+    punished cycle of a run ``ρ_j · g_p · e`` instead, e ← λ_p e + m · φ_j the trace of
+    that own activity, as :func:`delayed_punishment` does for the weights (it has set
+    ``slots.punished_synapse`` for this cycle). Called after this cycle's Eq. 6 and before
+    the weights change. Learned inhibitory axons and padding read the dummy row's spike
+    (0), so their m, and their credit, stay 0."""
+    s, k = slots, slots.constants
+    at, nla = axons, slots.n_learned
+    torch.index_select(neurons.spike, 0, s.own_source, out=s.own_term)
+    s.own_term.mul_(s.learned_axon_weight)  # O_a · w_a, Eq. 2's term of the axon
+    torch.index_select(s.dendrite_in, 0, s.learned_axon_dendrite, out=s.own_in)
+    torch.index_select(s.dendrite_out, 0, s.learned_axon_dendrite, out=s.own_out)
+    effect = eq.own_effect(
+        s.own_in,
+        s.own_out,
+        s.own_term,
+        k.dendrite_threshold,
+        k.dendrite_steepness,
+        out=s.own_in,
+        one=k.one,
+        minus_steepness=k.minus_dendrite_steepness,
+    )
+    own_activity = effect.mul_(s.post_activity[:nla])  # m · φ_j
+    post_reward = s.post_reward[:nla]
+    torch.mul(post_reward, own_activity, out=s.own_credit_change)
+    torch.index_select(at.probation_credit, 0, s.learned_axon_rows, out=s.probation_credit)
+    if config.punishment_trace_decay > 0.0:
+        torch.index_select(at.probation_trace, 0, s.learned_axon_rows, out=s.probation_trace)
+        eq.eligibility_trace(
+            s.probation_trace, own_activity, k.punishment_trace_decay, out=s.probation_trace
+        )
+        at.probation_trace.scatter_(0, s.learned_axon_rows, s.probation_trace)
+        if punished is not None and punished.any():
+            torch.mul(post_reward, s.probation_trace, out=s.own_punished_change)
+            s.own_punished_change.mul_(k.punishment_trace_gain)
+            torch.where(
+                s.punished_synapse[:nla],
+                s.own_punished_change,
+                s.own_credit_change,
+                out=s.own_credit_change,
+            )
+    s.probation_credit.add_(s.own_credit_change)
+    at.probation_credit.scatter_(0, s.learned_axon_rows, s.probation_credit)
+
+
 def delayed_punishment(
     slots: PopulationSlots,
     dendrites: DendriteTable,
@@ -402,6 +462,7 @@ __all__ = [
     "fire",
     "leak",
     "learn",
+    "probation",
     "propagate",
     "reset",
     "signed_neuron_input",

@@ -297,6 +297,34 @@ def eligibility_trace(
     return torch.mul(eligibility, decay, out=out).add_(coactivity)
 
 
+def own_effect(
+    dendrite_in: Tensor,
+    dendrite_out: Tensor,
+    axon_term: Tensor,
+    threshold: Scalar,
+    steepness: Scalar,
+    *,
+    out: Tensor | None = None,
+    one: Scalar = 1.0,
+    minus_steepness: Scalar | None = None,
+) -> Tensor:
+    """A deviation for Sect. 5's class axons (``class_axon_probation_cycles``): what an
+    axon's spike added to its dendrite's output this cycle, ``m = O_d(I_d) − O_d(I_d − O_a
+    w_a)`` (Eqs. 2–3), given its dendrite's input ``I_d`` and output ``O_d`` and its own term
+    ``O_a · w_a`` of Eq. 2. About 0 when the axon is silent or its class was on without it
+    (the dendrite is an OR, Sect. 3), up to ~1 when its spike alone switched the class on.
+    ``out`` may be ``dendrite_in`` or ``axon_term``."""
+    without = dendrite_output(
+        torch.sub(dendrite_in, axon_term, out=out),
+        threshold,
+        steepness,
+        out=out,
+        one=one,
+        minus_steepness=minus_steepness,
+    )
+    return without.neg_().add_(dendrite_out)  # (O_d − without, the same bits)
+
+
 def equal_shares(owner: Tensor, num_owners: int, dtype: torch.dtype = torch.float32) -> Tensor:
     """1 / (number of dendrites of the owner), per dendrite: the weights of a neuron whose
     dendrite weights are all zero (a topology property; the network compiles it once)."""

@@ -99,13 +99,31 @@ def add_dendrite(
 
 
 def add_excitatory_axon(
-    net: Editable, src: int, dendrite: int, weight: float, reason: str, joins: bool = False
+    net: Editable,
+    src: int,
+    dendrite: int,
+    weight: float,
+    reason: str,
+    joins: bool = False,
+    on_probation: bool = False,
 ) -> int:
     """A new excitatory axon from neuron ``src`` into ``dendrite`` (Eq. 2); records
     ``axon_created``. ``joins``: it joins a combination neuron to the evaluated dendrite
-    (Sect. 5), a memory of what is stored, not a class member."""
+    (Sect. 5), a memory of what is stored, not a class member. ``on_probation``: a class
+    axon that is removed at the end of its probation unless its own credit is positive
+    (``NetworkConfig.class_axon_probation_cycles``)."""
     owner = net.dendrites.item("owner", dendrite)
-    return _add_axon(net, src, owner, dendrite, weight, reason, local=False, joins=joins)
+    return _add_axon(
+        net,
+        src,
+        owner,
+        dendrite,
+        weight,
+        reason,
+        local=False,
+        joins=joins,
+        on_probation=on_probation,
+    )
 
 
 def add_inhibitory_axon(net: Editable, src: int, dst: int, *, local: bool, reason: str) -> int:
@@ -127,6 +145,7 @@ def _add_axon(
     *,
     local: bool,
     joins: bool,
+    on_probation: bool = False,
 ) -> int:
     """An axon row (inhibitory when ``dendrite`` is -1) and its ``axon_created`` event."""
     row = net.axons.add(
@@ -138,6 +157,7 @@ def _add_axon(
         local=local,
         born=net.cycle,
         joins=joins,
+        on_probation=on_probation,
     )
     net.events.record(
         net.cycle,

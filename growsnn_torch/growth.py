@@ -141,8 +141,44 @@ def add_class_axon(net: Growing) -> bool:
         src = _prefer_position(net, candidates, net.neurons.item("position", owner))
     else:
         src = int(candidates[int(torch.randint(candidates.numel(), (), generator=net.generator))])
-    add_excitatory_axon(net, src, den, c.class_axon_weight, "class_axon")
+    probation = c.class_axon_probation_cycles > 0
+    add_excitatory_axon(net, src, den, c.class_axon_weight, "class_axon", on_probation=probation)
     return True
+
+
+#: The cycle of a probation's end when no class axon is on probation.
+NEVER = 2**62
+
+
+def probation_end(net: Growing) -> int:
+    """The cycle at which the next class axon's probation ends
+    (``class_axon_probation_cycles`` after its birth), or :data:`NEVER`."""
+    at = net.axons
+    on = at.view("alive") & at.view("on_probation")
+    if not on.any():
+        return NEVER
+    return int(at.view("born")[on].min()) + net.config.class_axon_probation_cycles
+
+
+def end_probation(net: Growing) -> int:
+    """A deviation for Sect. 5's class axons (``class_axon_probation_cycles`` P > 0): each
+    class axon whose probation is over (P cycles old) leaves it, and is removed, with what
+    that leaves useless (as :func:`prune`), unless its own credit is positive — the reward
+    that went with what its own spikes added to its dendrite (``cycle.probation``), not
+    with its class. Returns the number removed."""
+    at = net.axons
+    born = at.view("born")
+    over = at.view("alive") & at.view("on_probation")
+    over &= (net.cycle - born) >= net.config.class_axon_probation_cycles
+    rows = np.flatnonzero(over)
+    if rows.size == 0:
+        return 0
+    at.view("on_probation")[rows] = False
+    failed = rows[at.view("probation_credit")[rows] <= 0.0]
+    if failed.size:
+        remove_axons(net, torch.from_numpy(failed), "probation_failed")
+        _remove_what_is_left_useless(net)
+    return int(failed.size)
 
 
 def _stored_combinations(net: Growing) -> dict[frozenset[int], int]:
@@ -338,7 +374,7 @@ def prune(net: Growing) -> None:
     neuron that its inputs could not fire after learning (:func:`unfireable_neurons`).
     Neurons left without input reconnect in ``connect_inputless``."""
     c = net.config
-    nt, dt, at = net.neurons, net.dendrites, net.axons
+    dt, at = net.dendrites, net.axons
     # (found on the weights learning left, as the batched cycle's test found them)
     dead = unfireable_neurons(net) if c.prune_unfireable else None
     a_alive = at.alive[: at.n]
@@ -349,6 +385,13 @@ def prune(net: Growing) -> None:
     if dead is not None and dead.size:  # the axons of those neurons that are not weak
         into = at.view("alive") & ~at.view("inhibitory") & np.isin(at.view("target_neuron"), dead)
         remove_axons(net, torch.from_numpy(np.flatnonzero(into)), "neuron_cannot_fire")
+    _remove_what_is_left_useless(net)
+
+
+def _remove_what_is_left_useless(net: Growing) -> None:
+    """After axons were removed: dendrites without any axon, then hidden neurons without any
+    outgoing (non-local) axon, until none is left, so that no index dangles."""
+    nt, dt, at = net.neurons, net.dendrites, net.axons
     while True:  # (row logic on numpy views, as in the growth rules)
         # dendrites that lost all axons
         fed = np.zeros(dt.n, dtype=bool)
@@ -368,11 +411,14 @@ def prune(net: Growing) -> None:
 
 __all__ = [
     "Growing",
+    "NEVER",
     "add_class_axon",
     "connect_inputless",
     "create_combination_neuron",
+    "end_probation",
     "grow_from_reward_potential",
     "input_ceiling",
+    "probation_end",
     "prune",
     "unfireable_neurons",
 ]

@@ -19,7 +19,7 @@ def check_invariants(net: Network) -> None:
        dendrite is live and owned by its target neuron (no dangling index).
     2. Every live dendrite's owner is live and is not an input neuron.
     3. Feed-forward: excitatory and learned inhibitory axons go to a later layer; local
-       inhibition stays within one layer.
+       inhibition stays within one layer; only excitatory axons are on probation.
     4. All weights lie in [0, 1] and are finite; each neuron's dendrite weights add up to 1.
     5. Inputs are rows [0, n_inputs) in layer 0, outputs the next rows, all in the last layer.
     6. Uids are unique among live rows; all state is finite.
@@ -50,6 +50,7 @@ def check_invariants(net: Network) -> None:
     _require(bool(forward[~local].all()), "connection that is not feed-forward")
     _require(bool((layer[src] == layer[tgt])[local].all()), "local inhibition across layers")
     _require(bool((inh | ~local).all()), "local flag on an excitatory axon")
+    _require(not bool((at.on_probation[a] & inh).any()), "an inhibitory axon on probation")
     for name, w in (("axon", at.weight[a]), ("dendrite", dt.weight[d])):
         _require(bool(torch.isfinite(w).all()), f"non-finite {name} weight")
         _require(bool(((w >= 0) & (w <= 1)).all()), f"{name} weight outside [0, 1]")

@@ -246,10 +246,14 @@ class Network:
         prepared at once and compiled at the start of the next cycle, so that a growth and
         its recompile land in two control cycles (the same work and results, a shorter
         slowest cycle: bench/RESULTS.md). An evaluation that stored nothing (it only reset
-        R_j) records no event and leaves the topology current."""
+        R_j) records no event and leaves the topology current. With
+        ``class_axon_probation_cycles``, the class axons whose probation is over are judged
+        after the prune (:func:`growth.end_probation`)."""
         events = self.events.total
         if prune:
             growth.prune(self)
+        if self.config.class_axon_probation_cycles > 0:
+            growth.end_probation(self)
         for row in grow_rows:
             growth.grow_from_reward_potential(self, row)
         if self.cycle >= self.next_class_axon_cycle:
@@ -274,6 +278,13 @@ class Network:
             self._prepare_structure()
         self._topology = self._compile()
         self._prepared_at_event = -1  # (a later invalidation prepares again)
+
+    def next_probation_end(self) -> int:
+        """The cycle at which the next class axon's probation ends (a far cycle when none is
+        on probation; ``class_axon_probation_cycles``). Derived from the tables."""
+        if self.config.class_axon_probation_cycles <= 0:
+            return growth.NEVER
+        return growth.probation_end(self)
 
     def _draw_next_class_axon(self) -> int:
         """Cycles until the next occasional class axon (geometric, from the seeded generator)."""

@@ -12,8 +12,9 @@ one implementation of the rule.
 
 The contract: a run's results are the same bits whether it runs alone or in any population,
 at any position (``tests/test_population.py``). The per-run state that is not in the tables
-(cycle counter, reward baseline, running mean reward, class-axon schedule) is kept here in
-numpy arrays during the steps and written back to the run's network whenever its rules run
+(cycle counter, reward baseline, running mean reward, class-axon schedule, and the next end
+of a class axon's probation, derived from the tables) is kept here in numpy arrays during
+the steps and written back to the run's network whenever its rules run
 or it is read (:meth:`network`).
 """
 
@@ -59,6 +60,8 @@ class Member(Protocol):
 
     def structural_checks(self, prune: bool, grow_rows: Sequence[int]) -> bool: ...
 
+    def next_probation_end(self) -> int: ...
+
 
 _KINDS = ("neurons", "dendrites", "axons")
 _TABLES: dict[str, type[Table]] = {
@@ -99,6 +102,8 @@ class Population:
         )
         self.reward_baseline = np.array([m.reward_baseline for m in networks], dtype=np.float64)
         self.reward_mean = np.array([m.reward_mean for m in networks], dtype=np.float64)
+        # the cycle of each run's next end of a class axon's probation (derived from its tables)
+        self.probation_end = np.array([m.next_probation_end() for m in networks], dtype=np.int64)
         # storage: one table per kind, row 0 the dummy row; run r's rows start at starts[k][r]
         self.storage: dict[str, Table] = {}
         self.starts: dict[str, list[int]] = {k: [0] * n for k in _KINDS}
@@ -195,6 +200,7 @@ class Population:
         self.next_class_axon_cycle[i] = net.next_class_axon_cycle
         self.reward_baseline[i] = net.reward_baseline
         self.reward_mean[i] = net.reward_mean
+        self.probation_end[i] = net.next_probation_end()
         self._count_down()
         for kind in _KINDS:
             self._views[i][kind] = None
@@ -218,10 +224,14 @@ class Population:
     def _sync_in(self, r: int) -> None:
         m = self.members[r]
         self.next_class_axon_cycle[r] = m.next_class_axon_cycle
+        if self.config.class_axon_probation_cycles > 0:
+            self.probation_end[r] = m.next_probation_end()
 
     def _count_down(self) -> None:
-        """Cycles until some run's next class axon is due (a per-cycle test of one int)."""
-        self._class_axon_in = int((self.next_class_axon_cycle - self.cycle).min())
+        """Cycles until some run's next class axon, or the end of some class axon's probation,
+        is due (a per-cycle test of one int)."""
+        due = np.minimum(self.next_class_axon_cycle, self.probation_end)
+        self._class_axon_in = int((due - self.cycle).min())
 
     # ------------------------------------------------------------------ structure
     def _update_structures(self) -> None:
@@ -242,6 +252,9 @@ class Population:
             self._sync_out(r)
             if first or net.topology_is_stale:
                 net.update_structure()
+                if self.config.class_axon_probation_cycles > 0:  # (a hand edit, say)
+                    self.probation_end[r] = net.next_probation_end()
+                    self._count_down()
             moved = self._home(r)
             rebuild = rebuild or self._slots is None
             topo = net.compiled_topology()
@@ -288,7 +301,8 @@ class Population:
             weak_runs = set(weak.tolist())
         class_due: list[int] = []
         if self._class_axon_in <= 0:  # (the cycles until the next class axon of any run)
-            class_due = np.flatnonzero(self.cycle >= self.next_class_axon_cycle).tolist()
+            due = np.minimum(self.next_class_axon_cycle, self.probation_end)
+            class_due = np.flatnonzero(self.cycle >= due).tolist()
         if not (weak_runs or grow_rows or class_due):
             return
         for r in sorted(weak_runs | grow_rows.keys() | set(class_due)):

@@ -222,6 +222,9 @@ class PopulationSlots:
         # the first layer's block (whose owner is the dummy row)
         self.dendrite_sink = int(self.d_block[0] + self.d_size[0] - 1)
         self.learned_dendrite_np, self.learned_axon_dendrite = ints(nla, self.dendrite_sink)
+        # the source of each learned excitatory axon; the dummy row (which never fires) for
+        # the others, whose own effect is then 0 (class_axon_probation_cycles)
+        self.own_source_np, self.own_source = ints(nla)
         self.synapse_post_np, self.synapse_post = ints(nsyn)
         self.synapse_rate_np, self.synapse_rate = floats(nsyn)
         self.frozen_below_np, self.synapse_frozen_below = floats(nsyn, -math.inf)
@@ -255,6 +258,8 @@ class PopulationSlots:
             input_scratch=n_inputs, output=N * self.n_out,
             learning_reward=N, growth_reward_run=N,
             ceiling_sums=nd + S, dendrite_ceiling_out=nd, ceiling_terms=nd,
+            own_term=nla, own_in=nla, own_out=nla, own_credit_change=nla,
+            own_punished_change=nla, probation_trace=nla, probation_credit=nla,
         )  # fmt: skip
         b = _carve(
             torch.bool,
@@ -477,6 +482,7 @@ class PopulationSlots:
         self.learned_rows_np[pad] = DUMMY_ROW
         self.learned_source_np[pad] = DUMMY_ROW
         self.learned_dendrite_np[pad] = self.dendrite_sink
+        self.own_source_np[pad] = DUMMY_ROW
         self.synapse_post_np[pad] = DUMMY_ROW
         self.synapse_rate_np[pad] = 0.0
         self.frozen_below_np[pad] = -math.inf
@@ -487,6 +493,7 @@ class PopulationSlots:
         self.learned_rows_np[es] = ba + exc_rows
         self.learned_rows_np[hs] = ba + inh_rows
         self.learned_source_np[es] = bn + topo.exc_source.numpy()
+        self.own_source_np[es] = bn + topo.exc_source.numpy()
         if exc_dendrite:
             self.learned_dendrite_np[es] = np.concatenate(exc_dendrite)
         self.learned_source_np[hs] = bn + topo.learned_inh_source.numpy()

@@ -198,6 +198,10 @@ _COLUMN_DTYPES: dict[str, torch.dtype] = {
     "joins": torch.bool,
     # dendrites and axons: the eligibility trace of NetworkConfig.punishment_trace_decay
     "eligibility": torch.float32,
+    # axons: NetworkConfig.class_axon_probation_cycles
+    "on_probation": torch.bool,
+    "probation_trace": torch.float32,
+    "probation_credit": torch.float32,
 }
 
 INPUT, HIDDEN, OUTPUT = 0, 1, 2
@@ -267,7 +271,11 @@ class DendriteTable(Table):
 class AxonTable(Table):
     """Axons: source neuron row, target dendrite row (-1 for inhibitory axons), target
     neuron row, weight w_a, sign, local-inhibition flag, birth cycle, joining flag,
-    eligibility trace (``NetworkConfig.punishment_trace_decay``)."""
+    eligibility trace (``NetworkConfig.punishment_trace_decay``), and for
+    ``NetworkConfig.class_axon_probation_cycles`` whether it is a class axon still on
+    probation, the trace of its own activity and its own credit since it was made (both
+    kept for every excitatory axon while the rule is on; only a probation's end reads
+    the credit)."""
 
     source: Tensor = field(default_factory=lambda: torch.empty(0))
     target_dendrite: Tensor = field(default_factory=lambda: torch.empty(0))
@@ -278,6 +286,9 @@ class AxonTable(Table):
     born: Tensor = field(default_factory=lambda: torch.empty(0))
     joins: Tensor = field(default_factory=lambda: torch.empty(0))
     eligibility: Tensor = field(default_factory=lambda: torch.empty(0))
+    on_probation: Tensor = field(default_factory=lambda: torch.empty(0))
+    probation_trace: Tensor = field(default_factory=lambda: torch.empty(0))
+    probation_credit: Tensor = field(default_factory=lambda: torch.empty(0))
 
     def add(
         self,
@@ -290,9 +301,11 @@ class AxonTable(Table):
         local: bool,
         born: int,
         joins: bool = False,
+        on_probation: bool = False,
     ) -> int:
         """Append one axon; ``target_dendrite`` is -1 for an inhibitory axon. ``joins`` marks
-        the axon that joins a new combination neuron to the dendrite it was grown from."""
+        the axon that joins a new combination neuron to the dendrite it was grown from,
+        ``on_probation`` a class axon that must earn its place."""
         return self._append(
             source=source,
             target_neuron=target_neuron,
@@ -302,6 +315,7 @@ class AxonTable(Table):
             local=local,
             born=born,
             joins=joins,
+            on_probation=on_probation,
         )
 
 

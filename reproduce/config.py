@@ -64,6 +64,7 @@ SECTIONS = ("network", "coding", "reward_config", "drive")
 ADDED_KEYS: dict[str, Any] = {
     "physics": "dynamic",
     "network.prune_unfireable": False,
+    "network.class_axon_probation_cycles": 0,
     "continues": None,
 }
 

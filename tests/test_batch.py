@@ -78,6 +78,20 @@ def test_a_run_is_the_same_alone_and_in_batches_of_1_3_and_7(alone) -> None:
     assert first.cycle == CYCLES + 1 and to_bytes(second) == before
 
 
+def test_class_axons_on_probation_give_a_run_the_same_results_alone_and_batched() -> None:
+    """``network.class_axon_probation_cycles`` (a credit per axon in the batched cycle, a
+    verdict per run): each run of a batch of 3 as it runs alone, with class axons removed
+    at their probation's end."""
+    config = tiny("kinematic").with_overrides(["network.class_axon_probation_cycles=100"])
+    seeds = [2, 0, 1]
+    failed = 0
+    for result in run_batch(config, seeds):
+        want = run_one(config, result.seed)
+        assert_same_result(result, want)
+        failed += want.network.events.count("axon_removed", "probation_failed")
+    assert failed >= 1
+
+
 def test_other_controllers_run_one_at_a_time_with_the_same_results() -> None:
     config = tiny("kinematic", "random").replace(cycles=200)
     assert not batchable(config) and batchable(tiny("kinematic", "handwired"))

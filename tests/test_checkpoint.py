@@ -95,6 +95,22 @@ def test_resume_continues_exactly_as_a_run_that_never_stopped(
     assert len(grew) > 0  # the 500 resumed cycles changed the structure too
 
 
+def test_a_run_resumed_in_the_middle_of_probations_continues_as_if_it_never_stopped() -> None:
+    """Saved with class axons on probation (their flags, own traces and credits in the
+    file), resumed: the same verdicts at the same cycles."""
+    config = GROWTHY.replace(class_axon_probation_cycles=150, punishment_trace_decay=0.9)
+    never_stopped = Network.initial(config, seed=4)
+    _drive(never_stopped, 400, seed=1)
+    assert never_stopped.axons.on_probation.any()
+    resumed = ck.from_bytes(ck.to_bytes(never_stopped))
+    assert torch.equal(_drive(never_stopped, 500, seed=2), _drive(resumed, 500, seed=2))
+    assert ck.to_bytes(never_stopped) == ck.to_bytes(resumed)
+    verdicts = [
+        e for e in never_stopped.events if e.cycle >= 400 and e.reason == "probation_failed"
+    ]
+    assert verdicts and resumed.events.to_records() == never_stopped.events.to_records()
+
+
 def test_round_trip_is_bit_exact_for_a_config_given_integers() -> None:
     """NetworkConfig(eta_a=0) is stored as 0.0, so saving the loaded network again yields
     the same metadata and checksum (an int 0 used to come back as 0.0)."""
@@ -275,6 +291,27 @@ def test_a_version_4_checkpoint_loads_without_pruning_unfireable_neurons() -> No
     del meta["config"]["prune_unfireable"]
     old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
     assert old.config.prune_unfireable is False and old.config == net.config
+    new = ck.from_bytes(grown)
+    _assert_steps_alike(old, new, 300)
+    assert old.events.total == new.events.total
+
+
+def test_a_version_5_checkpoint_loads_without_class_axons_on_probation() -> None:
+    """Version 5 had no ``class_axon_probation_cycles`` and no probation columns: it loads
+    with the rule off and no axon on probation, and steps like the network it was saved
+    from."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=7)
+    grown = ck.to_bytes(net)
+    tensors, meta = _parts(grown)
+    for column in ("on_probation", "probation_trace", "probation_credit"):
+        assert not tensors[f"axons.{column}"].any()  # (the rule was off)
+        del tensors[f"axons.{column}"]
+    meta["format_version"] = 5
+    del meta["config"]["class_axon_probation_cycles"]
+    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
+    assert old.config.class_axon_probation_cycles == 0 and old.config == net.config
+    assert not old.axons.on_probation.any()
     new = ck.from_bytes(grown)
     _assert_steps_alike(old, new, 300)
     assert old.events.total == new.events.total

@@ -303,10 +303,12 @@ def test_a_population_refuses_bad_input_with_one_line_naming_it() -> None:
         Population([member])
 
 
-@pytest.mark.parametrize("prune_unfireable", [False, True])
-def test_a_population_steps_in_one_call_the_ops_of_a_network_alone(prune_unfireable) -> None:
-    """The batched cycle's tensor ops do not grow with the number of runs (nor does the
-    test of ``prune_unfireable``: 10 ops more)."""
+@pytest.mark.parametrize(
+    "changes", [{}, {"prune_unfireable": True}, {"class_axon_probation_cycles": 200}]
+)
+def test_a_population_steps_in_one_call_the_ops_of_a_network_alone(changes) -> None:
+    """The batched cycle's tensor ops do not grow with the number of runs (nor do the test
+    of ``prune_unfireable``, 10 ops more, and the credit of class axons on probation)."""
     from torch.utils._python_dispatch import TorchDispatchMode
 
     class Count(TorchDispatchMode):
@@ -320,7 +322,7 @@ def test_a_population_steps_in_one_call_the_ops_of_a_network_alone(prune_unfirea
 
     counts = []
     # (no structural event in these cycles)
-    config = NetworkConfig(class_axon_rate=0.0, prune_unfireable=prune_unfireable)
+    config = NetworkConfig(class_axon_rate=0.0, **changes)
     for n in (1, 10):
         pop = Population([Network.initial(config, seed=s) for s in range(n)])
         x = torch.full((n, 12), 0.6)
@@ -392,3 +394,32 @@ def test_pruning_the_axons_of_a_neuron_they_cannot_fire_keeps_a_run_the_same_in_
         assert_same_run(pop.network(i), want)
         pruned += want.events.count("axon_removed", "neuron_cannot_fire")
     assert pruned >= 3
+
+
+def _class_axons_kept(net: Network) -> int:
+    """Class axons alive after their probation's end (judged and kept)."""
+    at = net.axons
+    uids = [e.uids[0] for e in net.events if (e.kind, e.reason) == ("axon_created", "class_axon")]
+    rows = at.rows_of_uids(torch.tensor(uids, dtype=torch.int64))
+    rows = rows[rows >= 0]
+    return int((~at.on_probation[rows]).sum())
+
+
+def test_class_axons_on_probation_keep_a_run_the_same_in_a_population():
+    """``class_axon_probation_cycles`` (a credit per axon in the batched cycle, a verdict per
+    run at its cycle) in the robot's configuration: each run alone and in a population of
+    five at other positions, with class axons removed and kept at their probation's end."""
+    config = robot_network().replace(
+        class_axon_probation_cycles=30, class_axon_rate=0.05, class_axons_where_punished=False
+    )
+    seeds = [5, 0, 3, 1, 7]
+    spikes, pop = _batched(config, seeds)
+    failed = kept = 0
+    for i, seed in enumerate(seeds):
+        want_spikes, want = _alone(config, seed)
+        assert torch.equal(spikes[i], want_spikes), seed
+        assert_same_run(pop.network(i), want)
+        check_invariants(want)
+        failed += want.events.count("axon_removed", "probation_failed")
+        kept += _class_axons_kept(want)
+    assert failed >= 3 and kept >= 3, (failed, kept)
