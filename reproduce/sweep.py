@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from reproduce import cli, paper
-from reproduce.config import SECTIONS, ConfigError, ExperimentConfig, flatten
+from reproduce.config import ADDED_KEYS, SECTIONS, ConfigError, ExperimentConfig, flatten
 from reproduce.curves import Curve, curve
 from reproduce.experiment import Plan, Report, reuse_line, run_script
 from reproduce.parallel import Sweep
@@ -130,7 +130,8 @@ def parse_grid(
         config = base.with_overrides(
             [f"{t}={v}" for k, v in zip(grid, combo, strict=True) for t in _targets(k)]
         )
-        flat = flatten(config.to_dict())
+        # (the stored form leaves out a key added later at the value its absence means)
+        flat = {**ADDED_KEYS, **flatten(config.to_dict())}
         values = {k: flat[_targets(k)[0]] for k in grid}
         h = config.config_hash()
         if h in seen:

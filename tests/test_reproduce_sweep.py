@@ -60,6 +60,16 @@ def test_grid_points_are_every_combination_last_axis_fastest():
     assert sweep.point_label(values[2]) == "theta_R_positive=10.0, reward=run3, faults=[]"
 
 
+def test_a_key_added_later_is_a_grid_axis_at_the_value_its_absence_means_too():
+    """A point at that value keeps the hash of the runs stored before the key existed."""
+    grid, points = sweep.parse_grid(["network.prune_unfireable=false,true"], BASE)
+    assert [v for v, _ in points] == [
+        {"network.prune_unfireable": False},
+        {"network.prune_unfireable": True},
+    ]
+    assert points[0][1].config_hash() == BASE.config_hash() != points[1][1].config_hash()
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
