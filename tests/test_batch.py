@@ -115,6 +115,21 @@ def test_every_controller_is_batched() -> None:
     assert all(batchable(tiny("kinematic", c)) for c in CONTROLLERS)
 
 
+def test_class_axons_on_probation_give_a_run_the_same_results_alone_and_batched() -> None:
+    """``network.class_axon_probation_cycles`` (a credit per axon in the batched cycle, a
+    verdict per run): each run of a batch of 3 as it runs alone, with class axons removed
+    at their probation's end."""
+    config = tiny("kinematic").with_overrides(["network.class_axon_probation_cycles=100"])
+    seeds = [2, 0, 1]
+    failed = 0
+    for result in run_batch(config, seeds):
+        want = run_one(config, result.seed)
+        assert_same_result(result, want)
+        failed += want.network.events.count("axon_removed", "probation_failed")
+    assert failed >= 1
+
+
+
 def test_split_keeps_the_order_and_balances_the_batches() -> None:
     assert split(list(range(7)), 3) == [[0, 1, 2], [3, 4], [5, 6]]
     assert split([5, 9], 4) == [[5], [9]]
