@@ -41,6 +41,23 @@ class LayerIndex:
 
 
 @dataclass
+class LayerArrays:
+    """The non-input layers of one network end to end: each field the concatenation, in
+    feed-forward order, of that field of every :class:`LayerIndex` (numpy, sharing memory
+    with them), and per layer its counts. What a population's slot write reads
+    (:meth:`growsnn_torch.slots.PopulationSlots.write`): a few array assignments for all
+    layers at once, instead of a few per layer."""
+
+    counts: np.ndarray  # [4, layers]: per layer its neurons, dendrites, inh and exc axons
+    neurons: np.ndarray
+    dendrite_owner_local: np.ndarray
+    inh_axons: np.ndarray
+    inh_source: np.ndarray
+    inh_target_local: np.ndarray
+    exc_dendrite_local: np.ndarray
+
+
+@dataclass
 class RewardEdges:
     """Unique (presynaptic, postsynaptic) neuron pairs whose source lies in one layer (Eq. 6).
 
@@ -81,6 +98,7 @@ class Topology:
     owner_count: int  # neuron rows spanned
     dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
     config: NetworkConfig  # the configuration it was compiled from
+    arrays: LayerArrays  # the layers' indices end to end (``dendrites``, ``exc_*``: already)
 
 
 def reward_gain(reward_layers: list[RewardEdges], num_rows: int, output_rows: slice) -> np.ndarray:
@@ -180,6 +198,7 @@ def compile_topology(
     dendrite_owner_local = neuron_local[dendrite_owner]
     layers = []
     at_n = at_d = at_e = at_h = 0
+    first = (at_n, at_d, at_e, at_h)  # where the non-input layers start
     for k in range(n_layers):
         ns = slice(at_n, at_n + neuron_counts[k])
         ds = slice(at_d, at_d + dendrite_counts[k])
@@ -187,6 +206,7 @@ def compile_topology(
         hs = slice(at_h, at_h + inh_counts[k])
         at_n, at_d, at_e, at_h = ns.stop, ds.stop, es.stop, hs.stop
         if layer_list[k] == 0:
+            first = (at_n, at_d, at_e, at_h)
             continue  # the input layer: Eq. 5 for inputs, before the layers
         layers.append(
             LayerIndex(
@@ -201,6 +221,21 @@ def compile_topology(
                 inh_target_local=t(inh_target_local[hs]),
             )
         )
+    n0, d0, e0, h0 = first
+    skip = int(layer_list[0] == 0) if n_layers else 0
+    inh_fwd = inh_rows[h0:]
+    arrays = LayerArrays(
+        counts=np.array(
+            [neuron_counts[skip:], dendrite_counts[skip:], inh_counts[skip:], exc_counts[skip:]],
+            dtype=np.int64,
+        ).reshape(4, n_layers - skip),
+        neurons=neuron_rows[n0:],
+        dendrite_owner_local=dendrite_owner_local[d0:],
+        inh_axons=inh_fwd,
+        inh_source=source[inh_fwd],
+        inh_target_local=inh_target_local[h0:],
+        exc_dendrite_local=exc_dendrite_local[e0:],
+    )
     return Topology(
         layers=layers,
         reward_layers=reward_layers,
@@ -218,6 +253,7 @@ def compile_topology(
         owner_count=n,
         dendrite_equal_share=t(_equal_shares(dendrite_owner, n)),
         config=c,
+        arrays=arrays,
     )
 
 
@@ -366,6 +402,7 @@ class Constants:
 
 __all__ = [
     "Constants",
+    "LayerArrays",
     "LayerIndex",
     "RewardEdges",
     "Topology",

@@ -58,11 +58,12 @@ class Needs:
 
     @classmethod
     def of(cls, topo: Topology) -> Needs:
+        neurons, dendrites, inh, exc = topo.arrays.counts.tolist()
         return cls(
-            neurons=[li.neurons.numel() for li in topo.layers],
-            dendrites=[li.dendrites.numel() for li in topo.layers],
-            inh=[li.inh_axons.numel() for li in topo.layers],
-            exc=[li.exc_axons.numel() for li in topo.layers],
+            neurons=neurons,
+            dendrites=dendrites,
+            inh=inh,
+            exc=exc,
             learned=topo.exc_axons.numel() + topo.learned_inh_axons.numel(),
             non_input=topo.non_input_neurons.numel(),
         )
@@ -96,12 +97,33 @@ def capacities(needs: list[Needs]) -> dict[str, np.ndarray]:
 
 def fits(caps: dict[str, np.ndarray], r: int, need: Needs) -> bool:
     """Whether run ``r``'s topology with ``need`` fits its slots."""
-    if len(need.neurons) > caps["neurons"].shape[0]:
+    n_layers = len(need.neurons)
+    if n_layers > caps["neurons"].shape[0]:
         return False
-    for name in ("neurons", "dendrites", "inh", "exc"):
-        if any(v > c for v, c in zip(getattr(need, name), caps[name][:, r], strict=False)):
-            return False
-    return need.learned <= caps["learned"][r] and need.non_input <= caps["non_input"][r]
+    if need.learned > caps["learned"][r] or need.non_input > caps["non_input"][r]:
+        return False
+    wanted = np.array([need.neurons, need.dendrites, need.inh, need.exc], dtype=np.int64)
+    have = np.stack([caps[name][:n_layers, r] for name in _PER_LAYER])
+    return bool((wanted.reshape(4, n_layers) <= have).all())
+
+
+_PER_LAYER = ("neurons", "dendrites", "inh", "exc")
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The positions ``starts[k] + i`` for ``i < counts[k]``, for every k in turn."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.repeat(starts - (counts.cumsum() - counts), counts) + np.arange(total)
+
+
+def _spread(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For entries laid out ``counts[k]`` per layer k in turn: each entry's layer and its
+    index within its layer (the positions of :func:`_ranges` are then
+    ``starts[layer] + index``)."""
+    layer = np.arange(counts.size).repeat(counts)
+    return layer, np.arange(layer.size) - (counts.cumsum() - counts)[layer]
 
 
 @dataclass
@@ -185,6 +207,16 @@ class PopulationSlots:
         self.f_block = np.cumsum(f_sizes) - f_sizes
         t_sizes = self.d_size + f_sizes
         self.t_block = np.cumsum(t_sizes) - t_sizes
+        # per layer: where its entries start among the excitatory axons' dendrites, and
+        # among the terms' targets ([dendrites | inhibitory axons] per layer)
+        self.e_block = np.cumsum(self.e_size) - self.e_size
+        g_sizes = self.d_size + self.h_size
+        self.g_block = np.cumsum(g_sizes) - g_sizes
+        # per layer its sinks: the neuron's packed position and index in the block, and the
+        # dendrite's index in the block
+        self.n_sink_local = self.n_size - 1
+        self.n_sink_packed = self.n_block + self.n_sink_local
+        self.d_sink_local = self.d_size - 1
         nn = int(n_inputs + self.n_size.sum())
         nd = int(self.d_size.sum())
         nf = int(f_sizes.sum())
@@ -242,7 +274,13 @@ class PopulationSlots:
         self.learned_inh_count = np.zeros(N, dtype=np.int64)
         self.layer_count = np.zeros(N, dtype=np.int64)  # non-input layers of each run
         # padding defaults that are not the fill value of their array
-        self._fill_sinks()
+        self._pad_all()
+        # what each run's slots hold, the rest being padding: per layer [4, L, N] its
+        # neurons, dendrites, inhibitory and excitatory axons; learned axons and non-input
+        # neurons [N]
+        self.held = np.zeros((4, L, N), dtype=np.int64)
+        self.held_learned = np.zeros(N, dtype=np.int64)
+        self.held_non_input = np.zeros(N, dtype=np.int64)
 
         # ---- work buffers
         f = _carve(
@@ -295,15 +333,21 @@ class PopulationSlots:
         self.layers: list[LayerBlock] = []  # those some run has entries in (the cycle's)
 
     # ------------------------------------------------------------------ layout
-    def _sink(self, k: int) -> tuple[int, int, int]:
-        """Layer ``k``'s sinks: the neuron's packed position, its index in the block, and the
-        dendrite's index in the block."""
-        n_local = int(self.n_size[k]) - 1
-        return int(self.n_block[k]) + n_local, n_local, int(self.d_size[k]) - 1
-
-    def _fill_sinks(self) -> None:
+    def _pad_all(self) -> None:
+        """Make every entry padding: the arrays' fill values are, but for the terms' targets,
+        the axons' sources and their dendrites (each layer's sinks) and the runs of the learned
+        axons' and non-input neurons' padding."""
         for k in range(self.n_layers):
-            self._pad_layer(k, None)
+            g0, f0, e0 = int(self.g_block[k]), int(self.f_block[k]), int(self.e_block[k])
+            self.term_target_np[g0 : g0 + int(self.d_size[k] + self.h_size[k])] = int(
+                self.n_sink_local[k]
+            )
+            f_end = f0 + int(self.h_size[k] + self.e_size[k])
+            self.source_packed_np[f0:f_end] = int(self.n_sink_packed[k])
+            self.exc_local_np[e0 : e0 + int(self.e_size[k])] = int(self.d_sink_local[k])
+        runs = np.arange(self.n_runs)
+        self.synapse_run_np[: self.n_learned] = runs.repeat(self.caps["learned"])
+        self.ni_run_np[:] = runs.repeat(self.caps["non_input"])
 
     def _layer_block(self, k: int) -> LayerBlock:
         ns = slice(int(self.n_block[k]), int(self.n_block[k] + self.n_size[k]))
@@ -314,8 +358,7 @@ class PopulationSlots:
         fs = slice(f0, f0 + nh_k + ne_k)
         block = self.terms[t0 : t0 + nd_k + nh_k + ne_k]
         axon_out = block[nd_k:]
-        e0 = int(self.e_size[:k].sum())
-        g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
+        e0, g0 = int(self.e_block[k]), int(self.g_block[k])
         return LayerBlock(
             axon_source_packed=self.source_packed[fs],
             axon_out=axon_out,
@@ -335,51 +378,42 @@ class PopulationSlots:
             noise=self.noise[ns],
         )
 
-    def _pad_layer(self, k: int, r: int | None) -> None:
-        """Make run ``r``'s slots of layer ``k`` padding (``None``: the layer's sinks)."""
-        sink_packed, sink_local, dsink_local = self._sink(k)
-        nla = self.n_learned
-        e0 = int(self.e_size[:k].sum())
-        g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
-        f0 = int(self.f_block[k])
-        if r is None:
-            ns = slice(sink_packed, sink_packed + 1)
-            ds = slice(int(self.d_block[k]) + dsink_local, int(self.d_block[k]) + dsink_local + 1)
-            gs = slice(g0 + dsink_local, g0 + dsink_local + 1)
-            hs = es = fh = fe = slice(0, 0)
-        else:
-            n0 = int(self.n_block[k] + self.n_slot[k, r])
-            ns = slice(n0, n0 + int(self.caps["neurons"][k, r]))
-            d0 = int(self.d_slot[k, r])
-            dc = int(self.caps["dendrites"][k, r])
-            ds = slice(int(self.d_block[k]) + d0, int(self.d_block[k]) + d0 + dc)
-            gs = slice(g0 + d0, g0 + d0 + dc)
-            h0, hc = int(self.h_slot[k, r]), int(self.caps["inh"][k, r])
-            hs = slice(g0 + int(self.d_size[k]) + h0, g0 + int(self.d_size[k]) + h0 + hc)
-            fh = slice(f0 + h0, f0 + h0 + hc)
-            x0, xc = int(self.e_slot[k, r]), int(self.caps["exc"][k, r])
-            es = slice(e0 + x0, e0 + x0 + xc)
-            fe = slice(f0 + int(self.h_size[k]) + x0, f0 + int(self.h_size[k]) + x0 + xc)
-        self.rows_neurons_np[ns] = DUMMY_ROW
-        self.decay_np[ns] = 0.0
-        self.threshold_np[ns] = math.inf
-        self.rows_dendrites_np[ds] = DUMMY_ROW
-        self.equal_share_np[ds] = 0.0
-        syn = slice(nla + ds.start, nla + ds.stop)
-        self.synapse_post_np[syn] = DUMMY_ROW
-        self.synapse_rate_np[syn] = 0.0
-        self.frozen_below_np[syn] = -math.inf
-        self.prune_below_np[syn] = -math.inf
-        self.synapse_run_np[syn] = 0
-        self.term_target_np[gs] = sink_local
-        self.term_target_np[hs] = sink_local
-        for fs in (fh, fe):
-            self.forward_axons_np[fs] = DUMMY_ROW
-            self.source_packed_np[fs] = sink_packed
-            self.forward_sign_np[fs] = 1.0
-        self.exc_local_np[es] = dsink_local
-
     # ------------------------------------------------------------------ one run
+    def _pad(self, r: int, held: np.ndarray, gone: np.ndarray) -> None:
+        """Make padding the entries of run ``r``'s slots from ``held`` on, ``gone`` of each kind
+        and layer (``[4, L]``, as :attr:`held`): the entries its last write held and the next
+        one does not."""
+        nla = self.n_learned
+        hn, hd, hh, he = held
+        gn, gd, gh, ge = gone
+        at = _ranges(self.n_block + self.n_slot[:, r] + hn, gn)
+        self.rows_neurons_np[at] = DUMMY_ROW
+        self.decay_np[at] = 0.0
+        self.threshold_np[at] = math.inf
+        at = _ranges(self.d_block + self.d_slot[:, r] + hd, gd)
+        self.rows_dendrites_np[at] = DUMMY_ROW
+        self.equal_share_np[at] = 0.0
+        at += nla
+        self.synapse_post_np[at] = DUMMY_ROW
+        self.synapse_rate_np[at] = 0.0
+        self.frozen_below_np[at] = -math.inf
+        self.prune_below_np[at] = -math.inf
+        self.synapse_run_np[at] = 0
+        sink = self.n_sink_local
+        self.term_target_np[_ranges(self.g_block + self.d_slot[:, r] + hd, gd)] = sink.repeat(gd)
+        at = _ranges(self.g_block + self.d_size + self.h_slot[:, r] + hh, gh)
+        self.term_target_np[at] = sink.repeat(gh)
+        for start, count in (
+            (self.f_block + self.h_slot[:, r] + hh, gh),
+            (self.f_block + self.h_size + self.e_slot[:, r] + he, ge),
+        ):
+            at = _ranges(start, count)
+            self.forward_axons_np[at] = DUMMY_ROW
+            self.source_packed_np[at] = self.n_sink_packed.repeat(count)
+            self.forward_sign_np[at] = 1.0
+        at = _ranges(self.e_block + self.e_slot[:, r] + he, ge)
+        self.exc_local_np[at] = self.d_sink_local.repeat(ge)
+
     def write(
         self,
         r: int,
@@ -387,137 +421,143 @@ class PopulationSlots:
         starts: tuple[int, int, int],
         row_capacity: int,
         neurons: NeuronTable,
-        previous: tuple[int, int] | None = None,
     ) -> None:
         """Write run ``r``'s compiled ``topo`` into its slots (which it must fit: see
         :func:`fits`). ``starts``: where its neuron, dendrite and axon tables begin in the
         storage tables, ``row_capacity`` its neuron rows there, ``neurons`` the storage
-        neuron table (for δ and θ, set when a neuron is created). ``previous``: the
-        (start, capacity) of neuron rows the run held before, made inert."""
+        neuron table (for δ and θ, set when a neuron is created).
+
+        Every layer at once, each kind of entry by one array of positions (:func:`_spread`);
+        of the padding, only the entries the run's last write held and this one does not
+        are written (:meth:`_pad`: the rest of each slot is padding already)."""
         c = self.config
         bn, bd, ba = starts
         n_in, n_out = self.n_in, self.n_out
         nla = self.n_learned
+        a = topo.arrays
+        n_layers = a.counts.shape[1]
+        held = np.zeros((4, self.n_layers), dtype=np.int64)
+        held[:, :n_layers] = a.counts
+        cn, cd, ch, ce = held
         decay, threshold = neurons.view("decay"), neurons.view("threshold")
-        if previous is not None:
-            p0, pc = previous
-            self.gain_rows_np[p0 : p0 + pc] = 0.0
-            self.row_run_np[p0 : p0 + pc] = 0
         # storage rows of the run: Eq. 6's gain and the run of each row
-        n_rows = topo.reward_gain.numel()
-        self.gain_rows_np[bn : bn + row_capacity] = 0.0
+        n_rows = topo.owner_count
         self.gain_rows_np[bn : bn + n_rows] = topo.reward_gain.numpy()
-        # (every row of the run, and rows it held before it moved: none is marked unfireable)
-        self.firing_input_np[self.row_run_np == r] = -math.inf
+        self.gain_rows_np[bn + n_rows : bn + row_capacity] = 0.0
+        if c.prune_unfireable:
+            # (every row of the run, and rows it held before it moved: none is marked
+            # unfireable but the rows of neurons with a dendrite)
+            self.firing_input_np[self.row_run_np == r] = -math.inf
+            self.firing_input_np[bn : bn + row_capacity] = -math.inf
+            fed = bn + np.unique(topo.dendrite_owner.numpy())
+            self.firing_input_np[fed] = eq.firing_input(
+                torch.from_numpy(threshold[fed]), torch.from_numpy(decay[fed])
+            ).numpy()
         self.row_run_np[bn : bn + row_capacity] = r
-        self.firing_input_np[bn : bn + row_capacity] = -math.inf
-        fed = bn + np.unique(topo.dendrite_owner.numpy())  # the rows of neurons with a dendrite
-        self.firing_input_np[fed] = eq.firing_input(
-            torch.from_numpy(threshold[fed]), torch.from_numpy(decay[fed])
-        ).numpy()
-        self.output_rows_np[r * n_out : (r + 1) * n_out] = bn + n_in + np.arange(n_out)
+        self.output_rows_np[r * n_out : (r + 1) * n_out] = np.arange(bn + n_in, bn + n_in + n_out)
         # inputs: rows [0, n_in), packed run by run
         packed_of_row = np.full(n_rows, -1, dtype=np.int64)
         i0 = r * n_in
         ins = slice(i0, i0 + n_in)
-        self.rows_neurons_np[ins] = bn + np.arange(n_in)
+        self.rows_neurons_np[ins] = np.arange(bn, bn + n_in)
         self.decay_np[ins] = decay[bn : bn + n_in]
         self.threshold_np[ins] = threshold[bn : bn + n_in]
         self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold[ins]).numpy()
         packed_of_row[:n_in] = np.arange(i0, i0 + n_in)
-        for k in range(self.n_layers):
-            self._pad_layer(k, r)
-        # neurons first (the axons' sources may lie in any earlier layer)
-        for k, li in enumerate(topo.layers):
-            n0 = int(self.n_block[k] + self.n_slot[k, r])
-            rows = li.neurons.numpy()
-            ns = slice(n0, n0 + rows.size)
-            self.rows_neurons_np[ns] = bn + rows
-            self.decay_np[ns] = decay[bn + rows]
-            self.threshold_np[ns] = threshold[bn + rows]
-            packed_of_row[rows] = np.arange(ns.start, ns.stop)
-        dendrite_at = 0  # the run's dendrites in topology order (equal shares)
-        exc_dendrite = []  # packed dendrite of each excitatory axon, in topology order
-        shares = topo.dendrite_equal_share.numpy()
-        for k, li in enumerate(topo.layers):
-            e0 = int(self.e_size[:k].sum())
-            g0 = int((self.d_size[:k] + self.h_size[:k]).sum())
-            f0 = int(self.f_block[k])
-            n_local0 = int(self.n_slot[k, r])
-            d0 = int(self.d_slot[k, r])
-            rows = li.dendrites.numpy()
-            ds = slice(int(self.d_block[k]) + d0, int(self.d_block[k]) + d0 + rows.size)
-            owner_local = li.dendrite_owner_local.numpy()
-            self.rows_dendrites_np[ds] = bd + rows
-            self.equal_share_np[ds] = shares[dendrite_at : dendrite_at + rows.size]
-            dendrite_at += rows.size
-            syn = slice(nla + ds.start, nla + ds.stop)
-            self.synapse_post_np[syn] = bn + li.neurons.numpy()[owner_local]
-            self.synapse_rate_np[syn] = np.float32(c.eta_d)
-            self.frozen_below_np[syn] = -math.inf
-            self.prune_below_np[syn] = np.float32(c.dendrite_prune_threshold)
-            self.synapse_run_np[syn] = r
-            self.term_target_np[g0 + d0 : g0 + d0 + rows.size] = n_local0 + owner_local
-            h0 = int(self.h_slot[k, r])
-            inh = li.inh_axons.numpy()
-            hs = slice(g0 + int(self.d_size[k]) + h0, g0 + int(self.d_size[k]) + h0 + inh.size)
-            self.term_target_np[hs] = n_local0 + li.inh_target_local.numpy()
-            fh = slice(f0 + h0, f0 + h0 + inh.size)
-            self.forward_axons_np[fh] = ba + inh
-            self.source_packed_np[fh] = packed_of_row[li.inh_source.numpy()]
-            self.forward_sign_np[fh] = -1.0
-            x0 = int(self.e_slot[k, r])
-            exc = li.exc_axons.numpy()
-            fe = slice(f0 + int(self.h_size[k]) + x0, f0 + int(self.h_size[k]) + x0 + exc.size)
-            self.forward_axons_np[fe] = ba + exc
-            self.source_packed_np[fe] = packed_of_row[li.exc_source.numpy()]
-            self.forward_sign_np[fe] = 1.0
-            self.exc_local_np[e0 + x0 : e0 + x0 + exc.size] = d0 + li.exc_dendrite_local.numpy()
-            exc_dendrite.append(ds.start + li.exc_dendrite_local.numpy())
+        # neurons, layer by layer in their slots (the axons' sources may lie in any layer)
+        n_layer, n_index = _spread(cn)
+        d_layer, d_index = _spread(cd)
+        h_layer, h_index = _spread(ch)
+        e_layer, e_index = _spread(ce)
+        n_slot, d_slot = self.n_slot[:, r], self.d_slot[:, r]
+        at = (self.n_block + n_slot)[n_layer] + n_index
+        rows = a.neurons
+        self.rows_neurons_np[at] = bn + rows
+        self.decay_np[at] = decay[bn + rows]
+        self.threshold_np[at] = threshold[bn + rows]
+        packed_of_row[rows] = at
+        # dendrites: their rows and, as synapses of learning, their owners and constants
+        d_start = self.d_block + d_slot
+        at = d_start[d_layer] + d_index
+        self.rows_dendrites_np[at] = bd + topo.dendrites.numpy()
+        self.equal_share_np[at] = topo.dendrite_equal_share.numpy()
+        at += nla
+        self.synapse_post_np[at] = bn + topo.dendrite_owner.numpy()
+        self.synapse_rate_np[at] = np.float32(c.eta_d)
+        self.frozen_below_np[at] = -math.inf
+        self.prune_below_np[at] = np.float32(c.dendrite_prune_threshold)
+        self.synapse_run_np[at] = r
+        # the terms of Eq. 4, [dendrites | inhibitory axons] per layer, and their neurons
+        at = (self.g_block + d_slot)[d_layer] + d_index
+        self.term_target_np[at] = n_slot[d_layer] + a.dendrite_owner_local
+        at = (self.g_block + self.d_size + self.h_slot[:, r])[h_layer] + h_index
+        self.term_target_np[at] = n_slot[h_layer] + a.inh_target_local
+        # forward axons, [inhibitory | excitatory] per layer
+        at = (self.f_block + self.h_slot[:, r])[h_layer] + h_index
+        self.forward_axons_np[at] = ba + a.inh_axons
+        self.source_packed_np[at] = packed_of_row[a.inh_source]
+        self.forward_sign_np[at] = -1.0
+        at = (self.f_block + self.h_size + self.e_slot[:, r])[e_layer] + e_index
+        self.forward_axons_np[at] = ba + topo.exc_axons.numpy()
+        self.source_packed_np[at] = packed_of_row[topo.exc_source.numpy()]
+        self.forward_sign_np[at] = 1.0
+        # the excitatory axons' dendrites: in the block (Eq. 2), and packed (learning)
+        exc_dendrite = d_slot[e_layer] + a.exc_dendrite_local
+        self.exc_local_np[(self.e_block + self.e_slot[:, r])[e_layer] + e_index] = exc_dendrite
+        exc_dendrite += self.d_block[e_layer]
+        gone = self.held[:, :, r] - held
+        if (gone > 0).any():
+            self._pad(r, held, np.maximum(gone, 0))
+        self.held[:, :, r] = held
         # learned axons: excitatory (forward order), then learned inhibitory
-        la0, lac = int(self.la_slot[r]), int(self.caps["learned"][r])
+        la0 = int(self.la_slot[r])
         exc_rows, inh_rows = topo.exc_axons.numpy(), topo.learned_inh_axons.numpy()
         ne, ni = exc_rows.size, inh_rows.size
-        pad = slice(la0, la0 + lac)
-        self.learned_rows_np[pad] = DUMMY_ROW
-        self.learned_source_np[pad] = DUMMY_ROW
-        self.learned_dendrite_np[pad] = self.dendrite_sink
-        self.own_source_np[pad] = DUMMY_ROW
-        self.synapse_post_np[pad] = DUMMY_ROW
-        self.synapse_rate_np[pad] = 0.0
-        self.frozen_below_np[pad] = -math.inf
-        self.prune_below_np[pad] = -math.inf
-        self.synapse_run_np[pad] = r
         es = slice(la0, la0 + ne)
         hs = slice(la0 + ne, la0 + ne + ni)
+        exc_source = bn + topo.exc_source.numpy()
         self.learned_rows_np[es] = ba + exc_rows
         self.learned_rows_np[hs] = ba + inh_rows
-        self.learned_source_np[es] = bn + topo.exc_source.numpy()
-        self.own_source_np[es] = bn + topo.exc_source.numpy()
-        if exc_dendrite:
-            self.learned_dendrite_np[es] = np.concatenate(exc_dendrite)
+        self.learned_source_np[es] = exc_source
         self.learned_source_np[hs] = bn + topo.learned_inh_source.numpy()
+        self.own_source_np[es] = exc_source
+        self.own_source_np[hs] = DUMMY_ROW
+        self.learned_dendrite_np[es] = exc_dendrite
+        self.learned_dendrite_np[hs] = self.dendrite_sink
         self.synapse_post_np[es] = bn + topo.exc_post.numpy()
         self.synapse_post_np[hs] = bn + topo.learned_inh_post.numpy()
         self.synapse_rate_np[es] = np.float32(c.eta_a)
         self.synapse_rate_np[hs] = np.float32(-c.eta_a)
+        self.frozen_below_np[es] = -math.inf
         self.frozen_below_np[hs] = 0.0  # Eq. 9: no change while φ_i < 0
-        self.prune_below_np[es] = np.float32(c.prune_threshold)
-        self.prune_below_np[hs] = np.float32(c.prune_threshold)
+        self.prune_below_np[la0 : la0 + ne + ni] = np.float32(c.prune_threshold)
+        if self.held_learned[r] > ne + ni:
+            pad = slice(la0 + ne + ni, la0 + int(self.held_learned[r]))
+            self.learned_rows_np[pad] = DUMMY_ROW
+            self.learned_source_np[pad] = DUMMY_ROW
+            self.learned_dendrite_np[pad] = self.dendrite_sink
+            self.own_source_np[pad] = DUMMY_ROW
+            self.synapse_post_np[pad] = DUMMY_ROW
+            self.synapse_rate_np[pad] = 0.0
+            self.frozen_below_np[pad] = -math.inf
+            self.prune_below_np[pad] = -math.inf
+        self.held_learned[r] = ne + ni
         self.learned_inh_count[r] = ni
-        self.layer_count[r] = len(topo.layers)
+        self.layer_count[r] = n_layers
         self.layers = self.all_layers[: int(self.layer_count.max())]
         # non-input neurons (Eq. 10)
-        q0, qc = int(self.ni_slot[r]), int(self.caps["non_input"][r])
+        q0 = int(self.ni_slot[r])
         rows = topo.non_input_neurons.numpy()
-        self.non_input_np[q0 : q0 + qc] = DUMMY_ROW
-        self.gain_ni_np[q0 : q0 + qc] = 0.0
-        self.ni_run_np[q0 : q0 + qc] = r
-        self.ni_local_row[q0 : q0 + qc] = -1
         qs = slice(q0, q0 + rows.size)
         self.non_input_np[qs] = bn + rows
         self.gain_ni_np[qs] = topo.reward_gain_non_input.numpy()
         self.ni_local_row[qs] = rows
+        if self.held_non_input[r] > rows.size:
+            pad = slice(q0 + rows.size, q0 + int(self.held_non_input[r]))
+            self.non_input_np[pad] = DUMMY_ROW
+            self.gain_ni_np[pad] = 0.0
+            self.ni_local_row[pad] = -1
+        self.held_non_input[r] = rows.size
 
     @property
     def has_learned_inhibition(self) -> bool:
