@@ -118,6 +118,8 @@ class Population:
         self.repacks = 0  # slots built for all runs (the first build included)
         self.slot_writes = 0  # one run's slots rewritten after its structural change
         self._slots: PopulationSlots | None = None
+        self._caps: dict[str, np.ndarray] | None = None  # the slots' capacities, kept across
+        # re-packs (and storage growth, which drops the slots): none shrinks
         self._check: set[int] = set(range(n))
         self._count_down()
         for m in networks:
@@ -276,7 +278,9 @@ class Population:
                 self.storage["neurons"],
                 self.storage["dendrites"],
                 self.storage["axons"],
+                self._caps,
             )
+            self._caps = self._slots.caps
             self._written = topologies
             self.repacks += 1
 

@@ -69,29 +69,43 @@ class Needs:
         )
 
 
+_PER_LAYER = ("neurons", "dendrites", "inh", "exc")
+
+
 def _headroom(need: int) -> int:
     """Slot capacity for a need: half as much again, and at least 2 more."""
     return need + max(2, math.ceil(need / 2))
 
 
-def capacities(needs: list[Needs]) -> dict[str, np.ndarray]:
+def capacities(
+    needs: list[Needs], previous: dict[str, np.ndarray] | None = None
+) -> dict[str, np.ndarray]:
     """Slot capacities for runs with these needs: per layer ``[L, N]`` arrays for neurons,
     dendrites, inh and exc (L: the most layers of any run, plus one spare layer), and ``[N]``
     for learned and non_input. A layer's capacity covers the need of the layer itself and
     of its neighbours, so that a run that inserts a layer (its layers move up by one) still
-    fits."""
+    fits. With the ``previous`` capacities (of the same runs), no capacity shrinks: a run
+    whose network shrank (pruning) and grows again fits where it fitted before, so that
+    re-packs become rarer as the runs age."""
     n_layers = max(len(n.neurons) for n in needs) + 1
+    if previous is not None:
+        n_layers = max(n_layers, previous["neurons"].shape[0])
     out: dict[str, np.ndarray] = {}
-    for name in ("neurons", "dendrites", "inh", "exc"):
+    for name in _PER_LAYER:
         cap = np.zeros((n_layers, len(needs)), dtype=np.int64)
         for r, need in enumerate(needs):
             per_layer = getattr(need, name) + [0] * (n_layers + 1)
             for k in range(n_layers):
                 near = per_layer[max(k - 1, 0) : k + 2]
                 cap[k, r] = _headroom(max(near))
+        if previous is not None:
+            before = previous[name]
+            np.maximum(cap[: before.shape[0]], before, out=cap[: before.shape[0]])
         out[name] = cap
-    out["learned"] = np.array([_headroom(n.learned) for n in needs], dtype=np.int64)
-    out["non_input"] = np.array([_headroom(n.non_input) for n in needs], dtype=np.int64)
+    for name in ("learned", "non_input"):
+        out[name] = np.array([_headroom(getattr(n, name)) for n in needs], dtype=np.int64)
+        if previous is not None:
+            np.maximum(out[name], previous[name], out=out[name])
     return out
 
 
@@ -105,9 +119,6 @@ def fits(caps: dict[str, np.ndarray], r: int, need: Needs) -> bool:
     wanted = np.array([need.neurons, need.dendrites, need.inh, need.exc], dtype=np.int64)
     have = np.stack([caps[name][:n_layers, r] for name in _PER_LAYER])
     return bool((wanted.reshape(4, n_layers) <= have).all())
-
-
-_PER_LAYER = ("neurons", "dendrites", "inh", "exc")
 
 
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -591,11 +602,13 @@ def build_slots(
     neurons: NeuronTable,
     dendrites: DendriteTable,
     axons: AxonTable,
+    previous: dict[str, np.ndarray] | None = None,
 ) -> PopulationSlots:
-    """New slots for every run, with capacities from their current topologies, each run's
-    topology written into its own."""
+    """New slots for every run, with capacities from their current topologies (and at
+    least the ``previous`` ones, :func:`capacities`), each run's topology written into its
+    own."""
     del axons  # (the axon storage is read by the cycle only)
-    caps = capacities([Needs.of(t) for t in topologies])
+    caps = capacities([Needs.of(t) for t in topologies], previous)
     slots = PopulationSlots(caps, len(topologies), config, constants, neurons.n, dendrites.n)
     for r, topo in enumerate(topologies):
         slots.write(r, topo, starts[r], row_capacities[r], neurons)
