@@ -6,8 +6,9 @@ axon), so they may walk rows in Python. The edits themselves, each recorded in
 ``net.events``, are :mod:`growsnn_torch.edit`'s.
 
 Their row queries (which rows are alive, in a layer, on a dendrite) read the table columns
-through numpy views (:meth:`Table.view`); the float tests and every random draw stay torch
-operations (the same values, the same draws from the generator).
+through numpy views (:meth:`Table.view`), and so do some float tests (numpy compares a
+float32 column with a float in float32, as torch does); every random draw stays a torch
+operation (the same draws from the generator).
 """
 
 from __future__ import annotations
@@ -235,17 +236,18 @@ def grow_from_reward_potential(net: Growing, row: int) -> int:
     """
     c = net.config
     nt, dt, at = net.neurons, net.dendrites, net.axons
-    positive = float(nt.reward_potential[row]) > 0
-    nt.reward_potential[row] = 0.0
-    # (rows and integer tests in numpy, the float tests in torch: see the module's docstring)
+    potential = nt.view("reward_potential")
+    positive = float(potential[row]) > 0
+    potential[row] = 0.0
     dens = np.flatnonzero(dt.view("alive") & (dt.view("owner") == row))
-    active = (dt.activity[torch.from_numpy(dens)] >= c.dendrite_active_threshold).numpy()
+    active = dt.view("activity")[dens] >= c.dendrite_active_threshold
     mature = (net.cycle - dt.view("born")[dens]) >= c.young_cycles
     dens = dens[active & mature]
     if dens.size == 0:
         return 0
-    stored = _stored_combinations(net)
-    stored_by_neuron = {neuron: combo for combo, neuron in stored.items()}
+    stored: dict[frozenset[int], int] | None = None  # (found once some dendrite needs it)
+    stored_by_neuron: dict[int, frozenset[int]] = {}
+    activity = nt.view("activity")
     created = 0
     for den in dens.tolist():
         # The class members of the dendrite; axons that join earlier combination neurons to
@@ -253,8 +255,13 @@ def grow_from_reward_potential(net: Growing, row: int) -> int:
         member = at.view("alive") & ~at.view("joins") & (at.view("target_dendrite") == den)
         ax = np.flatnonzero(member)
         src = at.view("source")[ax]
-        influential = (nt.activity[torch.from_numpy(src)] > c.activity_pivot).numpy()
+        influential = activity[src] > c.activity_pivot
         ax, src = ax[influential], src[influential]
+        if src.size < (2 if positive else 1):
+            continue  # (as below: the reduced combination is a subset of these sources)
+        if stored is None:
+            stored = _stored_combinations(net)
+            stored_by_neuron = {neuron: combo for combo, neuron in stored.items()}
         combo = _reduce(frozenset(src.tolist()), stored_by_neuron)
         keep = np.array([s in combo for s in src.tolist()], dtype=bool)
         ax, src = ax[keep], src[keep]
