@@ -20,6 +20,7 @@ or it is read (:meth:`network`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -31,7 +32,7 @@ from . import cycle
 from .compile import Constants, Topology
 from .config import NetworkConfig
 from .events import EventLog
-from .slots import DUMMY_ROW, Needs, PopulationSlots, build_slots, fits
+from .slots import DUMMY_ROW, PopulationSlots, build_slots
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 
@@ -95,6 +96,7 @@ class Population:
         self.config = config
         self.constants = Constants.of(config)
         self.members: list[Member] = list(networks)
+        self._configs = [m.config for m in networks]  # each run's config, found equal
         n = len(networks)
         self.cycle = np.array([m.cycle for m in networks], dtype=np.int64)
         self.next_class_axon_cycle = np.array(
@@ -198,6 +200,7 @@ class Population:
                 setattr(table, name, getattr(table, name).clone())
         old.population = None
         self.members[i] = net
+        self._configs[i] = net.config
         self.cycle[i] = net.cycle
         self.next_class_axon_cycle[i] = net.next_class_axon_cycle
         self.reward_baseline[i] = net.reward_baseline
@@ -242,8 +245,10 @@ class Population:
         rebuild = self._slots is None
         for r in sorted(self._check):
             net = self.members[r]
-            if net.config is not self.config and net.config != self.config:
-                raise ValueError(f"run {r}: its config was replaced; expected the population's")
+            if net.config is not self._configs[r]:  # (an equal config is compared once)
+                if net.config != self.config:
+                    raise ValueError(f"run {r}: its config was replaced; expected the population's")
+                self._configs[r] = net.config
             first = self.cycle[r] == 0
             if not (first or net.topology_is_stale or self._written[r] is None):
                 if (
@@ -262,7 +267,7 @@ class Population:
             topo = net.compiled_topology()
             if rebuild or (topo is self._written[r] and not moved):
                 continue
-            if not fits(self._slots.caps, r, Needs.of(topo)):
+            if not self._slots.fits(r, topo):
                 rebuild = True
                 continue
             self._write(r, topo)
@@ -301,8 +306,7 @@ class Population:
         weak_runs: set[int] = set()
         grow_rows: dict[int, list[int]] = {}
         if np.count_nonzero(s.due_array):
-            weak, grow_rows = s.runs_due()
-            weak_runs = set(weak.tolist())
+            weak_runs, grow_rows = s.runs_due()
         class_due: list[int] = []
         if self._class_axon_in <= 0:  # (the cycles until the next class axon of any run)
             due = np.minimum(self.next_class_axon_cycle, self.probation_end)
@@ -334,15 +338,17 @@ class Population:
         rewards = np.asarray(reward, dtype=np.float64)
         if rewards.shape != (n,):
             raise ValueError(f"reward has shape {rewards.shape}; expected ({n},)")
-        if not (rewards.min() >= -1.0 and rewards.max() <= 1.0):
+        if not (np.abs(rewards) <= 1.0).all():  # (False for a NaN)
             bad = int(np.flatnonzero(~((rewards >= -1.0) & (rewards <= 1.0)))[0])
             raise ValueError(f"reward[{bad}]={float(rewards[bad])!r}: expected a value in [-1, 1]")
         current = input_current
         if current.dtype != torch.float32:
             current = current.to(torch.float32)
-        finite = np.isfinite(current.numpy())  # (numpy: a fraction of a torch test's cost)
-        if not finite.all():
-            bad = int(np.flatnonzero(~finite.all(axis=1))[0])
+        values = current.numpy()  # (numpy: a fraction of a torch test's cost)
+        # A NaN or ±inf makes the sum non-finite; float32 values summed as doubles cannot
+        # overflow.
+        if not math.isfinite(values.sum(dtype=np.float64)):
+            bad = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
             raise ValueError(
                 f"input_current[{bad}] {current[bad].tolist()}: expected finite values"
             )
@@ -353,7 +359,8 @@ class Population:
         float32 ``[N · n_inputs]`` (run by run), ``reward`` float64 ``[N]`` in [-1, 1]."""
         c, rewards = self.config, reward
         self._update_structures()  # (may give the storage new tables)
-        nt, dt, at = (self.storage[k] for k in _KINDS)
+        storage = self.storage
+        nt, dt, at = storage["neurons"], storage["dendrites"], storage["axons"]
         s = self._slots
         with torch.inference_mode():
             if c.neuron_noise_std > 0.0:
@@ -374,8 +381,9 @@ class Population:
             punished = learning <= c.punishment_level if c.punishment_trace_decay > 0.0 else None
             cycle.learn(s, nt, dt, at, c, punished)
             if c.class_axons_where_punished:
-                d = c.class_axon_reward_decay
-                self.reward_mean = d * self.reward_mean + (1.0 - d) * rewards
+                d = c.class_axon_reward_decay  # (d · mean + (1 − d) · reward, in place)
+                np.multiply(self.reward_mean, d, out=self.reward_mean)
+                self.reward_mean += (1.0 - d) * rewards
             self._structural_checks()
             self.cycle += 1
             self._class_axon_in -= 1

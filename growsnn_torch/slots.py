@@ -109,18 +109,6 @@ def capacities(
     return out
 
 
-def fits(caps: dict[str, np.ndarray], r: int, need: Needs) -> bool:
-    """Whether run ``r``'s topology with ``need`` fits its slots."""
-    n_layers = len(need.neurons)
-    if n_layers > caps["neurons"].shape[0]:
-        return False
-    if need.learned > caps["learned"][r] or need.non_input > caps["non_input"][r]:
-        return False
-    wanted = np.array([need.neurons, need.dendrites, need.inh, need.exc], dtype=np.int64)
-    have = np.stack([caps[name][:n_layers, r] for name in _PER_LAYER])
-    return bool((wanted.reshape(4, n_layers) <= have).all())
-
-
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """The positions ``starts[k] + i`` for ``i < counts[k]``, for every k in turn."""
     total = int(counts.sum())
@@ -238,6 +226,7 @@ class PopulationSlots:
         nni = int(caps["non_input"].sum())
         nsyn = nla + nd
         self.n_learned = nla
+        self.n_synapses, self.n_non_input = nsyn, nni
         S, SD = neuron_rows, dendrite_rows
 
         def ints(size: int, fill: int = 0) -> tuple[np.ndarray, Tensor]:
@@ -290,6 +279,7 @@ class PopulationSlots:
         # neurons, dendrites, inhibitory and excitatory axons; learned axons and non-input
         # neurons [N]
         self.held = np.zeros((4, L, N), dtype=np.int64)
+        self.per_layer_caps = np.stack([caps[name] for name in _PER_LAYER])  # [4, L, N]
         self.held_learned = np.zeros(N, dtype=np.int64)
         self.held_non_input = np.zeros(N, dtype=np.int64)
 
@@ -390,6 +380,19 @@ class PopulationSlots:
         )
 
     # ------------------------------------------------------------------ one run
+    def fits(self, r: int, topo: Topology) -> bool:
+        """Whether run ``r``'s compiled ``topo`` fits its slots."""
+        counts = topo.arrays.counts
+        n_layers = counts.shape[1]
+        if n_layers > self.n_layers:
+            return False
+        learned = topo.exc_axons.numel() + topo.learned_inh_axons.numel()
+        if learned > self.caps["learned"][r]:
+            return False
+        if topo.non_input_neurons.numel() > self.caps["non_input"][r]:
+            return False
+        return bool((counts <= self.per_layer_caps[:, :n_layers, r]).all())
+
     def _pad(self, r: int, held: np.ndarray, gone: np.ndarray) -> None:
         """Make padding the entries of run ``r``'s slots from ``held`` on, ``gone`` of each kind
         and layer (``[4, L]``, as :attr:`held`): the entries its last write held and the next
@@ -434,7 +437,7 @@ class PopulationSlots:
         neurons: NeuronTable,
     ) -> None:
         """Write run ``r``'s compiled ``topo`` into its slots (which it must fit: see
-        :func:`fits`). ``starts``: where its neuron, dendrite and axon tables begin in the
+        :meth:`fits`). ``starts``: where its neuron, dendrite and axon tables begin in the
         storage tables, ``row_capacity`` its neuron rows there, ``neurons`` the storage
         neuron table (for δ and θ, set when a neuron is created).
 
@@ -575,15 +578,15 @@ class PopulationSlots:
         """Whether some run has a learned inhibitory axon (Eq. 9's freeze is then applied)."""
         return bool(self.learned_inh_count.any())
 
-    def runs_due(self) -> tuple[np.ndarray, dict[int, list[int]]]:
+    def runs_due(self) -> tuple[set[int], dict[int, list[int]]]:
         """After a cycle's learning: the runs with a weak synapse or a neuron its inputs
         cannot fire (pruning due), and per run the rows of its neurons whose |R_j| reached
         θ_R (growth due), ascending."""
         due = self.due_array
-        n_syn, n_ni = self.weak.numel(), self.grow.numel()
-        weak = np.flatnonzero(due[:n_syn])
-        unfireable = np.flatnonzero(due[n_syn + n_ni :])
-        weak_runs = np.union1d(self.synapse_run_np[weak], self.row_run_np[unfireable])
+        n_syn, n_ni = self.n_synapses, self.n_non_input
+        weak_runs = set(self.synapse_run_np[due[:n_syn]].tolist())
+        if self.config.prune_unfireable:  # (else no row is ever marked)
+            weak_runs.update(self.row_run_np[due[n_syn + n_ni :]].tolist())
         grow = np.flatnonzero(due[n_syn : n_syn + n_ni])
         rows: dict[int, list[int]] = {}
         for run, row in zip(
@@ -622,5 +625,4 @@ __all__ = [
     "PopulationSlots",
     "build_slots",
     "capacities",
-    "fits",
 ]
