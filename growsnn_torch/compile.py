@@ -12,6 +12,7 @@ way").
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,19 +43,45 @@ class LayerIndex:
 
 @dataclass
 class LayerArrays:
-    """The non-input layers of one network end to end: each field the concatenation, in
-    feed-forward order, of that field of every :class:`LayerIndex` (numpy, sharing memory
-    with them), and per layer its counts. What a population's slot write reads
-    (:meth:`growsnn_torch.slots.PopulationSlots.write`): a few array assignments for all
-    layers at once, instead of a few per layer."""
+    """The non-input layers of one network end to end (numpy): each field the
+    concatenation, in feed-forward order, of that field of every :class:`LayerIndex`
+    (``dendrite_owner``: the owner row of each dendrite), and per layer its counts. What a
+    population's slot write reads (:meth:`growsnn_torch.slots.PopulationSlots.write`): a few
+    array assignments for all layers at once, instead of a few per layer."""
 
     counts: np.ndarray  # [4, layers]: per layer its neurons, dendrites, inh and exc axons
     neurons: np.ndarray
+    dendrites: np.ndarray
+    dendrite_owner: np.ndarray
     dendrite_owner_local: np.ndarray
     inh_axons: np.ndarray
     inh_source: np.ndarray
     inh_target_local: np.ndarray
+    exc_axons: np.ndarray
+    exc_source: np.ndarray
     exc_dendrite_local: np.ndarray
+
+    def layer_indices(self) -> list[LayerIndex]:
+        """Each layer's :class:`LayerIndex` (tensors sharing these arrays' memory)."""
+        t = torch.from_numpy
+        ends = self.counts.cumsum(axis=1).T.tolist()
+        starts = [[0, 0, 0, 0], *ends[:-1]]
+        out = []
+        for (n0, d0, h0, e0), (n1, d1, h1, e1) in zip(starts, ends, strict=True):
+            out.append(
+                LayerIndex(
+                    neurons=t(self.neurons[n0:n1]),
+                    dendrites=t(self.dendrites[d0:d1]),
+                    inh_axons=t(self.inh_axons[h0:h1]),
+                    inh_source=t(self.inh_source[h0:h1]),
+                    exc_axons=t(self.exc_axons[e0:e1]),
+                    exc_source=t(self.exc_source[e0:e1]),
+                    exc_dendrite_local=t(self.exc_dendrite_local[e0:e1]),
+                    dendrite_owner_local=t(self.dendrite_owner_local[d0:d1]),
+                    inh_target_local=t(self.inh_target_local[h0:h1]),
+                )
+            )
+        return out
 
 
 @dataclass
@@ -82,7 +109,6 @@ class Topology:
     (``Network.topology_is_stale``).
     """
 
-    layers: list[LayerIndex]
     reward_layers: list[RewardEdges]  # from the layer before the outputs back to the inputs
     exc_axons: Tensor  # excitatory axons, by their target's layer (forward order)
     exc_source: Tensor
@@ -98,7 +124,13 @@ class Topology:
     owner_count: int  # neuron rows spanned
     dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
     config: NetworkConfig  # the configuration it was compiled from
-    arrays: LayerArrays  # the layers' indices end to end (``dendrites``, ``exc_*``: already)
+    arrays: LayerArrays  # the non-input layers' indices end to end
+
+    @functools.cached_property
+    def layers(self) -> list[LayerIndex]:
+        """The non-input layers in feed-forward order (made on first use: the population's
+        cycle reads :attr:`arrays`)."""
+        return self.arrays.layer_indices()
 
 
 def reward_gain(reward_layers: list[RewardEdges], num_rows: int, output_rows: slice) -> np.ndarray:
@@ -144,103 +176,80 @@ def compile_topology(
     layer = nt.view("layer")
     alive_n = nt.view("alive")
     # Neurons packed layer by layer (inputs are layer 0: rows [0, n_inputs) come first).
-    alive_rows = np.flatnonzero(alive_n)
+    alive_rows = alive_n.nonzero()[0]
     neuron_rows = alive_rows[layer[alive_rows].argsort(kind="stable")]
     # the layers present, ascending, and their sizes (layer numbers are small: one more
     # than the number of layers ever inserted)
     layer_sizes = np.bincount(layer[neuron_rows])
-    layer_values = np.flatnonzero(layer_sizes)
+    layer_values = layer_sizes.nonzero()[0]
     neuron_counts = layer_sizes[layer_values]
     n_layers = layer_values.size
-    layer_id = np.full(n, -1, dtype=np.int64)  # per row: index into layer_values
+    layer_id = _filled(n, -1)  # per row: index into layer_values
     layer_id[neuron_rows] = np.arange(n_layers).repeat(neuron_counts)
-    packed = np.full(n, -1, dtype=np.int64)  # per row: position in the neuron buffers
-    packed[neuron_rows] = np.arange(neuron_rows.size)
-    neuron_local = packed - _starts(neuron_counts)[layer_id]
+    neuron_local = _filled(n, -1)  # per row: position within its layer
+    neuron_local[neuron_rows] = np.arange(neuron_rows.size) - _starts(neuron_counts).repeat(
+        neuron_counts
+    )
     # Dendrites, by their owner's layer.
     owner = dt.view("owner")
     dendrite_rows, dendrite_layer = _by_layer(dt.view("alive"), owner, layer_id)
     dendrite_owner = owner[dendrite_rows]
     dendrite_counts = np.bincount(dendrite_layer, minlength=n_layers)
-    dendrite_local = np.full(nd, -1, dtype=np.int64)  # per row: index within its layer
-    dendrite_local[dendrite_rows] = (
-        np.arange(dendrite_rows.size) - _starts(dendrite_counts)[dendrite_layer]
+    dendrite_local = _filled(nd, -1)  # per row: index within its layer
+    dendrite_local[dendrite_rows] = np.arange(dendrite_rows.size) - _starts(dendrite_counts).repeat(
+        dendrite_counts
     )
     # Axons, by their target's layer: per layer its inhibitory, then its excitatory axons.
     ax_alive = at.view("alive")
     inh = at.view("inhibitory")
     source = at.view("source")
     target_neuron = at.view("target_neuron")
-    axon_rows = np.flatnonzero(ax_alive)
+    axon_rows = ax_alive.nonzero()[0]
     axon_inh = inh[axon_rows]
-    key = layer_id[target_neuron[axon_rows]] * 2 + ~axon_inh
+    key = layer_id[target_neuron[axon_rows]] * 2
+    key += ~axon_inh
     order = key.argsort(kind="stable")
     forward_axons = axon_rows[order]
     forward_inh = axon_inh[order]
-    counts = np.bincount(key[order], minlength=2 * n_layers).reshape(n_layers, 2)
+    counts = np.bincount(key[order], minlength=2 * n_layers)
     exc_rows = forward_axons[~forward_inh]
     inh_rows = forward_axons[forward_inh]
     exc_post = target_neuron[exc_rows]
+    exc_source = source[exc_rows]
     exc_dendrite_local = dendrite_local[at.view("target_dendrite")[exc_rows]]
     inh_target_local = neuron_local[target_neuron[inh_rows]]
-    learned_inh = np.flatnonzero(ax_alive & inh & ~at.view("local"))
+    learned_inh = (ax_alive & inh & ~at.view("local")).nonzero()[0]
     learned_inh_post = target_neuron[learned_inh]
     layer_list = layer_values.tolist()
     reward_layers = compile_reward_edges(
         source, target_neuron, exc_rows, learned_inh, layer, layer_list, output_rows
     )
     gain = reward_gain(reward_layers, n, output_rows)
-    non_input = np.flatnonzero(alive_n & (nt.view("kind") != INPUT))
+    non_input = (alive_n & (nt.view("kind") != INPUT)).nonzero()[0]
     t = torch.from_numpy
-    neuron_counts = neuron_counts.tolist()
-    dendrite_counts = dendrite_counts.tolist()
-    inh_counts, exc_counts = counts.T.tolist()
-    dendrite_owner_local = neuron_local[dendrite_owner]
-    layers = []
-    at_n = at_d = at_e = at_h = 0
-    first = (at_n, at_d, at_e, at_h)  # where the non-input layers start
-    for k in range(n_layers):
-        ns = slice(at_n, at_n + neuron_counts[k])
-        ds = slice(at_d, at_d + dendrite_counts[k])
-        es = slice(at_e, at_e + exc_counts[k])
-        hs = slice(at_h, at_h + inh_counts[k])
-        at_n, at_d, at_e, at_h = ns.stop, ds.stop, es.stop, hs.stop
-        if layer_list[k] == 0:
-            first = (at_n, at_d, at_e, at_h)
-            continue  # the input layer: Eq. 5 for inputs, before the layers
-        layers.append(
-            LayerIndex(
-                neurons=t(neuron_rows[ns]),
-                dendrites=t(dendrite_rows[ds]),
-                inh_axons=t(inh_rows[hs]),
-                inh_source=t(source[inh_rows[hs]]),
-                exc_axons=t(exc_rows[es]),
-                exc_source=t(source[exc_rows[es]]),
-                exc_dendrite_local=t(exc_dendrite_local[es]),
-                dendrite_owner_local=t(dendrite_owner_local[ds]),
-                inh_target_local=t(inh_target_local[hs]),
-            )
-        )
-    n0, d0, e0, h0 = first
-    skip = int(layer_list[0] == 0) if n_layers else 0
-    inh_fwd = inh_rows[h0:]
+    # the non-input layers: all but the input layer (layer 0, the first)
+    per_layer = np.array([neuron_counts, dendrite_counts, counts[0::2], counts[1::2]])
+    n0 = d0 = h0 = e0 = 0
+    if n_layers and layer_list[0] == 0:
+        n0, d0, h0, e0 = per_layer[:, 0].tolist()
+        per_layer = per_layer[:, 1:]
     arrays = LayerArrays(
-        counts=np.array(
-            [neuron_counts[skip:], dendrite_counts[skip:], inh_counts[skip:], exc_counts[skip:]],
-            dtype=np.int64,
-        ).reshape(4, n_layers - skip),
+        counts=per_layer,
         neurons=neuron_rows[n0:],
-        dendrite_owner_local=dendrite_owner_local[d0:],
-        inh_axons=inh_fwd,
-        inh_source=source[inh_fwd],
+        dendrites=dendrite_rows[d0:],
+        dendrite_owner=dendrite_owner[d0:],
+        dendrite_owner_local=neuron_local[dendrite_owner[d0:]],
+        inh_axons=inh_rows[h0:],
+        inh_source=source[inh_rows[h0:]],
         inh_target_local=inh_target_local[h0:],
+        exc_axons=exc_rows[e0:],
+        exc_source=exc_source[e0:],
         exc_dendrite_local=exc_dendrite_local[e0:],
     )
     return Topology(
-        layers=layers,
         reward_layers=reward_layers,
         exc_axons=t(exc_rows),
-        exc_source=t(source[exc_rows]),
+        exc_source=t(exc_source),
         exc_post=t(exc_post),
         learned_inh_axons=t(learned_inh),
         learned_inh_source=t(source[learned_inh]),
@@ -271,22 +280,24 @@ def compile_reward_edges(
     n = max(layer.size, 1)
     src = np.concatenate([source[exc_rows], source[inh_rows]])
     post = np.concatenate([target_neuron[exc_rows], target_neuron[inh_rows]])
-    neg = np.concatenate(
-        [np.zeros(exc_rows.size, dtype=np.int64), np.ones(inh_rows.size, dtype=np.int64)]
-    )
     # Edges by the layer of their source, the layer before the outputs first: rank r is
     # layer output_layer - 1 - r; sources in the output layer rank last and are left out.
-    output_layer = int(layer[output_rows].max())
-    src_layer = layer[src]
-    rank = np.where(src_layer < output_layer, output_layer - 1 - src_layer, output_layer)
+    output_layer = max(layer[output_rows].tolist())
+    rank = output_layer - 1 - layer[src]
+    rank[rank < 0] = output_layer
     # Eq. 6 counts postsynaptic *neurons*: one edge per (source, post, sign). One sort by
     # (rank, source, post, sign) puts each rank's edges in one run, sources ascending.
-    key = np.sort(((rank * n + src) * n + post) * 2 + neg)
+    key = rank * n
+    key += src
+    key *= n
+    key += post
+    key *= 2
+    key[exc_rows.size :] += 1  # (inhibitory)
+    key.sort()
     key = key[_first_of_runs(key)]
-    edge_sign = np.where(key % 2 == 1, np.float32(-1), np.float32(1))
-    edge_post = (key // 2) % n
-    src_u = (key // 2 // n) % n
-    edge_rank = key // 2 // n // n
+    edge_sign = _SIGNS[key & 1]
+    rest, edge_post = np.divmod(key >> 1, n)
+    edge_rank, src_u = np.divmod(rest, n)
     first = _first_of_runs(src_u)  # (a source has one rank: its runs do not span two)
     sources, inverse = src_u[first], first.cumsum() - 1
     edge_counts = np.bincount(edge_rank, minlength=output_layer + 1)
@@ -312,12 +323,22 @@ def compile_reward_edges(
     return out
 
 
+_SIGNS = np.array([1.0, -1.0], dtype=np.float32)  # an edge's sign by its key's last bit
+
+
+def _filled(size: int, value: int) -> np.ndarray:
+    """``np.full(size, value)`` of int64 (the same array, made at a fraction of the cost)."""
+    out = np.empty(size, dtype=np.int64)
+    out.fill(value)
+    return out
+
+
 def _by_layer(
     alive: np.ndarray, target: np.ndarray, layer_id: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The live rows, ordered by the layer of ``target[row]`` (ascending rows within a
     layer); returns them and their layer indices."""
-    rows = np.flatnonzero(alive)
+    rows = alive.nonzero()[0]
     layer_of = layer_id[target[rows]]
     order = layer_of.argsort(kind="stable")
     return rows[order], layer_of[order]

@@ -330,7 +330,7 @@ class Population:
         floats), a buffer valid until the next step.
         """
         n, c = len(self), self.config
-        if tuple(input_current.shape) != (n, c.n_inputs):
+        if input_current.shape != (n, c.n_inputs):
             raise ValueError(
                 f"input_current has shape {tuple(input_current.shape)}; "
                 f"expected ({n}, {c.n_inputs})"

@@ -493,10 +493,10 @@ class PopulationSlots:
         # dendrites: their rows and, as synapses of learning, their owners and constants
         d_start = self.d_block + d_slot
         at = d_start[d_layer] + d_index
-        self.rows_dendrites_np[at] = bd + topo.dendrites.numpy()
+        self.rows_dendrites_np[at] = bd + a.dendrites
         self.equal_share_np[at] = topo.dendrite_equal_share.numpy()
         at += nla
-        self.synapse_post_np[at] = bn + topo.dendrite_owner.numpy()
+        self.synapse_post_np[at] = bn + a.dendrite_owner
         self.synapse_rate_np[at] = np.float32(c.eta_d)
         self.frozen_below_np[at] = -math.inf
         self.prune_below_np[at] = np.float32(c.dendrite_prune_threshold)
@@ -512,8 +512,8 @@ class PopulationSlots:
         self.source_packed_np[at] = packed_of_row[a.inh_source]
         self.forward_sign_np[at] = -1.0
         at = (self.f_block + self.h_size + self.e_slot[:, r])[e_layer] + e_index
-        self.forward_axons_np[at] = ba + topo.exc_axons.numpy()
-        self.source_packed_np[at] = packed_of_row[topo.exc_source.numpy()]
+        self.forward_axons_np[at] = ba + a.exc_axons
+        self.source_packed_np[at] = packed_of_row[a.exc_source]
         self.forward_sign_np[at] = 1.0
         # the excitatory axons' dendrites: in the block (Eq. 2), and packed (learning)
         exc_dendrite = d_slot[e_layer] + a.exc_dendrite_local
