@@ -42,24 +42,36 @@ class LayerIndex:
 
 
 @dataclass
-class LayerArrays:
-    """The non-input layers of one network end to end (numpy): each field the
-    concatenation, in feed-forward order, of that field of every :class:`LayerIndex`
-    (``dendrite_owner``: the owner row of each dendrite), and per layer its counts. What a
-    population's slot write reads (:meth:`growsnn_torch.slots.PopulationSlots.write`): a few
-    array assignments for all layers at once, instead of a few per layer."""
+class CompiledArrays:
+    """A compiled topology's arrays as numpy (the tensors of :class:`Topology` share their
+    memory): what a population's slot write reads
+    (:meth:`growsnn_torch.slots.PopulationSlots.write`), a few array assignments for all
+    layers at once instead of a few per layer, and no tensor-to-array conversions.
+
+    The non-input layers end to end: each field from ``neurons`` to ``exc_dendrite_local``
+    the concatenation, in feed-forward order, of that field of every :class:`LayerIndex`
+    (``dendrite_owner``: the owner row of each dendrite), with per layer its counts. Then
+    the synapses of learning (excitatory axons in forward order, then the learned
+    inhibitory ones), the non-input neurons and Eq. 6's gains."""
 
     counts: np.ndarray  # [4, layers]: per layer its neurons, dendrites, inh and exc axons
     neurons: np.ndarray
     dendrites: np.ndarray
     dendrite_owner: np.ndarray
     dendrite_owner_local: np.ndarray
+    dendrite_equal_share: np.ndarray
     inh_axons: np.ndarray
     inh_source: np.ndarray
     inh_target_local: np.ndarray
     exc_axons: np.ndarray
     exc_source: np.ndarray
     exc_dendrite_local: np.ndarray
+    learned_axons: np.ndarray  # [excitatory (Topology.exc_axons) | learned inhibitory]
+    learned_source: np.ndarray
+    learned_post: np.ndarray
+    non_input_neurons: np.ndarray
+    reward_gain: np.ndarray
+    reward_gain_non_input: np.ndarray
 
     def layer_indices(self) -> list[LayerIndex]:
         """Each layer's :class:`LayerIndex` (tensors sharing these arrays' memory)."""
@@ -124,7 +136,7 @@ class Topology:
     owner_count: int  # neuron rows spanned
     dendrite_equal_share: Tensor  # 1 / dendrites of the owner, per dendrite (Eq. 8 fallback)
     config: NetworkConfig  # the configuration it was compiled from
-    arrays: LayerArrays  # the non-input layers' indices end to end
+    arrays: CompiledArrays  # the non-input layers' indices end to end
 
     @functools.cached_property
     def layers(self) -> list[LayerIndex]:
@@ -214,12 +226,9 @@ def compile_topology(
     counts = np.bincount(key[order], minlength=2 * n_layers)
     exc_rows = forward_axons[~forward_inh]
     inh_rows = forward_axons[forward_inh]
-    exc_post = target_neuron[exc_rows]
-    exc_source = source[exc_rows]
     exc_dendrite_local = dendrite_local[at.view("target_dendrite")[exc_rows]]
     inh_target_local = neuron_local[target_neuron[inh_rows]]
     learned_inh = (ax_alive & inh & ~at.view("local")).nonzero()[0]
-    learned_inh_post = target_neuron[learned_inh]
     layer_list = layer_values.tolist()
     reward_layers = compile_reward_edges(
         source, target_neuron, exc_rows, learned_inh, layer, layer_list, output_rows
@@ -233,34 +242,45 @@ def compile_topology(
     if n_layers and layer_list[0] == 0:
         n0, d0, h0, e0 = per_layer[:, 0].tolist()
         per_layer = per_layer[:, 1:]
-    arrays = LayerArrays(
+    learned = np.concatenate([exc_rows, learned_inh])
+    ne = exc_rows.size
+    learned_source, learned_post = source[learned], target_neuron[learned]
+    shares = _equal_shares(dendrite_owner, n)
+    arrays = CompiledArrays(
         counts=per_layer,
         neurons=neuron_rows[n0:],
         dendrites=dendrite_rows[d0:],
         dendrite_owner=dendrite_owner[d0:],
         dendrite_owner_local=neuron_local[dendrite_owner[d0:]],
+        dendrite_equal_share=shares[d0:],
         inh_axons=inh_rows[h0:],
         inh_source=source[inh_rows[h0:]],
         inh_target_local=inh_target_local[h0:],
         exc_axons=exc_rows[e0:],
-        exc_source=exc_source[e0:],
+        exc_source=learned_source[e0:ne],
         exc_dendrite_local=exc_dendrite_local[e0:],
+        learned_axons=learned,
+        learned_source=learned_source,
+        learned_post=learned_post,
+        non_input_neurons=non_input,
+        reward_gain=gain,
+        reward_gain_non_input=gain[non_input],
     )
     return Topology(
         reward_layers=reward_layers,
         exc_axons=t(exc_rows),
-        exc_source=t(exc_source),
-        exc_post=t(exc_post),
+        exc_source=t(learned_source[:ne]),
+        exc_post=t(learned_post[:ne]),
         learned_inh_axons=t(learned_inh),
-        learned_inh_source=t(source[learned_inh]),
-        learned_inh_post=t(learned_inh_post),
+        learned_inh_source=t(learned_source[ne:]),
+        learned_inh_post=t(learned_post[ne:]),
         dendrites=t(dendrite_rows),
         dendrite_owner=t(dendrite_owner),
         non_input_neurons=t(non_input),
         reward_gain=t(gain),
-        reward_gain_non_input=t(gain[non_input]),
+        reward_gain_non_input=t(arrays.reward_gain_non_input),
         owner_count=n,
-        dendrite_equal_share=t(_equal_shares(dendrite_owner, n)),
+        dendrite_equal_share=t(shares),
         config=c,
         arrays=arrays,
     )
@@ -423,7 +443,7 @@ class Constants:
 
 __all__ = [
     "Constants",
-    "LayerArrays",
+    "CompiledArrays",
     "LayerIndex",
     "RewardEdges",
     "Topology",

@@ -338,7 +338,7 @@ class Population:
         rewards = np.asarray(reward, dtype=np.float64)
         if rewards.shape != (n,):
             raise ValueError(f"reward has shape {rewards.shape}; expected ({n},)")
-        if not (np.abs(rewards) <= 1.0).all():  # (False for a NaN)
+        if not np.maximum.reduce(np.abs(rewards)) <= 1.0:  # (False for a NaN)
             bad = int(np.flatnonzero(~((rewards >= -1.0) & (rewards <= 1.0)))[0])
             raise ValueError(f"reward[{bad}]={float(rewards[bad])!r}: expected a value in [-1, 1]")
         current = input_current
@@ -347,7 +347,7 @@ class Population:
         values = current.numpy()  # (numpy: a fraction of a torch test's cost)
         # A NaN or ±inf makes the sum non-finite; float32 values summed as doubles cannot
         # overflow.
-        if not math.isfinite(values.sum(dtype=np.float64)):
+        if not math.isfinite(np.add.reduce(values, axis=None, dtype=np.float64)):
             bad = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
             raise ValueError(
                 f"input_current[{bad}] {current[bad].tolist()}: expected finite values"

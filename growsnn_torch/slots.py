@@ -456,14 +456,14 @@ class PopulationSlots:
         decay, threshold = neurons.view("decay"), neurons.view("threshold")
         # storage rows of the run: Eq. 6's gain and the run of each row
         n_rows = topo.owner_count
-        self.gain_rows_np[bn : bn + n_rows] = topo.reward_gain.numpy()
+        self.gain_rows_np[bn : bn + n_rows] = a.reward_gain
         self.gain_rows_np[bn + n_rows : bn + row_capacity] = 0.0
         if c.prune_unfireable:
             # (every row of the run, and rows it held before it moved: none is marked
             # unfireable but the rows of neurons with a dendrite)
             self.firing_input_np[self.row_run_np == r] = -math.inf
             self.firing_input_np[bn : bn + row_capacity] = -math.inf
-            fed = bn + np.unique(topo.dendrite_owner.numpy())
+            fed = bn + np.unique(a.dendrite_owner)
             self.firing_input_np[fed] = eq.firing_input(
                 torch.from_numpy(threshold[fed]), torch.from_numpy(decay[fed])
             ).numpy()
@@ -494,7 +494,7 @@ class PopulationSlots:
         d_start = self.d_block + d_slot
         at = d_start[d_layer] + d_index
         self.rows_dendrites_np[at] = bd + a.dendrites
-        self.equal_share_np[at] = topo.dendrite_equal_share.numpy()
+        self.equal_share_np[at] = a.dendrite_equal_share
         at += nla
         self.synapse_post_np[at] = bn + a.dendrite_owner
         self.synapse_rate_np[at] = np.float32(c.eta_d)
@@ -525,26 +525,20 @@ class PopulationSlots:
         self.held[:, :, r] = held
         # learned axons: excitatory (forward order), then learned inhibitory
         la0 = int(self.la_slot[r])
-        exc_rows, inh_rows = topo.exc_axons.numpy(), topo.learned_inh_axons.numpy()
-        ne, ni = exc_rows.size, inh_rows.size
-        es = slice(la0, la0 + ne)
-        hs = slice(la0 + ne, la0 + ne + ni)
-        exc_source = bn + topo.exc_source.numpy()
-        self.learned_rows_np[es] = ba + exc_rows
-        self.learned_rows_np[hs] = ba + inh_rows
-        self.learned_source_np[es] = exc_source
-        self.learned_source_np[hs] = bn + topo.learned_inh_source.numpy()
-        self.own_source_np[es] = exc_source
+        ne, ni = topo.exc_axons.numel(), topo.learned_inh_axons.numel()
+        ls, es, hs = slice(la0, la0 + ne + ni), slice(la0, la0 + ne), slice(la0 + ne, la0 + ne + ni)
+        self.learned_rows_np[ls] = ba + a.learned_axons
+        self.learned_source_np[ls] = bn + a.learned_source
+        self.synapse_post_np[ls] = bn + a.learned_post
+        self.own_source_np[es] = self.learned_source_np[es]
         self.own_source_np[hs] = DUMMY_ROW
         self.learned_dendrite_np[es] = exc_dendrite
         self.learned_dendrite_np[hs] = self.dendrite_sink
-        self.synapse_post_np[es] = bn + topo.exc_post.numpy()
-        self.synapse_post_np[hs] = bn + topo.learned_inh_post.numpy()
         self.synapse_rate_np[es] = np.float32(c.eta_a)
         self.synapse_rate_np[hs] = np.float32(-c.eta_a)
         self.frozen_below_np[es] = -math.inf
         self.frozen_below_np[hs] = 0.0  # Eq. 9: no change while φ_i < 0
-        self.prune_below_np[la0 : la0 + ne + ni] = np.float32(c.prune_threshold)
+        self.prune_below_np[ls] = np.float32(c.prune_threshold)
         if self.held_learned[r] > ne + ni:
             pad = slice(la0 + ne + ni, la0 + int(self.held_learned[r]))
             self.learned_rows_np[pad] = DUMMY_ROW
@@ -561,10 +555,10 @@ class PopulationSlots:
         self.layers = self.all_layers[: int(self.layer_count.max())]
         # non-input neurons (Eq. 10)
         q0 = int(self.ni_slot[r])
-        rows = topo.non_input_neurons.numpy()
+        rows = a.non_input_neurons
         qs = slice(q0, q0 + rows.size)
         self.non_input_np[qs] = bn + rows
-        self.gain_ni_np[qs] = topo.reward_gain_non_input.numpy()
+        self.gain_ni_np[qs] = a.reward_gain_non_input
         self.ni_local_row[qs] = rows
         if self.held_non_input[r] > rows.size:
             pad = slice(q0 + rows.size, q0 + int(self.held_non_input[r]))
