@@ -10,27 +10,20 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import pytest
+from references import REFERENCE, load_reference
 
 from reproduce import paper, table1
 from reproduce.runner import TABLE1_ROWS
 
-REFERENCE = Path(__file__).resolve().parent.parent / "reproduce" / "reference"
 REDUCED_ARGS = ["--runs", "2", "--cycles", "1500", "--baseline-runs", "1", "--workers", "1"]
 
 
-def _load(name: str) -> dict:
-    path = REFERENCE / name
-    assert path.is_file(), f"{path} is missing: regenerate it (reproduce/reference/README.md)"
-    return json.loads(path.read_text(encoding="utf-8"))
-
-
 def test_reduced_configuration_reproduces_the_stored_statistics_exactly(tmp_path: Path) -> None:
-    stored = _load("reduced_table1.json")
+    stored = load_reference("reduced_table1.json")
     doc = table1.main([*REDUCED_ARGS, "--out", str(tmp_path), "--no-mlflow", "--no-progress"])
     assert doc["config"] == stored["config"], "the reduced configuration changed"
     assert doc["seeds"] == stored["seeds"]
@@ -46,7 +39,7 @@ FULL_IN_BAND = set(TABLE1_ROWS) - FULL_OUT_OF_BAND
 
 
 def test_full_reference_is_the_paper_protocol() -> None:
-    doc = _load("table1.json")
+    doc = load_reference("table1.json")
     assert len(doc["runs"]) == paper.TABLE1_RUNS
     assert doc["config"]["cycles"] == paper.TABLE1_CYCLES
     assert doc["config"]["controller"] == "growsnn" and doc["config"]["reward"] == "run3"
@@ -56,7 +49,7 @@ def test_full_reference_is_the_paper_protocol() -> None:
 @pytest.mark.parametrize("row", TABLE1_ROWS)
 def test_full_reference_rows_against_the_paper_bands(row: str) -> None:
     assert FULL_OUT_OF_BAND <= set(TABLE1_ROWS), FULL_OUT_OF_BAND - set(TABLE1_ROWS)
-    doc = _load("table1.json")
+    doc = load_reference("table1.json")
     avg = doc["rows"][row]["avg"]
     lo, hi, _ = paper.TABLE1[row]
     assert math.isfinite(avg)
@@ -71,7 +64,7 @@ def test_full_reference_rows_against_the_paper_bands(row: str) -> None:
 
 
 def test_full_reference_shows_learning_against_the_random_baseline() -> None:
-    doc = _load("table1.json")
+    doc = load_reference("table1.json")
     runs = doc["runs"]
     improved = sum(
         r["extra"]["reward_last_quarter"] > r["extra"]["reward_first_quarter"] for r in runs
@@ -91,7 +84,7 @@ def test_full_reference_crashes_and_docs_quote_them() -> None:
     """docs/results.md and README: delayed punishment took the crashes from 117 to 38.7, class
     axons where punished from there to the stored figure, and the crash rate falls within a
     run in about half the runs."""
-    doc = _load("table1.json")
+    doc = load_reference("table1.json")
     crashes = doc["rows"]["crashes"]["avg"]
     fell = doc["learning"]["crash_rate_fell"]
     assert crashes < 0.8 * 38.70  # the table with delayed punishment alone had 38.70
@@ -105,7 +98,7 @@ def test_full_reference_crashes_and_docs_quote_them() -> None:
 def test_full_reference_inhibition_initial_plus_learned_is_the_papers_row() -> None:
     """docs/results.md: Table 1's inhibitory row (4-7) matches the 4 initial local axons plus
     the learned ones, not our whole local-inhibition web."""
-    doc = _load("table1.json")
+    doc = load_reference("table1.json")
     lo, hi, _ = paper.TABLE1["inhibitory_axons"]
     learned = [4 + r["extra"]["inhibitory_axons_learned"] for r in doc["runs"]]
     assert lo <= sum(learned) / len(learned) <= hi
@@ -122,7 +115,7 @@ def test_stored_fig6_favours_local_inhibition_without_significance_and_docs_say_
     two seeds, whose first quarter is positive (the crossed layout's start): the docs say so
     and name them."""
     better, worse = "Run 2: local inhibition", "Run 1: no local inhibition"
-    doc = _load("fig6.json")
+    doc = load_reference("fig6.json")
     test = doc["test"]
     assert test["groups"] == [better, worse]
     assert test["n"] == [5, 5] and test["difference"] > 0
@@ -143,7 +136,7 @@ def test_stored_fig5_ranks_run3_first_and_docs_quote_its_test() -> None:
     """docs/results.md: in Fig. 5's stored data Run 3 ends with the highest late reward, as in
     the paper, but Run 1 is above Run 2 and Run 3 against Run 1 is not significant over 5
     seeds (Welch); the p-value the docs quote is the stored one."""
-    doc = _load("fig5.json")
+    doc = load_reference("fig5.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
     assert late["Run 3 (run3)"] > late["Run 1 (run1)"] > late["Run 2 (run2)"]
     test = doc["test"]
@@ -166,7 +159,7 @@ AMROFFICE_IN_BAND = {
 def test_stored_amroffice_table_rows_against_the_paper_bands(row: str) -> None:
     """docs/results.md: in the paper's own world (AMROffice.map, enclosed) the defaults do not
     learn the task — reward and crash rows out of band, speeds, topology and inhibition in."""
-    doc = _load("table1_amroffice.json")
+    doc = load_reference("table1_amroffice.json")
     assert doc["config"]["world"].endswith("AMROffice.map")
     assert len(doc["runs"]) == paper.TABLE1_RUNS
     assert doc["config"]["cycles"] == paper.TABLE1_CYCLES
@@ -181,7 +174,7 @@ def test_stored_amroffice_table_does_not_learn_and_docs_say_so() -> None:
     """docs/results.md: in AMROffice the reward rises in about half the runs but stays below
     zero, just above the random controller's; the crash rate falls in a third of them, and
     the crashes stay far outside the paper's band."""
-    doc = _load("table1_amroffice.json")
+    doc = load_reference("table1_amroffice.json")
     learning = doc["learning"]
     assert 0.4 * len(doc["runs"]) <= learning["reward_improved"] <= 0.6 * len(doc["runs"])
     assert 0.2 * len(doc["runs"]) <= learning["crash_rate_fell"] <= 0.4 * len(doc["runs"])
@@ -200,9 +193,9 @@ def test_stored_fig5_at_ten_seeds_ranks_run3_first_and_docs_quote_its_test() -> 
     """docs/results.md: at 10 seeds (the fixed protocol, the stored 5 included) and at 20
     (first run post hoc, after a 10-seed test had failed, and said so) Run 3 ends with the
     highest late reward, and Run 3 vs Run 1 is not significant at 5 % (Welch) at either size."""
-    doc = _load("fig5_10seeds.json")
-    five = _load("fig5.json")
-    twenty = _load("fig5_20seeds.json")
+    doc = load_reference("fig5_10seeds.json")
+    five = load_reference("fig5.json")
+    twenty = load_reference("fig5_20seeds.json")
     late = {g: v["mean"] for g, v in doc["late_reward"].items()}
     assert late["Run 3 (run3)"] > max(late["Run 2 (run2)"], late["Run 1 (run1)"])
     test = doc["test"]
@@ -236,14 +229,14 @@ def test_stored_handwired_learning_loses_its_reward_to_class_axons_and_docs_say_
     the paper's crash band; started from it, learning without class axons nearly keeps it; at
     the default class-axon rate (class axons where punished) the crashes leave the paper's band
     and the reward falls to under 60 % of the hand wiring's."""
-    hand = _load("table1.json")["baselines"]["handwired"]["rows"]
+    hand = load_reference("table1.json")["baselines"]["handwired"]["rows"]
     lo, hi, _ = paper.TABLE1["crashes"]
     assert lo <= hand["crashes"]["avg"] <= hi
-    doc = _load("handwired_learning.json")
+    doc = load_reference("handwired_learning.json")
     assert doc["config"]["controller"] == "handwired_learning" and len(doc["seeds"]) == 8
     assert doc["config"]["network"]["class_axons_where_punished"] is True
     by_rate = {float(p["values"]["network.class_axon_rate"]): p["summary"] for p in doc["points"]}
-    default_rate = _load("table1.json")["config"]["network"]["class_axon_rate"]
+    default_rate = load_reference("table1.json")["config"]["network"]["class_axon_rate"]
     kept, learned = by_rate[0.0], by_rate[default_rate]
     assert kept["crashes"]["mean"] <= max(2, 2 * hand["crashes"]["avg"])
     assert kept["average_reward"]["mean"] > 0.9 * hand["average_reward"]["avg"]
