@@ -19,8 +19,9 @@ robot's numpy generator), and nothing in a run draws from the global generators 
 with the first seed, is enough).
 
 Checkpoints are per run, as alone (reproduce/resume.py): given a ``checkpoints`` folder, each
-run of a batch writes its own file there (``<config_hash>_<seed>.ckpt.safetensors``, the one
-file a lone run writes) at the cycles it would write it alone — every ``checkpoint_every``
+run of a batch appends its own frames to its own file there
+(``<config_hash>_<seed>.ckpt.safetensors``, the one file a lone run writes), the same frames
+at the cycles it would write them alone — every ``checkpoint_every``
 cycles, a dynamic run's at the first cycle after that without robot contact — and on SIGINT/
 SIGTERM, after which the batch stops once every run has written one (or after
 :data:`~reproduce.runner.SIGNAL_GRACE_CYCLES`) and raises
@@ -307,7 +308,9 @@ def _run_group(
         writers = None
         if files is not None:
             writers = [
-                CheckpointWriter(f, config, s, checkpoint_every, runs[i], t0 - batch.wall_s[i])
+                CheckpointWriter(
+                    f, config, s, checkpoint_every, runs[i], t0 - batch.wall_s[i], batch.logs[i]
+                )
                 for i, (f, s) in enumerate(zip(files, seeds, strict=True))
             ]
         with stop_on_signals(writers is not None) as stop:
@@ -410,6 +413,8 @@ class Batch:
     """Cycles every run has done."""
     wall_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """``[N]``: each run's wall time before this batch (from its checkpoint; 0 if fresh)."""
+    logs: list[resume_.LogEnd] = field(default_factory=list)
+    """Where run i's checkpoint log ends (the one it continues from; empty if fresh)."""
 
 
 def start_batch(
@@ -436,6 +441,7 @@ def start_batch(
     env = PeoplebotWanderVectorEnv.of(config.env, n)
     records = BatchRecords(n, config.cycles, config.record_every)
     reward, wall, cycles = np.zeros(n), np.zeros(n), [0] * n
+    logs = [resume_.LogEnd()] * n
     try:
         warm_up(config.network)  # torch's one-off costs, before the loop
         starts = _start_networks(seeds, start_networks)
@@ -456,6 +462,7 @@ def start_batch(
                 state.wall_s,
                 state.cycle,
             )
+            logs[i] = state.log
         if len(set(cycles)) > 1:
             raise ValueError(f"runs at cycles {cycles}: a batch steps runs at one cycle")
     except BaseException:
@@ -463,7 +470,7 @@ def start_batch(
         raise
     networks = [c.network for c in controllers]
     population = None if networks[0] is None else Population(networks)  # type: ignore[arg-type]
-    return Batch(config, env, controllers, population, obs, reward, records, cycles[0], wall)
+    return Batch(config, env, controllers, population, obs, reward, records, cycles[0], wall, logs)
 
 
 def step_batch(

@@ -7,21 +7,24 @@ whose messages reach the driver while the runs go on:
 
 * ``("started", {"cycles": {seed: c}, "node": id})`` first: the cycle each run starts from
   (0, or its checkpoint's) and the Ray node they run on;
-* ``("checkpoint", {"seed": s, "data": data})`` after each run checkpoint (every
-  ``checkpoint_every`` cycles, reproduce/resume.py): the checkpoint file's bytes;
+* ``("checkpoint", {"seed": s, "data": data, "at": n})`` after each run checkpoint (every
+  ``checkpoint_every`` cycles, reproduce/resume.py): the bytes the checkpoint wrote into the
+  run's checkpoint log (one frame: the run's state and the records since the frame before),
+  and the byte of the log they start at (0: the log's first frame);
 * ``("result", {"seed": s, "files": files})`` as each run ends (a batch's runs when their
   batch ends): the finished run's files (name -> bytes) as ``reproduce.store.save_result``
   stored them in a temporary folder of the worker.
 
-The driver (:func:`map_runs_on_ray`) writes each checkpoint to
-``OUT/runs/<config_hash>_<seed>.ckpt.safetensors``, the file the local pool keeps, and a
-finished run's files into ``OUT/runs`` (each atomically, the JSON last), then removes the
-checkpoint. Only bytes travel, through Ray: the workers need no shared file system.
+The driver (:func:`map_runs_on_ray`) writes each checkpoint's bytes at their byte of
+``OUT/runs/<config_hash>_<seed>.ckpt.safetensors`` (:func:`reproduce.resume.write_at`), so
+that it holds the log the local pool keeps, and a finished run's files into ``OUT/runs``
+(each atomically, the JSON last), then removes the checkpoint. Only bytes travel, through
+Ray: the workers need no shared file system.
 
 Retries are the driver's, not Ray's (the tasks have ``max_retries=0``, so that a retry can
 carry newer arguments): when a task's worker, node or output is lost (:data:`LOST`), the
-driver submits its unfinished runs again, as one task, with the bytes of the latest
-checkpoint it received for each, and each run continues from its cycle, bit-identically to
+driver submits its unfinished runs again, as one task, with the bytes of the checkpoint log
+it holds for each, and each run continues from its latest frame, bit-identically to
 a run that never stopped (runs at different cycles step as batches of one cycle each, one
 after another). An exception raised by a run itself is not retried (it would fail again)
 and ends the sweep, every run stored so far kept. A driver started again with ``--resume``
@@ -63,15 +66,26 @@ LOST = {"NodeDiedError": "node", "WorkerCrashedError": "worker", "ObjectLostErro
 
 
 class _Send(Reporter):
-    """Puts the bytes of every checkpoint the runs write, and each finished run's files
+    """Puts the bytes every checkpoint of the runs appends to its log (``sent[path]``: the
+    bytes of the log at ``path`` the driver holds already), and each finished run's files
     (stored under ``folder``), on ``messages``."""
 
-    def __init__(self, messages: queue.Queue[Message], seeds: dict[Path, int], folder: Path):
-        self.messages, self.seeds, self.folder = messages, seeds, folder
+    def __init__(
+        self,
+        messages: queue.Queue[Message],
+        seeds: dict[Path, int],
+        folder: Path,
+        sent: dict[Path, int],
+    ) -> None:
+        self.messages, self.seeds, self.folder, self.sent = messages, seeds, folder, sent
 
     def on_checkpoint(self, path: Path, cycle: int) -> None:
-        data = {"seed": self.seeds[path], "data": path.read_bytes()}
-        self.messages.put(("checkpoint", data))
+        at = self.sent[path]
+        with path.open("rb") as fh:
+            fh.seek(at)
+            data = fh.read()
+        self.sent[path] = at + len(data)
+        self.messages.put(("checkpoint", {"seed": self.seeds[path], "data": data, "at": at}))
 
     def on_run_end(self, result: RunResult) -> None:
         folder = self.folder / str(result.seed)
@@ -97,7 +111,8 @@ def run_task(
 ) -> Iterator[Message]:
     """The runs (config, seed) of ``seeds`` with one torch thread (one seed: alone; more: a
     batch, :func:`reproduce.batch.run_seeds`), each continued from ``checkpoints[seed]``
-    (bytes of its run checkpoint) if given; yields the messages of the module docstring.
+    (the bytes of its checkpoint log; a torn last frame is ignored) if given; yields the
+    messages of the module docstring.
     ``start_networks[seed]``: the bytes of the network file that a run continuing another
     (``config["continues"]``) starts from, sent by the driver, which has that run stored;
     not sent for a run with a checkpoint (which holds its network whole).
@@ -117,12 +132,13 @@ def run_task(
                 data = checkpoints[seed]
                 atomic_write(path, lambda fh, data=data: fh.write(data))
         cycles = {s: resume_.start_cycle(p, cfg, s) for p, s in paths.items()}
+        sent = {p: resume_.log_end(p).size for p in paths}  # (what the driver holds)
         yield "started", {"cycles": cycles, "node": _node_id()}
         messages: queue.Queue[Message] = queue.Queue()
 
         def work() -> None:
             try:
-                send = _Send(messages, paths, Path(tmp) / "run")
+                send = _Send(messages, paths, Path(tmp) / "run", sent)
                 starts = None
                 if start_networks is not None:
                     starts = [
@@ -261,7 +277,7 @@ def map_runs_on_ray(
                             _say(f"{run}: continues from cycle {cycle} on node {node}")
                 elif kind == "checkpoint":
                     i = job(config, payload["seed"])
-                    atomic_write(ckpts[i], lambda fh, data=payload["data"]: fh.write(data))
+                    resume_.write_at(ckpts[i], payload["data"], payload["at"])
                     held.add(i)
                 elif kind == "result":
                     i = job(config, payload["seed"])

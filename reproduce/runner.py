@@ -242,9 +242,10 @@ def run_one(
     (:func:`make_controller`; :func:`reproduce.store.start_network` reads it), unless it
     resumes from its checkpoint, which holds its network whole (then None will do).
 
-    With ``checkpoint`` (a path), the run's whole state is written there atomically every
-    ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the run then
-    stops after the current cycle and raises :class:`reproduce.resume.RunInterrupted`); with
+    With ``checkpoint`` (a path), the run's whole state is appended there to its checkpoint
+    log every ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the
+    run then stops after the current cycle and raises
+    :class:`reproduce.resume.RunInterrupted`); with
     ``resume`` and an existing file there, the run continues from it and ends bit-identical to
     one that never stopped (see reproduce/resume.py). The file is left in place: the caller
     removes it once the result is stored. Results never depend on these options.
@@ -271,7 +272,9 @@ def run_one(
         t0 -= state.wall_s
         saver = None
         if checkpoint is not None:
-            saver = CheckpointWriter(Path(checkpoint), config, seed, checkpoint_every, records, t0)
+            saver = CheckpointWriter(
+                Path(checkpoint), config, seed, checkpoint_every, records, t0, state.log
+            )
         with stop_on_signals(saver is not None) as stop:
             run_cycles(env, controller, state, records, config.record_every, block,
                        reporters, saver, stop)  # fmt: skip
@@ -314,7 +317,9 @@ def exact_in_contact(config: ExperimentConfig) -> bool:
 
 class CheckpointWriter:
     """Writes one run's checkpoint (every ``every`` cycles, and on a signal) from its
-    ``records`` (the rows of the cycles done are saved)."""
+    ``records``: each checkpoint appends a frame to the run's checkpoint log ``log`` (the
+    empty log of a fresh run, or where the log it resumed from ends) with the run's state and
+    the records of the cycles since the frame before (reproduce/resume.py)."""
 
     def __init__(
         self,
@@ -324,9 +329,11 @@ class CheckpointWriter:
         every: int,
         records: RunRecords,
         t0: float,
+        log: resume_.LogEnd | None = None,
     ) -> None:
         self.path, self.config, self.seed, self.every = path, config, seed, every
         self.records, self.t0 = records, t0
+        self.log = log if log is not None else resume_.LogEnd()
         self.saved_at = 0
         """Cycles done at the last checkpoint written (0: none yet)."""
 
@@ -339,8 +346,8 @@ class CheckpointWriter:
         arrays |= {f"size.{k}": v[:n_size] for k, v in rec.size.items()}
         arrays["start_pose"] = rec.start_pose
         wall = time.perf_counter() - self.t0
-        state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall)
-        resume_.save(self.path, self.config, self.seed, state)
+        state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall, self.log)
+        self.log = resume_.save(self.path, self.config, self.seed, state)
         self.saved_at = done
 
 

@@ -129,7 +129,6 @@ def test_class_axons_on_probation_give_a_run_the_same_results_alone_and_batched(
     assert failed >= 1
 
 
-
 def test_split_keeps_the_order_and_balances_the_batches() -> None:
     assert split(list(range(7)), 3) == [[0, 1, 2], [3, 4], [5, 6]]
     assert split([5, 9], 4) == [[5], [9]]

@@ -10,6 +10,9 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +26,8 @@ from reproduce.batch import run_batch, start_batch
 from reproduce.config import ExperimentConfig
 from reproduce.executors import tasks_of
 from reproduce.runner import SIGNAL_GRACE_CYCLES, Reporter, run_one
+
+REPO = Path(__file__).resolve().parents[1]
 
 CYCLES = 400
 SEEDS = [0, 1, 2]  # seed 2 touches a wall for many cycles in both modes
@@ -62,24 +67,32 @@ def cycle_of(folder: Path, config: ExperimentConfig, seed: int) -> int:
     return resume.verify(path_of(folder, config, seed), config, seed)["cycle"]
 
 
-def comparable(path: Path) -> tuple[dict, dict]:
-    """A checkpoint's metadata and tensors without what depends on the process or the
-    clock: the wall time and the global generators (which no run draws from)."""
-    meta, tensors = resume.read(path.read_bytes(), str(path))
-    for key in ("wall_s", "python_random", "numpy_random", "sha256"):
-        meta.pop(key)
-    return meta, {k: v for k, v in tensors.items() if not k.startswith("global.")}
+def comparable(path: Path) -> list[tuple[dict, dict]]:
+    """A checkpoint log's frames, each its metadata and tensors without what depends on the
+    process or the clock: the wall time and the global generators (which no run draws
+    from), and so the digests."""
+    out = []
+    for frame in resume.frames(path.read_bytes(), str(path)):
+        meta = dict(frame.meta)
+        for key in ("wall_s", "python_random", "numpy_random", "sha256", "previous"):
+            meta.pop(key)
+        out.append((meta, {k: v for k, v in frame.tensors.items() if not k.startswith("global.")}))
+    return out
 
 
 def assert_same_checkpoint(got: Path, want: Path) -> None:
-    """The same cycle, reward, records, env and controller state (:func:`comparable`)."""
-    meta_got, tensors_got = comparable(got)
-    meta_want, tensors_want = comparable(want)
-    assert meta_got == meta_want
-    assert tensors_got.keys() == tensors_want.keys()
-    for key, value in tensors_want.items():
-        assert tensors_got[key].dtype == value.dtype, key
-        assert tensors_got[key].numpy().tobytes() == value.numpy().tobytes(), key
+    """The same frames: cycles, rewards, records, env and controller states
+    (:func:`comparable`)."""
+    frames_got, frames_want = comparable(got), comparable(want)
+    assert len(frames_got) == len(frames_want)
+    for (meta_got, tensors_got), (meta_want, tensors_want) in zip(
+        frames_got, frames_want, strict=True
+    ):
+        assert meta_got == meta_want
+        assert tensors_got.keys() == tensors_want.keys()
+        for key, value in tensors_want.items():
+            assert tensors_got[key].dtype == value.dtype, key
+            assert tensors_got[key].numpy().tobytes() == value.numpy().tobytes(), key
 
 
 class FailAfter(Reporter):
@@ -150,6 +163,60 @@ def test_lone_checkpoints_at_different_cycles_continue_in_one_batch(alone, tmp_p
     for result in got:
         assert_same_result(result, runs.get(result.seed) or run_one(config, result.seed))
     assert [cycle_of(folder, config, s) for s in SEEDS] == cycles  # (every 0: none written)
+
+
+def test_a_batch_killed_after_any_checkpoint_continues_bit_identical(alone, tmp_path) -> None:
+    """Each run's log cut after any of its frames, with the next frame torn (a batch killed
+    while appending it): the batch continues every run from that frame to its lone run."""
+    config, runs = alone
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    run_batch(config, SEEDS, checkpoints=folder, checkpoint_every=EVERY)
+    logs = {s: path_of(folder, config, s).read_bytes() for s in SEEDS}
+    ends = {s: [f.end for f in resume.frames(data)] for s, data in logs.items()}
+    assert min(len(e) for e in ends.values()) >= 3
+    for k in range(min(len(e) for e in ends.values()) - 1):
+        for s in SEEDS:
+            torn = logs[s][: ends[s][k] + 100]
+            path_of(folder, config, s).write_bytes(torn)
+        got = run_batch(config, SEEDS, checkpoints=folder, resume=True)
+        for result in got:
+            assert_same_result(result, runs[result.seed])
+
+
+KILLED_CHILD = """
+import sys
+from reproduce.batch import run_batch
+from reproduce.config import ExperimentConfig
+config = ExperimentConfig.from_dict(__import__("json").loads(sys.argv[2]))
+run_batch(config, {seeds}, checkpoints=sys.argv[1], checkpoint_every=3)
+"""
+
+
+def test_a_batch_sigkilled_while_it_appends_continues_bit_identical(tmp_path) -> None:
+    """A real SIGKILL of a batch that appends a frame to each run's log every 3 cycles, at
+    a random moment once every run has some: each log reads (a torn frame ignored) and
+    every run continues to its lone run."""
+    config = tiny("kinematic")
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    code = KILLED_CHILD.format(seeds=SEEDS)
+    args = [sys.executable, "-c", code, str(folder), json.dumps(config.to_dict())]
+    proc = subprocess.Popen(args, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 120
+        while not all(path_of(folder, config, s).is_file() for s in SEEDS):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        time.sleep(float(np.random.default_rng().uniform(0.0, 1.0)))
+    finally:
+        proc.kill()
+        proc.wait()
+    cycles = [cycle_of(folder, config, s) for s in SEEDS]
+    assert all(0 < c < CYCLES for c in cycles), cycles  # (killed before the end)
+    got = run_batch(config, SEEDS, checkpoints=folder, resume=True)
+    for result in got:
+        assert_same_result(result, run_one(config, result.seed))
 
 
 class SignalAt(Reporter):

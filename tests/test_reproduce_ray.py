@@ -148,7 +148,7 @@ def losing_task(lost_attempts: int, calls: list):
         if 0 in seeds and n <= lost_attempts:
             for seed in seeds[1:]:
                 yield "result", files_of(config, seed)
-            yield "checkpoint", {"seed": 0, "data": f"c{n}".encode()}
+            yield "checkpoint", {"seed": 0, "data": f"c{n}".encode(), "at": 0}
             yield FakeRay.exceptions.NodeDiedError("node n1 died")
         for seed in seeds:
             yield "result", files_of(config, seed)
@@ -408,10 +408,16 @@ def test_a_task_sends_each_runs_checkpoints_and_continues_from_them_bit_identica
     assert kinds[-len(seeds) :] == ["result"] * len(seeds)
     results = {p["seed"]: p["files"] for kind, p in whole if kind == "result"}
     firsts: dict[int, bytes] = {}
+    logs: dict[int, bytes] = {}  # each run's log as the driver writes it from the messages
     for kind, p in whole:
         if kind == "checkpoint":
             firsts.setdefault(p["seed"], p["data"])
+            assert p["at"] == len(logs.get(p["seed"], b""))  # each frame after the one before
+            logs[p["seed"]] = logs.get(p["seed"], b"") + p["data"]
     assert sorted(results) == sorted(firsts) == sorted(seeds)
+    for seed, log in logs.items():
+        sent = sum(1 for kind, p in whole if kind == "checkpoint" and p["seed"] == seed)
+        assert len(resume.frames(log)) == sent  # one chain, a frame per checkpoint
     cycles = {s: resume.read(data)[0]["cycle"] for s, data in firsts.items()}
     assert all(100 <= c < 300 for c in cycles.values())
     continued = list(run_task(config, seeds, firsts, 100))

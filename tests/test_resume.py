@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from fuzzkit import MUTATION, fuzz_settings, mutate
 from hypothesis import given
 from hypothesis import strategies as st
@@ -182,12 +183,29 @@ def test_run_many_resumes_and_removes_the_checkpoint_once_stored(checkpoint_byte
 
 
 # ---------------------------------------------------------------------- safe files
-def test_a_checkpoint_is_one_safetensors_file_of_tensors_and_json(checkpoint_bytes):
-    meta, tensors = resume.read(checkpoint_bytes)
-    assert meta["format"] == resume.FORMAT and meta["format_version"] == resume.FORMAT_VERSION
-    json.dumps(meta)  # plain JSON
-    assert {"env.bullet", "controller.network", "records.cycle.reward"} <= set(tensors)
-    assert b"pickle" not in checkpoint_bytes[:200] and checkpoint_bytes[8:9] == b"{"
+def split(data: bytes) -> list[bytes]:
+    """A checkpoint log's whole frames, each its own bytes."""
+    ends = [f.end for f in resume.frames(data)]
+    return [data[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def test_a_checkpoint_is_a_log_of_safetensors_frames_of_tensors_and_json(checkpoint_bytes):
+    """Each checkpoint appended one frame (a safetensors blob, JSON metadata) holding the
+    run's state and only the records since the frame before; the frames chain by digest."""
+    found = resume.frames(checkpoint_bytes)
+    assert len(found) == 2 and found[-1].end == len(checkpoint_bytes)
+    before = None
+    for frame, data in zip(found, split(checkpoint_bytes), strict=True):
+        meta, tensors = frame.meta, frame.tensors
+        assert meta["format"] == resume.FORMAT and meta["format_version"] == resume.FORMAT_VERSION
+        json.dumps(meta)  # plain JSON
+        assert st_load(data).keys() == tensors.keys() and data[8:9] == b"{"
+        assert {"env.bullet", "controller.network", "records.cycle.reward"} <= set(tensors)
+        since = 0 if before is None else before["cycle"]
+        assert meta["records_from"] == since and meta["previous"] == (before or {}).get("sha256")
+        assert len(tensors["records.cycle.reward"]) == meta["cycle"] - since  # its cycles only
+        before = meta
+    assert b"pickle" not in checkpoint_bytes and resume.read(checkpoint_bytes)[0] == before
 
 
 def _parts(data: bytes):
@@ -201,27 +219,52 @@ def _resigned(tensors, meta) -> bytes:
 
 
 def bad_variants(data: bytes) -> dict[str, tuple[bytes, str]]:
-    tensors, meta = _parts(data)
+    """Damaged logs of ``data``'s first two frames, each with the error it must raise."""
+    first, later = split(data)[:2]
+    tensors, meta = _parts(later)
     tampered = dict(tensors)
     tampered["records.cycle.reward"] = tampered["records.cycle.reward"].clone()
     tampered["records.cycle.reward"][3] += 1.0
     reward = st_save(tampered, metadata={"growsnn_run": json.dumps(meta)})
+    first_tensors, first_meta = _parts(first)
     return {
-        "truncated": (data[: len(data) // 2], "not a readable"),
-        "empty": (b"", "not a readable"),
-        "newer": (_resigned(tensors, {**meta, "format_version": 99}), "format version 99"),
-        "tampered": (reward, "checksum mismatch"),
+        "truncated": (first[: len(first) // 2], "no whole frame"),
+        "empty": (b"", "no whole frame"),
+        "newer": (first + _resigned(tensors, {**meta, "format_version": 99}), "format version 99"),
+        "tampered": (first + reward, "checksum mismatch"),
         "tampered-meta": (
-            st_save(tensors, metadata={"growsnn_run": json.dumps({**meta, "cycle": 5})}),
+            first + st_save(tensors, metadata={"growsnn_run": json.dumps({**meta, "cycle": 5})}),
             "checksum mismatch",
         ),
-        "other-run": (_resigned(tensors, {**meta, "seed": 77}), "another run"),
+        "other-run": (_resigned(first_tensors, {**first_meta, "seed": 77}), "another run"),
+        "without-its-first-frame": (later, "does not continue the frame before"),
+        "frames-swapped": (later + first, "does not continue the frame before"),
+        "spliced": (
+            first + _resigned(tensors, {**meta, "previous": "0" * 64}),
+            "does not continue the frame before",
+        ),
+        "version-1-after-the-first": (
+            first + _resigned(tensors, {**meta, "format_version": 1}),
+            "does not continue the frame before",
+        ),
     }
 
 
-@pytest.mark.parametrize(
-    "kind", ["truncated", "empty", "newer", "tampered", "tampered-meta", "other-run"]
-)
+BAD = [
+    "truncated",
+    "empty",
+    "newer",
+    "tampered",
+    "tampered-meta",
+    "other-run",
+    "without-its-first-frame",
+    "frames-swapped",
+    "spliced",
+    "version-1-after-the-first",
+]
+
+
+@pytest.mark.parametrize("kind", BAD)
 def test_bad_checkpoints_are_refused(checkpoint_bytes, tmp_path, kind):
     data, needle = bad_variants(checkpoint_bytes)[kind]
     path = tmp_path / "run.ckpt.safetensors"
@@ -252,6 +295,83 @@ def test_resume_with_a_bad_checkpoint_exits_2_before_anything_is_written(
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
+def test_a_torn_last_frame_is_ignored_and_overwritten_by_the_next_checkpoint(
+    reference, checkpoint_bytes, tmp_path
+):
+    """A frame cut short at any byte (a process killed while appending it) leaves the log
+    of the frames before it: the run resumes from the last whole frame, bit-identically, and
+    its next checkpoint writes over the torn bytes."""
+    first, later = split(checkpoint_bytes)
+    cycle = resume.frames(first)[0].meta["cycle"]
+    path = tmp_path / "run.ckpt.safetensors"
+    for cut in (1, 7, 8, 9, len(later) // 3, len(later) - 1):
+        path.write_bytes(first + later[:cut])
+        assert resume.verify(path, CFG, SEED)["cycle"] == cycle
+        assert resume.log_end(path) == resume.LogEnd(len(first), cycle, _parts(first)[1]["sha256"])
+    resumed = run_one(CFG, SEED, checkpoint=path, checkpoint_every=300, resume=True)
+    assert same_run(resumed, reference)
+    data = path.read_bytes()
+    assert data.startswith(first) and len(resume.frames(data)) > 1
+    assert resume.frames(data)[-1].end == len(data)  # no torn bytes left
+
+
+def test_write_at_replaces_at_byte_0_cuts_a_torn_tail_and_refuses_a_gap(checkpoint_bytes, tmp_path):
+    first, later = split(checkpoint_bytes)
+    path = tmp_path / "run.ckpt.safetensors"
+    path.write_bytes(b"an older run's log")
+    resume.write_at(path, first, 0)  # a fresh run's first frame replaces the file
+    assert path.read_bytes() == first
+    path.write_bytes(first + later[:50])  # a torn append
+    resume.write_at(path, later, len(first))
+    assert path.read_bytes() == checkpoint_bytes
+    with pytest.raises(resume.RunCheckpointError, match="expected at least"):
+        resume.write_at(path, later, len(checkpoint_bytes) + 1)
+    with pytest.raises(resume.RunCheckpointError, match="expected a log to append to"):
+        resume.write_at(tmp_path / "missing.ckpt.safetensors", later, len(first))
+    assert path.read_bytes() == checkpoint_bytes and not list(tmp_path.glob("*.tmp"))
+
+
+def test_resuming_from_each_frame_of_a_log_is_bit_identical(reference, checkpoint_bytes, tmp_path):
+    """A run killed right after any of its checkpoints continues from that frame."""
+    path = tmp_path / "run.ckpt.safetensors"
+    found = resume.frames(checkpoint_bytes)
+    for frame in found[:-1]:  # (the last: test_resume_from_a_checkpoint_ends_bit_identical)
+        path.write_bytes(checkpoint_bytes[: frame.end])
+        assert resume.verify(path, CFG, SEED)["cycle"] == frame.meta["cycle"]
+        assert same_run(run_one(CFG, SEED, checkpoint=path, resume=True), reference)
+
+
+def as_version_1(data: bytes) -> bytes:
+    """The checkpoint the code of format version 1 wrote at the log's last cycle: one
+    safetensors file holding the run's state and all its records so far."""
+    found = resume.frames(data)
+    tensors = dict(found[-1].tensors)
+    for name in tensors:
+        if name.startswith(("records.cycle.", "records.size.")):
+            tensors[name] = torch.cat([f.tensors[name] for f in found])
+    meta = {k: v for k, v in found[-1].meta.items() if k not in ("records_from", "previous")}
+    return _resigned(tensors, {**meta, "format_version": 1})
+
+
+def test_a_version_1_checkpoint_resumes_and_is_continued_with_version_2_frames(
+    reference, checkpoint_bytes, tmp_path
+):
+    old = as_version_1(checkpoint_bytes)
+    path = tmp_path / "run.ckpt.safetensors"
+    path.write_bytes(old)
+    (frame,) = resume.frames(old)
+    assert frame.meta["format_version"] == 1 and frame.end == len(old)
+    assert resume.verify(path, CFG, SEED)["cycle"] == resume.read(checkpoint_bytes)[0]["cycle"]
+    # continued with checkpoints: version 2 frames after the old one, and each resumes
+    assert same_run(run_one(CFG, SEED, checkpoint=path, checkpoint_every=150, resume=True),
+                    reference)  # fmt: skip
+    found = resume.frames(path.read_bytes())
+    assert path.read_bytes().startswith(old) and len(found) > 1
+    assert {f.meta["format_version"] for f in found[1:]} == {resume.FORMAT_VERSION}
+    path.write_bytes(path.read_bytes()[: found[1].end])
+    assert same_run(run_one(CFG, SEED, checkpoint=path, resume=True), reference)
+
+
 @fuzz_settings(200)
 @given(mutations=st.lists(MUTATION, min_size=1, max_size=4), header=st.booleans())
 def test_fuzzed_checkpoints_read_cleanly_or_raise_the_clear_error(
@@ -263,4 +383,4 @@ def test_fuzzed_checkpoints_read_cleanly_or_raise_the_clear_error(
     except resume.RunCheckpointError as exc:
         assert "\n" not in str(exc)
         return
-    assert meta["seed"] == SEED  # only an unchanged payload passes the checksum
+    assert meta["seed"] == SEED  # only unchanged frames pass (a torn tail is cut off)
