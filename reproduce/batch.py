@@ -65,6 +65,7 @@ from .runner import (
     RunRecords,
     RunResult,
     exact_in_contact,
+    loop_gc,
     make_controller,
     restore_records,
     run_one,
@@ -313,7 +314,7 @@ def _run_group(
                 )
                 for i, (f, s) in enumerate(zip(files, seeds, strict=True))
             ]
-        with stop_on_signals(writers is not None) as stop:
+        with stop_on_signals(writers is not None) as stop, loop_gc():
             step_batch(batch, reporters, block, writers, stop)
     finally:
         batch.env.close()

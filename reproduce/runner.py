@@ -12,6 +12,7 @@ never inside one cycle.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import random
 import signal
@@ -275,7 +276,7 @@ def run_one(
             saver = CheckpointWriter(
                 Path(checkpoint), config, seed, checkpoint_every, records, t0, state.log
             )
-        with stop_on_signals(saver is not None) as stop:
+        with stop_on_signals(saver is not None) as stop, loop_gc():
             run_cycles(env, controller, state, records, config.record_every, block,
                        reporters, saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
@@ -349,6 +350,36 @@ class CheckpointWriter:
         state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall, self.log)
         self.log = resume_.save(self.path, self.config, self.seed, state)
         self.saved_at = done
+
+
+#: The garbage collector's first threshold while a closed loop runs (:func:`loop_gc`;
+#: Python's default is 700).
+LOOP_GC_THRESHOLD = 10_000
+
+
+@contextlib.contextmanager
+def loop_gc(threshold: int = LOOP_GC_THRESHOLD) -> Iterator[None]:
+    """Python's garbage collector set for a closed loop while the block runs, put back
+    afterwards. The objects alive when the loop starts (the interpreter's, torch's,
+    pybullet's, the runs' own: ~200 000) are frozen out of its reach (``gc.freeze``), so that
+    a full collection in the loop visits only the objects made since (a few ms, against
+    100-250 ms with every object: bench/RESULTS.md), and a young collection comes after
+    ``threshold`` allocations instead of 700 (a cycle of a batch makes and frees hundreds of
+    tensors and tuples, and each young collection costs ~0.5 ms). The collector still runs:
+    cyclic garbage made in the loop is collected, frozen objects are freed by reference
+    counting as ever, and only cyclic garbage among them waits for the end of the block. If
+    objects are frozen already (a loop inside a loop), the outer block's settings stay."""
+    if gc.get_freeze_count():
+        yield
+        return
+    before = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(threshold, *before[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
+        gc.unfreeze()
 
 
 @contextlib.contextmanager
@@ -543,6 +574,7 @@ __all__ = [
     "CYCLE_COLUMNS",
     "DEFAULT_BLOCK",
     "DETERMINISTIC_CONTROLLERS",
+    "LOOP_GC_THRESHOLD",
     "NUM_SONARS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
@@ -551,6 +583,7 @@ __all__ = [
     "RunRecords",
     "RunResult",
     "exact_in_contact",
+    "loop_gc",
     "make_controller",
     "replay",
     "restore_records",

@@ -25,6 +25,7 @@ from reproduce.experiment import Plan, Report, reuse_line, run_script
 from reproduce.parallel import Sweep
 from reproduce.plots import plot_table1
 from reproduce.runner import TABLE1_ROWS, RunResult, seed_independent, table1_row
+from reproduce.store import Job
 
 BASELINES = ("random", "braitenberg", "handwired")
 EXTRA_ROWS = ("inhibitory_axons_local", "inhibitory_axons_learned", "hidden_neurons", "layers")
@@ -218,15 +219,25 @@ def build_doc(
 
 
 # ---------------------------------------------------------------------- main
+def table1_jobs(
+    config: ExperimentConfig, runs: int, baseline_runs: int, seed: int = 0
+) -> list[Job]:
+    """Table 1's runs: ``runs`` of ``config`` (seeds seed..seed+runs-1), then each baseline's
+    ``baseline_runs`` (:data:`BASELINES`, ``config`` with that controller); a baseline that
+    gives the same run for every seed (``runner.seed_independent``) runs once."""
+    base_seeds = cli.seeds(seed, baseline_runs)
+    jobs = [(config, s) for s in cli.seeds(seed, runs)]
+    for b in BASELINES:
+        bc = config.replace(controller=b)
+        jobs += [(bc, s) for s in (base_seeds[:1] if seed_independent(bc) else base_seeds)]
+    return jobs
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser, args = cli.parse_args(Args, argv, "table1.py", __doc__)
     config = cli.experiment_config(parser, args, controller="growsnn")
-    base_seeds = cli.seeds(args.seed, args.baseline_runs)
     baseline_configs = {b: config.replace(controller=b) for b in BASELINES}
-    jobs = [(config, s) for s in cli.seeds(args.seed, args.runs)]
-    # a baseline that gives the same run for every seed (runner.seed_independent) runs once
-    for bc in baseline_configs.values():
-        jobs += [(bc, s) for s in (base_seeds[:1] if seed_independent(bc) else base_seeds)]
+    jobs = table1_jobs(config, args.runs, args.baseline_runs, args.seed)
     plan = Plan(
         "table1",
         "Table 1",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 
 import numpy as np
@@ -18,6 +20,7 @@ from reproduce.runner import (
     TABLE1_ROWS,
     Reporter,
     RunRecords,
+    loop_gc,
     replay,
     run_one,
     seed_independent,
@@ -292,3 +295,49 @@ def test_loop_cost_times_the_runner_loop_against_a_bare_loop():
     assert set(cost) == {"bare_us", "runner_us", "overhead_us_per_cycle"}
     assert cost["bare_us"] > 0 and cost["runner_us"] > 0
     assert cost["overhead_us_per_cycle"] == pytest.approx(cost["runner_us"] - cost["bare_us"])
+
+
+class _Node:
+    """A reference cycle's member, counted when the collector frees it."""
+
+    freed = 0
+
+    def __init__(self) -> None:
+        self.other = self
+
+    def __del__(self) -> None:
+        _Node.freed += 1
+
+
+def test_the_loop_gc_freezes_what_exists_collects_what_the_loop_makes_and_restores():
+    before, enabled = gc.get_threshold(), gc.isenabled()
+    gc.disable()  # (no automatic collection in between: only the test's own)
+    try:
+        _Node.freed = 0
+        old = _Node()  # cyclic garbage made before the loop: frozen, freed after it
+        del old
+        with loop_gc(threshold=5000):
+            assert gc.get_freeze_count() > 0 and gc.get_threshold() == (5000, *before[1:])
+            frozen = gc.get_freeze_count()
+            with loop_gc(threshold=123):  # a loop inside a loop keeps the outer settings
+                assert gc.get_threshold()[0] == 5000 and gc.get_freeze_count() == frozen
+            assert gc.get_threshold()[0] == 5000 and gc.get_freeze_count() == frozen
+            made = _Node()
+            del made
+            gc.collect()
+            assert _Node.freed == 1  # the loop's own cyclic garbage is collected
+        assert gc.get_freeze_count() == 0 and gc.get_threshold() == before
+        gc.collect()
+        assert _Node.freed == 2  # the frozen garbage once the loop is done
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def test_a_run_is_the_same_with_the_default_collector(grown, monkeypatch):
+    """The collector's settings change when garbage is freed, never a result."""
+    import reproduce.runner as runner
+
+    monkeypatch.setattr(runner, "loop_gc", contextlib.nullcontext)
+    again = run_one(ExperimentConfig(cycles=CYCLES), seed=3)
+    assert again.table1 == grown.table1 and to_bytes(again.network) == to_bytes(grown.network)
