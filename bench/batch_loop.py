@@ -31,6 +31,8 @@ Nothing here asserts a speed. ``bench/run.py`` takes its figures from the same f
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import json
 import math
 import os
@@ -51,7 +53,13 @@ from growsnn_torch import warm_up  # noqa: E402
 from reproduce import resume  # noqa: E402
 from reproduce.batch import start_batch, step_batch  # noqa: E402
 from reproduce.config import ExperimentConfig  # noqa: E402
-from reproduce.runner import RunRecords, make_controller, run_cycles  # noqa: E402
+from reproduce.runner import (  # noqa: E402
+    Reporter,
+    RunRecords,
+    loop_gc,
+    make_controller,
+    run_cycles,
+)
 from sim import PeoplebotWanderEnv  # noqa: E402
 
 SIZES = (1, 10, 25, 50)
@@ -116,12 +124,53 @@ def _timed(
     return call
 
 
-def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
+class FullCollections:
+    """While its ``with`` block runs: the wall time (s) of each full (generation 2) garbage
+    collection, in ``seconds``."""
+
+    def __init__(self) -> None:
+        self.seconds: list[float] = []
+        self._t0 = 0.0
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if info["generation"] == 2:
+            if phase == "start":
+                self._t0 = time.perf_counter()
+            else:
+                self.seconds.append(time.perf_counter() - self._t0)
+
+    def __enter__(self) -> FullCollections:
+        gc.callbacks.append(self._on_gc)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        gc.callbacks.remove(self._on_gc)
+
+
+class MemoryTrace(Reporter):
+    """Samples the process's resident memory (MB) and the objects the garbage collector
+    tracks (outside those frozen, ``gc.freeze``) after each block of a batch's cycles
+    (``samples``: (cycles done, MB, objects))."""
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[int, float, int]] = []
+
+    def on_cycle_block(self, records: RunRecords, start: int, end: int) -> None:
+        if not self.samples or self.samples[-1][0] != end:  # (called once per run)
+            self.samples.append((end, rss_mb(), len(gc.get_objects())))
+
+
+def batched(
+    physics: str, n: int, cycles: int, collector: bool = True, trace: MemoryTrace | None = None
+) -> dict[str, Any]:
     """One batch of ``n`` runs: robot-cycles per second (wall), the process CPU µs per
     robot-cycle, the population's and the env's per-cycle times (s), the env's CPU µs per
     robot-cycle, each whole cycle's wall and thread CPU time (s: coding, network, physics and
-    records, from one population step's start to the next's), and the robots' path
-    (``[cycles + 1, n, 3]``: start pose, then (x, y, yaw) after each cycle)."""
+    records, from one population step's start to the next's), the wall time of each full
+    garbage collection (s), and the robots' path (``[cycles + 1, n, 3]``: start pose, then
+    (x, y, yaw) after each cycle). ``collector``: with the garbage collector set as the
+    runner sets it for a batch (``reproduce.runner.loop_gc``), else Python's defaults;
+    ``trace``: sampled after each block of 1000 cycles."""
     batch = start_batch(config_of(physics, cycles), range(n))
     network: list[float] = []
     starts: list[float] = []
@@ -133,10 +182,12 @@ def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
         batch.population.step, network, starts, cpu_starts=cpu_starts
     )
     batch.env.step = _timed(batch.env.step, physics_, cpu=physics_cpu)  # type: ignore[method-assign]
+    setting = loop_gc() if collector else contextlib.nullcontext()
     try:
-        t0, c0 = time.perf_counter(), time.process_time()
-        step_batch(batch)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        with FullCollections() as full, setting:
+            t0, c0 = time.perf_counter(), time.process_time()
+            step_batch(batch, [trace] if trace is not None else [])
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         batch.env.close()
     c = batch.records.cycle
@@ -151,6 +202,7 @@ def batched(physics: str, n: int, cycles: int) -> dict[str, Any]:
         "physics_cpu": 1e6 * sum(physics_cpu) / (n * cycles),
         "loop": np.diff(starts),
         "loop_cpu": np.diff(cpu_starts),
+        "full_gc": full.seconds,
         "path": path,
     }
 
@@ -170,8 +222,10 @@ def batch_figures(done: Sequence[dict[str, Any]], n: int) -> dict[str, Any]:
     repeat): medians over the repeats of the rates, medians (``*_us``) and means
     (``*_mean_us``) of the per-cycle times over all cycles, per run-cycle (network) or
     robot-cycle (physics), and the latencies of one population step (``population_ms``),
-    one whole cycle (``loop_ms``) and its thread CPU time (``loop_cpu_ms``)."""
+    one whole cycle (``loop_ms``) and its thread CPU time (``loop_cpu_ms``), and the full
+    garbage collections (``full_gc``: how many in all repeats, the longest in ms)."""
     net = np.concatenate([d["network"] for d in done])
+    full_gc = [s for d in done for s in d["full_gc"]]
     phys = np.concatenate([d["physics"] for d in done])
     return {
         "n": n,
@@ -185,13 +239,17 @@ def batch_figures(done: Sequence[dict[str, Any]], n: int) -> dict[str, Any]:
         "population_ms": quantiles_ms(net),
         "loop_ms": quantiles_ms(np.concatenate([d["loop"] for d in done])),
         "loop_cpu_ms": quantiles_ms(np.concatenate([d["loop_cpu"] for d in done])),
+        "full_gc": {"count": len(full_gc), "max_ms": 1e3 * max(full_gc, default=0.0)},
     }
 
 
 def worker(physics: str, n: int, cycles: int) -> dict[str, Any]:
     """One batch of ``n`` runs of ``cycles`` cycles in a fresh process, as a worker steps it
-    (records sized for ``cycles``): :func:`batch_figures` of it, its resident memory at the
-    end (``rss_mb``) and at its peak (``peak_rss_mb``, MB)."""
+    (records sized for ``cycles``, the garbage collector set as the runner sets it):
+    :func:`batch_figures` of it, its resident memory at the end (``rss_mb``) and at its peak
+    (``peak_rss_mb``, MB), and ``memory``: (cycles done, MB, objects the collector tracks
+    outside those frozen at the start) after each block of 1000 cycles
+    (:class:`MemoryTrace`)."""
     out = subprocess.run(
         [sys.executable, __file__, "--worker-of", physics, str(n), "--cycles", str(cycles)],
         capture_output=True, text=True, check=True,
@@ -213,6 +271,17 @@ def measure_loops(
             for n in sizes:
                 runs[mode, n].append(batched(mode, n, cycles))
     return solo, runs
+
+
+def measure_collector(physics: str, n: int, cycles: int, repeats: int) -> dict[str, Any]:
+    """A batch of ``n`` runs (``cycles`` cycles) with the garbage collector set as the runner
+    sets it (``runner``) and with Python's defaults (``default``), alternated ``repeats``
+    times: :func:`batch_figures` of each."""
+    done: dict[str, list[dict[str, Any]]] = {"runner": [], "default": []}
+    for i in range(repeats):
+        for key in ("runner", "default") if i % 2 == 0 else ("default", "runner"):
+            done[key].append(batched(physics, n, cycles, collector=key == "runner"))
+    return {key: batch_figures(runs, n) for key, runs in done.items()}
 
 
 def loop_table(
@@ -248,8 +317,10 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     if args.worker_of:  # (the child of worker)
         mode, n = args.worker_of[0], int(args.worker_of[1])
-        figures = batch_figures([batched(mode, n, args.cycles)], n)
-        print(json.dumps({**figures, "rss_mb": rss_mb(), "peak_rss_mb": rss_mb("VmHWM")}))
+        trace = MemoryTrace()
+        figures = batch_figures([batched(mode, n, args.cycles, trace=trace)], n)
+        memory = {"rss_mb": rss_mb(), "peak_rss_mb": rss_mb("VmHWM"), "memory": trace.samples}
+        print(json.dumps({**figures, **memory}))
         return
     modes = tuple(args.modes.split(","))
     if not modes or any(m not in MODES for m in modes):

@@ -39,11 +39,12 @@ none). Figures:
   ``tracking_overhead_in_run``: the tracked run against itself minus the time
   spent in the reporter's hooks; ``tracking_overhead_in_run_cpu``: the same in process CPU
   time;
-- ``table1_wall_min``: Table 1 at the paper's size (50 runs x 20000 cycles plus 5 + 5
-  baseline runs on ``os.cpu_count()`` workers, and the parent's MLflow logging of the 60
-  runs, which overlaps them), *estimated* from this bench's closed-loop run (scaled to 20000
-  cycles in ``--quick``), its physics floor (for the baselines) and the tracked run's hook
-  time, not timed.
+- ``table1_wall_min``: the minutes of runs of ``python reproduce/table1.py`` with its
+  defaults (57 runs x 20000 cycles), *estimated*, not timed, from this bench's figures as
+  the runner runs them today: its tasks (``reproduce.batch.tasks_of``: batches) on
+  ``os.cpu_count()`` workers, costed by the measured kinematic batches (below), their
+  checkpoints (``checkpoint_write_ms``) and the tracked run's hook time
+  (:func:`table1_estimate`).
 
 Runs stepped together (``bench/batch_loop.py``'s functions; the default Table 1 config,
 growsnn with growth and learning live, fresh networks, seeds 0..N-1):
@@ -72,7 +73,28 @@ growsnn with growth and learning live, fresh networks, seeds 0..N-1):
   time, ``population_step_latency_*`` one ``Population.step``;
   ``worker_kinematic_50_peak_rss_mb``: that process's peak resident memory, and
   ``worker_dynamic_<M>_peak_rss_mb`` the same of a worker stepping M dynamic runs, M =
-  ``reproduce.batch.MAX_DYNAMIC_BATCH`` (the largest dynamic batch a worker is given).
+  ``reproduce.batch.MAX_DYNAMIC_BATCH`` (the largest dynamic batch a worker is given);
+  ``worker_kinematic_50_rss_end_mb``: the first worker's resident memory after its last
+  block of 1000 cycles, against its first block's plus the records written since, and
+  ``worker_kinematic_50_gc_objects_end`` the objects the garbage collector tracks then
+  (beyond those frozen at the loop's start), against the first block's. The workers run
+  with the garbage collector as the runner sets it for a loop
+  (``reproduce.runner.loop_gc``);
+- ``collector_50_*``: the kinematic batch of 50 with that setting against Python's default
+  collector, alternated (the loops' cycles and repeats): one whole cycle's latency
+  (``cycle_latency_{p50,p99.9,max}_ms``), the longest full collection (``full_gc_max_ms``;
+  0 when there was none) and the robot-cycles per second.
+
+Checkpoints (``bench/checkpoints.py``; a checkpoint appends a frame to the run's log,
+against the rewrite of all records so far that each checkpoint made before):
+
+- ``checkpoint_write_ms`` (``_cpu_``): the mean wall (process CPU) ms of one run's
+  checkpoint at each checkpoint cycle of a 20000-cycle run (every 2000; 2000 cycles every
+  200 in ``--quick``), against the rewrite; ``checkpoint_mb_per_run``: the bytes those
+  checkpoints write;
+- ``batch_checkpoints_{append,rewrite}_wall_s``: a batch of 25 runs of 20000 cycles
+  (5 of 2000 in ``--quick``) checkpointed every 2000 (200) cycles by each path, against the
+  same batch without checkpoints, each in a fresh process.
 
 Those figures' targets (:data:`BATCH_TARGETS`) are printed with met / not met, and are in
 ``meta.targets``.
@@ -85,6 +107,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import heapq
 import json
 import math
 import os
@@ -107,6 +130,7 @@ from batch_loop import (  # noqa: E402
     MODES,
     config_of,
     loop_table,
+    measure_collector,
     measure_loops,
     print_loop_table,
     rss_mb,
@@ -114,11 +138,13 @@ from batch_loop import (  # noqa: E402
 from batch_loop import SIZES as BATCH_SIZES  # noqa: E402
 from batch_loop import worker as batch_worker  # noqa: E402
 from c_floor import measure_floors  # noqa: E402
+from checkpoints import batch_costs, frame_costs  # noqa: E402
 from numpy_reference import NumpyReference, grow_network  # noqa: E402
 from scaling import measure_scaling  # noqa: E402
 
 from growsnn_torch import warm_up  # noqa: E402
 from reproduce.batch import MAX_DYNAMIC_BATCH  # noqa: E402
+from reproduce.runner import CYCLE_COLUMNS  # noqa: E402
 
 #: the per-run targets, by figure name: (comparison, bound) on value or ratio. The
 #: per-run network-cycle and closed-loop bounds are kept for comparison only: the way to
@@ -136,7 +162,7 @@ TARGETS = {
     "tracking_overhead_cpu": "ratio <= 1.05x",
     "tracking_overhead_in_run": "ratio <= 1.05x",
     "tracking_overhead_in_run_cpu": "ratio <= 1.05x",
-    "table1_wall_min": "value <= 5 min",
+    "table1_wall_min": "value <= 1.5 min",
 }
 
 
@@ -487,23 +513,51 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
 
 
 def table1_estimate(
-    loop: dict, floor_ms: float, log_s: float, cycles: int = 20000
+    loops: list[dict], worker_rate: float, frame_ms: float, log_s: float
 ) -> tuple[dict, dict]:
-    """Minutes for ``python reproduce/table1.py``: 50 growsnn runs at this bench's measured
-    wall time per cycle and 10 baseline runs at the physics floor, and the parent's MLflow
-    logging of the 60 runs (``log_s`` per run: the tracked run's hook time, an upper bound for
-    the lighter baseline runs), spread over the cores: the parent logs each run as soon as it
-    is stored, on the cores the workers use, so only the last run's logging comes after."""
+    """Minutes of runs for ``python reproduce/table1.py`` with its defaults, as it runs them
+    today: its 57 jobs (``reproduce.table1.table1_jobs``) in the tasks that
+    ``reproduce.batch.tasks_of`` makes for ``os.cpu_count()`` workers, each task taken by
+    the next free worker in that order. A task's time is its estimated CPU cost
+    (``reproduce.batch.batch_cost``, whose ratios size the tasks) scaled so that a batch of
+    25 kinematic growsnn runs costs what this bench measured (``loops``: the 1000-cycle
+    loop of 25, times the whole-run worker's rate at N = 50 over the 1000-cycle loop's, for
+    networks that grow and learn over 20000 cycles), plus its runs' checkpoints
+    (``frame_ms`` each, every ``reproduce.resume.DEFAULT_EVERY`` cycles), plus the parent's
+    MLflow logging of the 57 runs (``log_s`` per run: the tracked run's hook time, an upper
+    bound for the baselines), spread over the workers, and the last run's. Estimated, not
+    timed."""
+    from reproduce.batch import batch_cost, tasks_of
+    from reproduce.config import ExperimentConfig
+    from reproduce.resume import DEFAULT_EVERY
+    from reproduce.table1 import table1_jobs
+
     workers = os.cpu_count() or 1
-    growsnn_s = loop["per_cycle_ms"] / 1e3 * cycles
-    baseline_s = floor_ms / 1e3 * cycles
-    total_s = (50 * growsnn_s + 10 * baseline_s + 60 * log_s) / workers + log_s
+    row = {(r["loop"], r["physics"], r["n"]): r for r in loops}
+    loop25, loop50 = row["batch", "kinematic", 25], row["batch", "kinematic", 50]
+    config = ExperimentConfig()  # Table 1's defaults: kinematic growsnn runs of 20000 cycles
+    per_cycle_s = 25 / loop25["rate"] * loop50["rate"] / worker_rate
+    scale = per_cycle_s / batch_cost(config, 25, cycles=1)
+    frames = len(range(DEFAULT_EVERY, config.cycles, DEFAULT_EVERY))
+    jobs = table1_jobs(config, 50, 5)
+    tasks = tasks_of(jobs, workers, batch=True)
+    costs = [
+        scale * batch_cost(c, len(seeds)) + len(seeds) * frames * frame_ms / 1e3
+        for c, seeds in tasks
+    ]
+    free = [0.0] * workers
+    for cost in costs:
+        heapq.heapreplace(free, free[0] + cost)
+    total_s = max(free) + len(jobs) * log_s / workers + log_s
     info = {
         "workers": workers,
-        "growsnn_run_s": growsnn_s,
-        "baseline_run_s": baseline_s,
+        "tasks": [
+            [c.controller, len(seeds), cost] for (c, seeds), cost in zip(tasks, costs, strict=True)
+        ],
+        "batch_25_cycle_s": per_cycle_s,
+        "checkpoint_frame_ms": frame_ms,
         "logging_per_run_s": log_s,
-        "logging_s": 60 * log_s,
+        "workers_busy_s": sorted(free),
     }
     return _entry("table1_wall_min", total_s / 60.0, "min"), info
 
@@ -549,13 +603,16 @@ BATCH_TARGETS: dict[str, Target] = {
 def measure_batches(cycles: int, repeats: int, worker_cycles: int) -> tuple[list[dict], dict]:
     """Runs stepped one at a time and together, side by side (``bench/batch_loop.py``): the
     loops of :func:`batch_loop.measure_loops` in both physics modes at N = 1, 10, 25, 50
-    (``cycles`` cycles, ``repeats`` interleaved repeats, medians); two full-size worker
+    (``cycles`` cycles, ``repeats`` interleaved repeats, medians); the kinematic batch of 50
+    with the garbage collector as the runner sets it and with Python's defaults
+    (:func:`batch_loop.measure_collector`, as many cycles and repeats); two full-size worker
     processes (:func:`batch_loop.worker`, ``worker_cycles`` cycles: 50 kinematic runs, and
     the largest dynamic batch a worker is given, ``reproduce.batch.MAX_DYNAMIC_BATCH``); and
     the floors under the kinematic world's geometry (``bench/c_floor.py``) on the path of the
     kinematic batch of 50."""
     solo, runs = measure_loops(MODES, BATCH_SIZES, cycles, repeats)
     rows = loop_table(solo, runs)
+    collector = measure_collector("kinematic", 50, cycles, repeats)
     path = runs["kinematic", 50][-1]["path"]
     floors = measure_floors(path, config_of("kinematic", cycles).env, repeats=3)
     kin = batch_worker("kinematic", 50, worker_cycles)
@@ -599,15 +656,64 @@ def measure_batches(cycles: int, repeats: int, worker_cycles: int) -> tuple[list
         ),
         _entry("worker_kinematic_50_peak_rss_mb", kin["peak_rss_mb"], "MB"),
         _entry(f"worker_dynamic_{MAX_DYNAMIC_BATCH}_peak_rss_mb", dyn["peak_rss_mb"], "MB"),
+        *collector_entries(collector, kin),
     ]
     info = {
         "cycles": cycles,
         "repeats": repeats,
         "loops": rows,
+        "collector": collector,
         "floors": floors,
         "workers": {"kinematic_50": kin, f"dynamic_{MAX_DYNAMIC_BATCH}": dyn},
         "worker_cycles": worker_cycles,
     }
+    return entries, info
+
+
+def collector_entries(collector: dict, kin: dict) -> list[dict]:
+    """The kinematic batch of 50 with the garbage collector as the runner sets it against
+    Python's defaults (:func:`batch_loop.measure_collector`): the latency of one whole cycle,
+    the longest full collection, the robot-cycles per second; and from the 20000-cycle
+    worker (the runner's setting), its memory after its last block of 1000 cycles against
+    its first: the resident MB against the first block's plus the records written since
+    (each cycle's row of 50 runs' records), and the objects the collector tracks."""
+    ours, default = collector["runner"], collector["default"]
+    (first, rss0, objects0), (last, rss1, objects1) = kin["memory"][0], kin["memory"][-1]
+    row_bytes = sum(np.dtype(t).itemsize for t in CYCLE_COLUMNS.values())
+    records_mb = 50 * (last - first) * row_bytes / 2**20
+    latency, full_gc = ours["loop_ms"], ours["full_gc"]["max_ms"]
+    return [
+        *(
+            _entry(f"collector_50_cycle_latency_{q}_ms", latency[q], "ms", default["loop_ms"][q])
+            for q in ("p50", "p99.9", "max")
+        ),
+        _entry("collector_50_full_gc_max_ms", full_gc, "ms", default["full_gc"]["max_ms"]),
+        _entry("collector_50_robot_cycles_per_s", ours["rate"], "1/s", default["rate"]),
+        _entry("worker_kinematic_50_rss_end_mb", rss1, "MB", rss0 + records_mb),
+        _entry("worker_kinematic_50_gc_objects_end", float(objects1), "1", float(objects0)),
+    ]
+
+
+def measure_checkpoints(
+    cycles: int, every: int, repeats: int, runs: int
+) -> tuple[list[dict], dict]:
+    """Checkpoints appended as frames against rewritten with all records so far
+    (``bench/checkpoints.py``): one run's checkpoint writes at each checkpoint cycle of a
+    ``cycles``-cycle run (every ``every``, ``repeats`` alternated repeats), and a batch of
+    ``runs`` runs of ``cycles`` cycles without checkpoints and with them by each path."""
+    frames = frame_costs(cycles, every, repeats)
+    batches = batch_costs(runs, cycles, every)
+    new, old, none = frames["append"], frames["rewrite"], batches["none"]
+    entries = [
+        _entry("checkpoint_write_ms", new["ms"], "ms", old["ms"]),
+        _entry("checkpoint_write_cpu_ms", new["cpu_ms"], "ms", old["cpu_ms"]),
+        _entry("checkpoint_mb_per_run", new["bytes"] / 1e6, "MB", old["bytes"] / 1e6),
+        *(
+            _entry(f"batch_checkpoints_{how}_wall_s", batches[how]["wall_s"], "s", none["wall_s"])
+            for how in ("append", "rewrite")
+        ),
+    ]
+    info = {"cycles": cycles, "every": every, "runs": runs, "frames": frames, "batches": batches}
     return entries, info
 
 
@@ -642,14 +748,20 @@ def main(argv: list[str] | None = None) -> int:
     batch_entries, batch_info = measure_batches(
         *((100, 1, 300) if args.quick else (1000, 3, 20000))
     )
+    ckpt_entries, ckpt_info = measure_checkpoints(
+        *((2000, 200, 1, 5) if args.quick else (20000, 2000, 3, 25))
+    )
     t1_entry, t1_info = table1_estimate(
-        loop_info, loop_info["floor_mean_ms"], min(track_info["hook_s"])
+        batch_info["loops"],
+        batch_info["workers"]["kinematic_50"]["rate"],
+        ckpt_info["frames"]["append"]["ms"],
+        min(track_info["hook_s"]),
     )
     op_floor = _entry(
         "network_cycle_op_floor_us", size["torch_ops_per_cycle"] * size["one_op_us"], "us"
     )
     entries = [cycle_entry, op_floor, *loop_entries, *scale_entries, *track_entries, t1_entry]
-    entries += batch_entries
+    entries += batch_entries + ckpt_entries
     verdicts = {
         e["name"]: {
             "target": BATCH_TARGETS[e["name"]].text(),
@@ -679,6 +791,7 @@ def main(argv: list[str] | None = None) -> int:
         "tracking": track_info,
         "table1_estimate": t1_info,
         "batches": batch_info,
+        "checkpoints": ckpt_info,
         "targets": verdicts,
         "bench_wall_s": time.perf_counter() - t_start,
     }

@@ -78,7 +78,19 @@ EXPECTED = {
     ),
     "worker_kinematic_50_peak_rss_mb",
     "worker_dynamic_8_peak_rss_mb",
+    *(f"collector_50_cycle_latency_{q}_ms" for q in ("p50", "p99.9", "max")),
+    "collector_50_full_gc_max_ms",
+    "collector_50_robot_cycles_per_s",
+    "worker_kinematic_50_rss_end_mb",
+    "worker_kinematic_50_gc_objects_end",
+    "checkpoint_write_ms",
+    "checkpoint_write_cpu_ms",
+    "checkpoint_mb_per_run",
+    "batch_checkpoints_append_wall_s",
+    "batch_checkpoints_rewrite_wall_s",
 }
+#: figures that may be 0 (with their baselines): a short loop may have no full collection
+MAY_BE_ZERO = {"collector_50_full_gc_max_ms"}
 #: present where a C compiler is
 C_FLOOR = "floor_c_us_per_robot_cycle"
 
@@ -147,10 +159,14 @@ def test_bench_run_quick_writes_json(tmp_path):
     assert set(figures) == EXPECTED | ({C_FLOOR} if compiler else set())
     for e in figures.values():
         assert set(e) == {"name", "value", "unit", "baseline", "ratio"}
-        assert math.isfinite(e["value"]) and e["value"] > 0
+        zero = 0.0 if e["name"] in MAY_BE_ZERO else None
+        assert math.isfinite(e["value"]) and (e["value"] > 0 or e["value"] == zero)
         if e["baseline"] is not None:
-            assert math.isfinite(e["baseline"]) and e["baseline"] > 0
-            assert math.isfinite(e["ratio"]) and e["ratio"] > 0
+            assert math.isfinite(e["baseline"]) and (e["baseline"] > 0 or e["baseline"] == zero)
+            if e["baseline"] == 0:
+                assert e["ratio"] is None
+            else:
+                assert math.isfinite(e["ratio"]) and (e["ratio"] > 0 or e["value"] == zero)
     assert figures["network_cycle_us"]["baseline"] is not None
     assert figures["closed_loop_cycle_ms"]["baseline"] is not None
     # runs stepped together: each population against the run alone in its mode, of this run;
