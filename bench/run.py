@@ -39,12 +39,13 @@ none). Figures:
   ``tracking_overhead_in_run``: the tracked run against itself minus the time
   spent in the reporter's hooks; ``tracking_overhead_in_run_cpu``: the same in process CPU
   time;
-- ``table1_wall_min``: the minutes of runs of ``python reproduce/table1.py`` with its
-  defaults (57 runs x 20000 cycles), *estimated*, not timed, from this bench's figures as
-  the runner runs them today: its tasks (``reproduce.batch.tasks_of``: batches) on
-  ``os.cpu_count()`` workers, costed by the measured kinematic batches (below), their
-  checkpoints (``checkpoint_write_ms``) and the tracked run's hook time
-  (:func:`table1_estimate`).
+- ``table1_wall_min``, ``table1_cpu_min``: the minutes of runs of ``python
+  reproduce/table1.py`` with its defaults (57 runs x 20000 cycles), *estimated*, not timed,
+  from this bench's figures as the runner runs them today: its tasks
+  (``reproduce.batch.tasks_of``: batches) on ``os.cpu_count()`` workers, costed by the
+  measured kinematic batches (below), their checkpoints (``checkpoint_write_ms``) and the
+  tracked run's hook time, from wall times (each worker as busy a core as this bench's
+  process had) and from CPU times (cores to itself) (:func:`table1_estimate`).
 
 Runs stepped together (``bench/batch_loop.py``'s functions; the default Table 1 config,
 growsnn with growth and learning live, fresh networks, seeds 0..N-1):
@@ -163,6 +164,7 @@ TARGETS = {
     "tracking_overhead_in_run": "ratio <= 1.05x",
     "tracking_overhead_in_run_cpu": "ratio <= 1.05x",
     "table1_wall_min": "value <= 1.5 min",
+    "table1_cpu_min": "value <= 1.5 min",
 }
 
 
@@ -513,20 +515,23 @@ def measure_tracking(cycles: int, repeats: int, seed: int = 0) -> tuple[list[dic
 
 
 def table1_estimate(
-    loops: list[dict], worker_rate: float, frame_ms: float, log_s: float
-) -> tuple[dict, dict]:
+    loops: list[dict], worker: dict, frame: dict, tracking: dict
+) -> tuple[list[dict], dict]:
     """Minutes of runs for ``python reproduce/table1.py`` with its defaults, as it runs them
     today: its 57 jobs (``reproduce.table1.table1_jobs``) in the tasks that
     ``reproduce.batch.tasks_of`` makes for ``os.cpu_count()`` workers, each task taken by
     the next free worker in that order. A task's time is its estimated CPU cost
     (``reproduce.batch.batch_cost``, whose ratios size the tasks) scaled so that a batch of
     25 kinematic growsnn runs costs what this bench measured (``loops``: the 1000-cycle
-    loop of 25, times the whole-run worker's rate at N = 50 over the 1000-cycle loop's, for
-    networks that grow and learn over 20000 cycles), plus its runs' checkpoints
-    (``frame_ms`` each, every ``reproduce.resume.DEFAULT_EVERY`` cycles), plus the parent's
-    MLflow logging of the 57 runs (``log_s`` per run: the tracked run's hook time, an upper
-    bound for the baselines), spread over the workers, and the last run's. Estimated, not
-    timed."""
+    loop of 25, times the whole-run ``worker``'s per-robot-cycle time at N = 50 over the
+    1000-cycle loop's, for networks that grow and learn over 20000 cycles), plus its runs'
+    checkpoints (``frame``: :func:`checkpoints.frame_costs`'s appended frame, every
+    ``reproduce.resume.DEFAULT_EVERY`` cycles), plus the parent's MLflow logging of the 57
+    runs (``tracking``: the tracked run's hook time per run, an upper bound for the
+    baselines), spread over the workers, and the last run's. ``table1_wall_min`` from wall
+    times: what it takes with each worker as busy a core as this bench's process had;
+    ``table1_cpu_min`` from CPU times: what it takes on cores it has to itself. Estimated,
+    not timed."""
     from reproduce.batch import batch_cost, tasks_of
     from reproduce.config import ExperimentConfig
     from reproduce.resume import DEFAULT_EVERY
@@ -536,30 +541,39 @@ def table1_estimate(
     row = {(r["loop"], r["physics"], r["n"]): r for r in loops}
     loop25, loop50 = row["batch", "kinematic", 25], row["batch", "kinematic", 50]
     config = ExperimentConfig()  # Table 1's defaults: kinematic growsnn runs of 20000 cycles
-    per_cycle_s = 25 / loop25["rate"] * loop50["rate"] / worker_rate
-    scale = per_cycle_s / batch_cost(config, 25, cycles=1)
     frames = len(range(DEFAULT_EVERY, config.cycles, DEFAULT_EVERY))
     jobs = table1_jobs(config, 50, 5)
     tasks = tasks_of(jobs, workers, batch=True)
-    costs = [
-        scale * batch_cost(c, len(seeds)) + len(seeds) * frames * frame_ms / 1e3
-        for c, seeds in tasks
-    ]
-    free = [0.0] * workers
-    for cost in costs:
-        heapq.heapreplace(free, free[0] + cost)
-    total_s = max(free) + len(jobs) * log_s / workers + log_s
-    info = {
-        "workers": workers,
-        "tasks": [
-            [c.controller, len(seeds), cost] for (c, seeds), cost in zip(tasks, costs, strict=True)
-        ],
-        "batch_25_cycle_s": per_cycle_s,
-        "checkpoint_frame_ms": frame_ms,
-        "logging_per_run_s": log_s,
-        "workers_busy_s": sorted(free),
+    # per robot-cycle (µs) of the batch of 25, by clock: the loop's, grown as the worker's
+    robot_cycle_us = {
+        "wall": 1e6 / loop25["rate"] * loop50["rate"] / worker["rate"],
+        "cpu": loop25["cpu_us"] * worker["cpu_us"] / loop50["cpu_us"],
     }
-    return _entry("table1_wall_min", total_s / 60.0, "min"), info
+    frame_s = {"wall": frame["ms"] / 1e3, "cpu": frame["cpu_ms"] / 1e3}
+    log_s = {"wall": min(tracking["hook_s"]), "cpu": min(tracking["hook_cpu_s"])}
+    entries, info = [], {"workers": workers, "frames_per_run": frames}
+    for clock in ("wall", "cpu"):
+        scale = 25e-6 * robot_cycle_us[clock] / batch_cost(config, 25, cycles=1)
+        costs = [
+            scale * batch_cost(c, len(seeds)) + len(seeds) * frames * frame_s[clock]
+            for c, seeds in tasks
+        ]
+        free = [0.0] * workers
+        for cost in costs:
+            heapq.heapreplace(free, free[0] + cost)
+        total_s = max(free) + len(jobs) * log_s[clock] / workers + log_s[clock]
+        entries.append(_entry(f"table1_{clock}_min", total_s / 60.0, "min"))
+        info[clock] = {
+            "tasks": [
+                [c.controller, len(seeds), cost]
+                for (c, seeds), cost in zip(tasks, costs, strict=True)
+            ],
+            "batch_25_us_per_robot_cycle": robot_cycle_us[clock],
+            "checkpoint_frame_s": frame_s[clock],
+            "logging_per_run_s": log_s[clock],
+            "workers_busy_s": sorted(free),
+        }
+    return entries, info
 
 
 # ---------------------------------------------------------------------- runs stepped together
@@ -751,16 +765,16 @@ def main(argv: list[str] | None = None) -> int:
     ckpt_entries, ckpt_info = measure_checkpoints(
         *((2000, 200, 1, 5) if args.quick else (20000, 2000, 3, 25))
     )
-    t1_entry, t1_info = table1_estimate(
+    t1_entries, t1_info = table1_estimate(
         batch_info["loops"],
-        batch_info["workers"]["kinematic_50"]["rate"],
-        ckpt_info["frames"]["append"]["ms"],
-        min(track_info["hook_s"]),
+        batch_info["workers"]["kinematic_50"],
+        ckpt_info["frames"]["append"],
+        track_info,
     )
     op_floor = _entry(
         "network_cycle_op_floor_us", size["torch_ops_per_cycle"] * size["one_op_us"], "us"
     )
-    entries = [cycle_entry, op_floor, *loop_entries, *scale_entries, *track_entries, t1_entry]
+    entries = [cycle_entry, op_floor, *loop_entries, *scale_entries, *track_entries, *t1_entries]
     entries += batch_entries + ckpt_entries
     verdicts = {
         e["name"]: {

@@ -56,6 +56,7 @@ EXPECTED = {
     "tracking_overhead_in_run",
     "tracking_overhead_in_run_cpu",
     "table1_wall_min",
+    "table1_cpu_min",
     "alone_dynamic_robot_cycles_per_s",
     "alone_kinematic_robot_cycles_per_s",
     *(
