@@ -29,7 +29,7 @@ from .network import Network
 from .tables import AxonTable, DendriteTable, NeuronTable, Table
 
 FORMAT = "growsnn-torch-network"
-FORMAT_VERSION = 6
+FORMAT_VERSION = 7
 """2 added the eligibility column of dendrites and axons and the ``punishment_*`` config keys;
 a version-1 checkpoint loads with zero eligibility and those keys off (its code had neither).
 3 added the ``class_axon*`` keys of ``class_axons_where_punished`` and the running mean reward;
@@ -37,7 +37,8 @@ a version-2 checkpoint loads with that rule off and a zero mean. 4 added
 ``class_axon_prefers_position`` and ``class_axon_anneal_cycles``; a version-3 checkpoint loads
 with the preference on and no annealing, as its code ran. 5 added ``prune_unfireable``; a
 version-4 checkpoint loads with it off. 6 added ``class_axon_probation_cycles`` and the axons'
-probation columns; a version-5 checkpoint loads with the rule off and no axon on probation."""
+probation columns; a version-5 checkpoint loads with the rule off and no axon on probation.
+7 added ``local_inhibition_radius``; a version-6 checkpoint loads with 1 (the whole layer)."""
 
 #: What a version-1 checkpoint lacks, and the values that continue it as its code ran.
 _V1_COLUMNS = ("eligibility",)
@@ -51,6 +52,8 @@ _V4_CONFIG = {"prune_unfireable": False}
 #: What a version-5 checkpoint lacks (and so do versions 1 to 4).
 _V5_CONFIG = {"class_axon_probation_cycles": 0}
 _V5_COLUMNS = ("on_probation", "probation_trace", "probation_credit")
+#: What a version-6 checkpoint lacks (and so do versions 1 to 5).
+_V6_CONFIG = {"local_inhibition_radius": 1.0}
 
 
 class CheckpointError(ValueError):
@@ -164,6 +167,7 @@ def from_bytes(data: bytes, source: str = "<bytes>") -> Network:
             **(_V3_CONFIG if version <= 3 else {}),
             **(_V4_CONFIG if version <= 4 else {}),
             **(_V5_CONFIG if version <= 5 else {}),
+            **(_V6_CONFIG if version <= 6 else {}),
         }
         config = from_dict({**missing, **meta["config"]})
         tables: list[Table] = []

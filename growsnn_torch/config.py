@@ -153,6 +153,12 @@ class NetworkConfig:
     """Create local inhibition at start and around every new neuron (off for Fig. 6, Run 1)."""
     local_inhibition_weight: float = 1.0
     """Fixed weight of local-inhibition axons (Eq. 9: they are not adapted)."""
+    local_inhibition_radius: float = 1.0
+    """Interpretation (1: the whole layer, as the paper's experiments did): the local
+    inhibition generated around a new neuron joins it only to the neurons of its layer whose
+    relative position is within this distance of its own (Sect. 5: the web "should perhaps
+    be limited to certain areas within a layer"). Positions lie in [0, 1], so 1 is every
+    neuron of the layer."""
 
     # --- ceilings ------------------------------------------------------------------
     max_neurons: int = 2000
@@ -327,6 +333,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "inhibitory_weight": _UNIT,
     "position_spread": (1e-6, math.inf),
     "local_inhibition_weight": _UNIT,
+    "local_inhibition_radius": _UNIT,
 }
 
 

@@ -297,7 +297,8 @@ def create_combination_neuron(
 ) -> int:
     """A new hidden neuron with one dendrite per source axon (copied), in the layer before
     ``evaluated`` — or in a new layer created in front of it when a source lies in that layer
-    or that layer is the input layer (Fig. 3.b) — with local inhibition to and from its layer.
+    or that layer is the input layer (Fig. 3.b) — with local inhibition to and from each
+    neuron of its layer within ``local_inhibition_radius`` of its relative position.
     """
     c = net.config
     nt = net.neurons
@@ -324,7 +325,9 @@ def create_combination_neuron(
         den = add_dendrite(net, row, 1.0 / k, "combination", combination=True)
         add_excitatory_axon(net, s, den, float(w), "combination")
     if c.local_inhibition:
-        peers = np.flatnonzero(nt.view("alive") & (nt.view("layer") == target))
+        # (within local_inhibition_radius of its relative position; 1: the whole layer)
+        near = np.abs(nt.view("position") - nt.view("position")[row]) <= c.local_inhibition_radius
+        peers = np.flatnonzero(nt.view("alive") & (nt.view("layer") == target) & near)
         for peer in peers.tolist():
             if peer == row:
                 continue

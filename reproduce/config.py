@@ -65,6 +65,7 @@ ADDED_KEYS: dict[str, Any] = {
     "physics": "dynamic",
     "network.prune_unfireable": False,
     "network.class_axon_probation_cycles": 0,
+    "network.local_inhibition_radius": 1.0,
     "continues": None,
 }
 

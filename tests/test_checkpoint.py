@@ -280,18 +280,23 @@ def test_a_version_3_checkpoint_loads_with_the_position_preference_and_no_anneal
     assert old.events.count("axon_created") == new.events.count("axon_created")
 
 
+def _saved_as_version(version: int, key: str, seed: int) -> tuple[Network, Network]:
+    """A grown network's checkpoint written as format ``version``, which lacked the config
+    ``key``, and loaded; and the same checkpoint loaded as written."""
+    net = Network.initial(GROWTHY, seed=4)
+    _drive(net, 400, seed=seed)
+    grown = ck.to_bytes(net)
+    tensors, meta = _parts(grown)
+    meta["format_version"] = version
+    del meta["config"][key]
+    return ck.from_bytes(_rebuild(tensors, meta, resign=True)), ck.from_bytes(grown)
+
+
 def test_a_version_4_checkpoint_loads_without_pruning_unfireable_neurons() -> None:
     """Version 4 had no ``prune_unfireable``: it loads with the rule off, as its code ran,
     and steps like the network it was saved from."""
-    net = Network.initial(GROWTHY, seed=4)
-    _drive(net, 400, seed=6)
-    grown = ck.to_bytes(net)
-    tensors, meta = _parts(grown)
-    meta["format_version"] = 4
-    del meta["config"]["prune_unfireable"]
-    old = ck.from_bytes(_rebuild(tensors, meta, resign=True))
-    assert old.config.prune_unfireable is False and old.config == net.config
-    new = ck.from_bytes(grown)
+    old, new = _saved_as_version(4, "prune_unfireable", seed=6)
+    assert old.config.prune_unfireable is False and old.config == new.config
     _assert_steps_alike(old, new, 300)
     assert old.events.total == new.events.total
 
@@ -313,6 +318,15 @@ def test_a_version_5_checkpoint_loads_without_class_axons_on_probation() -> None
     assert old.config.class_axon_probation_cycles == 0 and old.config == net.config
     assert not old.axons.on_probation.any()
     new = ck.from_bytes(grown)
+    _assert_steps_alike(old, new, 300)
+    assert old.events.total == new.events.total
+
+
+def test_a_version_6_checkpoint_loads_with_local_inhibition_over_the_whole_layer() -> None:
+    """Version 6 had no ``local_inhibition_radius``: it loads with 1 (the whole layer), as
+    its code ran, and steps like the network it was saved from."""
+    old, new = _saved_as_version(6, "local_inhibition_radius", seed=8)
+    assert old.config.local_inhibition_radius == 1.0 and old.config == new.config
     _assert_steps_alike(old, new, 300)
     assert old.events.total == new.events.total
 

@@ -457,6 +457,78 @@ def test_without_local_inhibition_new_neurons_get_none() -> None:
     assert len(_hidden(net)) == 2 and net.summary().local_inhibitory_axons == 0
 
 
+def _grown_beside_a_busy_peer(radius: float) -> tuple[Network, int, int]:
+    """Output 3 (position 1) hears input 1 through hidden h; output 2 (position 0) grows a
+    neuron n for its class {input 0, input 1}, which goes into h's layer (Fig. 3.a), with the
+    library's local inhibition weight (1) and the given radius. Returns (net, h, n)."""
+    net = small_net(
+        young_cycles=0,
+        theta_R_positive=1000.0,  # only the growth triggered below
+        local_inhibition_weight=1.0,
+        local_inhibition_radius=radius,
+    )
+    _two_input_class(net)
+    h = combination_neuron(net, 3, [1])
+    wire(net, h, 3, dendrite=dendrites_of(net, 3)[0])
+    _drive(net)
+    net.neurons.reward_potential[2] = 2000.0
+    net.step(torch.ones(2), 0.0)
+    (n,) = [r for r in _hidden(net) if r != h]
+    assert int(net.neurons.layer[n]) == int(net.neurons.layer[h])
+    return net, h, n
+
+
+def test_a_new_neuron_beside_a_busy_peer_is_silenced_and_loses_its_joining_axon() -> None:
+    """With the web over the whole layer, a peer that fires every cycle cancels the new
+    neuron's whole dendrite input (1 − 1 = 0): it never fires, its φ_i stays at the
+    silent end, and Eq. 7 weakens its joining axon under the very reward that grew it until
+    the prune removes it, and the neuron with it (no output left)."""
+    net, h, n = _grown_beside_a_busy_peer(radius=1.0)
+    assert axons_between(net, h, n) and axons_between(net, n, h)
+    uid = int(net.neurons.uid[n])
+    fired = 0
+    for _ in range(30):
+        net.step(torch.ones(2), 1.0)
+        alive = net.neurons.alive_rows()
+        if uid not in net.neurons.uid[alive].tolist():
+            break
+        fired += int(net.neurons.spike[n])
+    assert fired == 0
+    assert uid not in net.neurons.uid[net.neurons.alive_rows()].tolist()
+    removed = [e for e in net.events if e.kind == "axon_removed" and e.uids[1] == uid]
+    assert [e.reason for e in removed][0] == "weak_weight"  # the joining axon, pruned first
+    assert net.events.count("neuron_removed", "no_output") == 1
+    check_invariants(net)
+
+
+def test_a_local_inhibition_radius_keeps_the_web_to_neighbours_and_the_new_neuron_lives() -> None:
+    """``local_inhibition_radius`` limits the web to neurons of the layer within that
+    distance of the new neuron's relative position (Sect. 5: "limited to certain areas
+    within a layer"): n (near position 0) and h (near 1) are not joined, so n fires with
+    its combination and its joining axon is strengthened, not pruned."""
+    net, h, n = _grown_beside_a_busy_peer(radius=0.5)
+    assert axons_between(net, h, n) == [] and axons_between(net, n, h) == []
+    (join,) = axons_between(net, n, 2)
+    fired = 0
+    for _ in range(30):
+        net.step(torch.ones(2), 1.0)
+        fired += int(net.neurons.spike[n])
+    assert fired >= 25 and bool(net.axons.alive[join])
+    assert float(net.axons.weight[join]) > net.config.new_connection_weight
+    check_invariants(net)
+
+
+def test_a_local_inhibition_radius_joins_the_new_neuron_to_its_near_peers_only() -> None:
+    net, h, n = _grown_beside_a_busy_peer(radius=0.5)
+    near = combination_neuron(net, 2, [0])  # made for output 2 too: near position 0
+    assert int(net.neurons.layer[near]) == int(net.neurons.layer[n])
+    for a, b in ((near, n), (n, near)):
+        (ax,) = axons_between(net, a, b)
+        assert bool(net.axons.local[ax]) and float(net.axons.weight[ax]) == 1.0
+    assert axons_between(net, near, h) == [] and axons_between(net, h, near) == []
+    check_invariants(net)
+
+
 def test_a_combination_already_stored_grows_no_new_neuron_and_is_connected_once() -> None:
     net = small_net(young_cycles=0)
     den2 = _two_input_class(net)
