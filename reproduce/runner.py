@@ -12,6 +12,7 @@ never inside one cycle.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import random
 import signal
@@ -242,9 +243,10 @@ def run_one(
     (:func:`make_controller`; :func:`reproduce.store.start_network` reads it), unless it
     resumes from its checkpoint, which holds its network whole (then None will do).
 
-    With ``checkpoint`` (a path), the run's whole state is written there atomically every
-    ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the run then
-    stops after the current cycle and raises :class:`reproduce.resume.RunInterrupted`); with
+    With ``checkpoint`` (a path), the run's whole state is appended there to its checkpoint
+    log every ``checkpoint_every`` cycles (0: never) and when SIGINT or SIGTERM arrives (the
+    run then stops after the current cycle and raises
+    :class:`reproduce.resume.RunInterrupted`); with
     ``resume`` and an existing file there, the run continues from it and ends bit-identical to
     one that never stopped (see reproduce/resume.py). The file is left in place: the caller
     removes it once the result is stored. Results never depend on these options.
@@ -271,8 +273,10 @@ def run_one(
         t0 -= state.wall_s
         saver = None
         if checkpoint is not None:
-            saver = CheckpointWriter(Path(checkpoint), config, seed, checkpoint_every, records, t0)
-        with stop_on_signals(saver is not None) as stop:
+            saver = CheckpointWriter(
+                Path(checkpoint), config, seed, checkpoint_every, records, t0, state.log
+            )
+        with stop_on_signals(saver is not None) as stop, loop_gc():
             run_cycles(env, controller, state, records, config.record_every, block,
                        reporters, saver, stop)  # fmt: skip
         wall_s = time.perf_counter() - t0
@@ -314,7 +318,9 @@ def exact_in_contact(config: ExperimentConfig) -> bool:
 
 class CheckpointWriter:
     """Writes one run's checkpoint (every ``every`` cycles, and on a signal) from its
-    ``records`` (the rows of the cycles done are saved)."""
+    ``records``: each checkpoint appends a frame to the run's checkpoint log ``log`` (the
+    empty log of a fresh run, or where the log it resumed from ends) with the run's state and
+    the records of the cycles since the frame before (reproduce/resume.py)."""
 
     def __init__(
         self,
@@ -324,9 +330,11 @@ class CheckpointWriter:
         every: int,
         records: RunRecords,
         t0: float,
+        log: resume_.LogEnd | None = None,
     ) -> None:
         self.path, self.config, self.seed, self.every = path, config, seed, every
         self.records, self.t0 = records, t0
+        self.log = log if log is not None else resume_.LogEnd()
         self.saved_at = 0
         """Cycles done at the last checkpoint written (0: none yet)."""
 
@@ -339,9 +347,39 @@ class CheckpointWriter:
         arrays |= {f"size.{k}": v[:n_size] for k, v in rec.size.items()}
         arrays["start_pose"] = rec.start_pose
         wall = time.perf_counter() - self.t0
-        state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall)
-        resume_.save(self.path, self.config, self.seed, state)
+        state = resume_.LoopState(env, controller, done, obs, reward, arrays, wall, self.log)
+        self.log = resume_.save(self.path, self.config, self.seed, state)
         self.saved_at = done
+
+
+#: The garbage collector's first threshold while a closed loop runs (:func:`loop_gc`;
+#: Python's default is 700).
+LOOP_GC_THRESHOLD = 10_000
+
+
+@contextlib.contextmanager
+def loop_gc(threshold: int = LOOP_GC_THRESHOLD) -> Iterator[None]:
+    """Python's garbage collector set for a closed loop while the block runs, put back
+    afterwards. The objects alive when the loop starts (the interpreter's, torch's,
+    pybullet's, the runs' own: ~200 000) are frozen out of its reach (``gc.freeze``), so that
+    a full collection in the loop visits only the objects made since (a few ms, against
+    100-250 ms with every object: bench/RESULTS.md), and a young collection comes after
+    ``threshold`` allocations instead of 700 (a cycle of a batch makes and frees hundreds of
+    tensors and tuples, and each young collection costs ~0.5 ms). The collector still runs:
+    cyclic garbage made in the loop is collected, frozen objects are freed by reference
+    counting as ever, and only cyclic garbage among them waits for the end of the block. If
+    objects are frozen already (a loop inside a loop), the outer block's settings stay."""
+    if gc.get_freeze_count():
+        yield
+        return
+    before = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(threshold, *before[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
+        gc.unfreeze()
 
 
 @contextlib.contextmanager
@@ -536,6 +574,7 @@ __all__ = [
     "CYCLE_COLUMNS",
     "DEFAULT_BLOCK",
     "DETERMINISTIC_CONTROLLERS",
+    "LOOP_GC_THRESHOLD",
     "NUM_SONARS",
     "SIZE_COLUMNS",
     "TABLE1_ROWS",
@@ -544,6 +583,7 @@ __all__ = [
     "RunRecords",
     "RunResult",
     "exact_in_contact",
+    "loop_gc",
     "make_controller",
     "replay",
     "restore_records",
