@@ -5,9 +5,11 @@
     python reproduce/search.py --trials 3 --cycles 2000 --worlds 1 --seeds 2 --out tmp
 
 Each trial draws the keys of :data:`SPACE` (Optuna's TPE sampler; the first
-:data:`STARTUP_TRIALS` trials draw at random) and runs the growing controller with them on
-the training runs: every seed SEED..SEED+SEEDS-1 in the built-in office and in the generated
-training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md). Its score is
+:data:`STARTUP_TRIALS` trials draw at random; the negative growth threshold θ_R⁻ is drawn as
+the sustained punishment it needs, :data:`SUSTAINED_PUNISHMENT`) and runs the growing
+controller with them on the training runs: every seed SEED..SEED+SEEDS-1 in the built-in
+office and in the generated training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md).
+Its score is
 
     score = mean over runs of the average reward − CRASH_COST × mean crashes per run,
 
@@ -77,6 +79,13 @@ class Dimension:
         return FloatDistribution(self.low, self.high, log=self.log)
 
 
+#: Not a configuration key: the sustained punishment |φ_j ρ_j| per cycle that negative growth
+#: needs, θ_R⁻ (1 − δ_R). Eq. 10's leaky sum cannot go below φ_j ρ / (1 − δ_R) for the lowest
+#: reward ρ that lasts (a held contact's −0.2), so θ_R⁻ drawn apart from δ_R would lie out of
+#: reach in most of the space; drawn as this share, it lies within reach at every δ_R
+#: (:func:`config_values` turns it into ``network.theta_R_negative``).
+SUSTAINED_PUNISHMENT = "sustained_punishment"
+
 #: What the search varies: the learning and growth constants of Sects. 4-5 that the paper
 #: leaves open, and the deviations that are switches (docs/model.md). Ranges bracket the
 #: defaults by about an order of magnitude where the paper gives no scale.
@@ -87,7 +96,7 @@ SPACE: dict[str, Dimension] = {
     "network.activity_pivot": Dimension(0.03, 0.3, log=True),
     "network.phi_i_silent": Dimension(-1.0, -0.05),
     "network.theta_R_positive": Dimension(2.0, 60.0, log=True),
-    "network.theta_R_negative": Dimension(1.0, 60.0, log=True),
+    SUSTAINED_PUNISHMENT: Dimension(0.02, 0.2, log=True),
     "network.reward_potential_decay": Dimension(0.9, 0.999),
     "network.young_cycles": Dimension(20, 2000, log=True, integer=True),
     "network.dendrite_active_threshold": Dimension(0.05, 0.6),
@@ -137,9 +146,21 @@ def check_training_runs(seeds: Sequence[int], worlds: Sequence[str]) -> None:
             raise ConfigError(str(exc)) from None
 
 
+def config_values(values: Mapping[str, Any], base: ExperimentConfig) -> dict[str, Any]:
+    """A trial's drawn values as configuration keys: :data:`SUSTAINED_PUNISHMENT` s becomes
+    ``network.theta_R_negative`` = s / (1 − δ_R), with the trial's δ_R
+    (``network.reward_potential_decay``, else the base's)."""
+    out = {k: v for k, v in values.items() if k != SUSTAINED_PUNISHMENT}
+    if SUSTAINED_PUNISHMENT in values:
+        decay = out.get("network.reward_potential_decay", base.network.reward_potential_decay)
+        out["network.theta_R_negative"] = values[SUSTAINED_PUNISHMENT] / (1.0 - decay)
+    return out
+
+
 def trial_config(base: ExperimentConfig, values: Mapping[str, Any]) -> ExperimentConfig:
-    """``base`` with a trial's keys set."""
-    return base.with_overrides([f"{k}={json.dumps(v)}" for k, v in sorted(values.items())])
+    """``base`` with a trial's keys set (:func:`config_values`)."""
+    keys = config_values(values, base)
+    return base.with_overrides([f"{k}={json.dumps(v)}" for k, v in sorted(keys.items())])
 
 
 def score(results: Sequence[RunResult], crash_cost: float) -> dict[str, float]:
@@ -236,7 +257,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     worlds = training_worlds(args.worlds)
     try:
         check_training_runs(seeds, worlds)
-        fixed = set(SPACE) & {parse_assignment(text)[0] for text in args.set}
+        searched = set(SPACE) - {SUSTAINED_PUNISHMENT} | {"network.theta_R_negative"}
+        fixed = searched & {parse_assignment(text)[0] for text in args.set}
         if fixed:
             raise ConfigError(f"--set {sorted(fixed)[0]}: that key is searched; leave it out")
     except ConfigError as exc:

@@ -194,6 +194,7 @@ BAD = [
     (search, ["--seed", "42"], "seed 42 is held out"),
     (search, ["--worlds", "1001"], "'gen:1000' is a validation world"),
     (search, ["--set", "network.eta_a=0.1"], "--set network.eta_a: that key is searched"),
+    (search, ["--set", "network.theta_R_negative=9"], "network.theta_R_negative: that key is"),
     (search, ["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
     (search, ["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
     (targets, ["--parts", "office,offfice"], "unknown part 'offfice'; expected some of office,"),

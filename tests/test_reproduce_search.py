@@ -71,3 +71,23 @@ def test_the_score_is_reward_less_the_crash_cost():
     assert got["crashes"] == 6 and got["hidden_neurons"] == 2
     assert got["learned_inhibition_fraction"] == 0.5 and got["reward_improved_fraction"] == 1.0
     assert got["crash_rate_fell_fraction"] == 0.5
+
+
+def test_the_negative_threshold_is_drawn_within_reach_of_eq_10():
+    """θ_R⁻ is drawn as the sustained punishment θ_R⁻ (1 − δ_R): a held contact's −0.2 per
+    cycle brings Eq. 10's R down to −0.2 / (1 − δ_R) at most, so every draw is reachable."""
+    base = ExperimentConfig()
+    dim = search.SPACE[search.SUSTAINED_PUNISHMENT]
+    assert "network.theta_R_negative" not in search.SPACE and dim.high <= 0.2
+    got = search.trial_config(
+        base, {search.SUSTAINED_PUNISHMENT: 0.05, "network.reward_potential_decay": 0.95}
+    )
+    assert got.network.theta_R_negative == pytest.approx(1.0)
+    assert got.network.reward_potential_decay == 0.95
+    alone = search.trial_config(base, {search.SUSTAINED_PUNISHMENT: 0.1})
+    decay = base.network.reward_potential_decay
+    assert alone.network.theta_R_negative == pytest.approx(0.1 / (1 - decay))
+    for decay in (0.9, 0.99, 0.999):
+        reach = 0.2 / (1 - decay)
+        keys = {search.SUSTAINED_PUNISHMENT: dim.high, "network.reward_potential_decay": decay}
+        assert search.trial_config(base, keys).network.theta_R_negative <= reach * (1 + 1e-12)
