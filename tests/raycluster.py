@@ -22,6 +22,7 @@ environment (:attr:`RayCluster.env`); nothing is written to ``~/.ray``.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import json
 import os
@@ -179,10 +180,35 @@ class RayNode:
         """Files matching ``pattern`` in the temporary folders of this node's tasks."""
         return sorted(self.tmp.glob(f"*/{pattern}"))
 
-    def kill_raylet(self) -> None:
-        """SIGKILL the node's raylet: the node is lost as if its machine went away (its
-        workers, object store and agents end with it)."""
-        os.kill(self.raylet_pid(), signal.SIGKILL)
+    def pause(self) -> None:
+        """SIGSTOP every process of the node, the raylet first (so that it starts no worker
+        after the others are listed): until :meth:`resume` or :meth:`kill`, its tasks neither
+        compute nor send anything, and what their files show stays what they have done."""
+        stopped: set[int] = set()
+        raylet = self.raylet_pid()
+        while left := [p for p in [raylet, *self.processes()] if p not in stopped]:
+            for pid in left:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGSTOP)
+                stopped.add(pid)
+
+    def resume(self) -> None:
+        """SIGCONT every process of the node (after :meth:`pause`)."""
+        for pid in self.processes():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)
+
+    def kill(self) -> None:
+        """SIGKILL the node's raylet, then every other process of it: the node is lost as if
+        its machine went away, its workers, object store and agents with it, and nothing it
+        had not sent yet reaches a driver. (A worker outlives a raylet killed alone by up to
+        a second, until its periodic check of the raylet, and meanwhile goes on computing
+        and sending its task's outputs straight to their owner.)"""
+        raylet = self.raylet_pid()
+        os.kill(raylet, signal.SIGKILL)
+        for pid in self.processes():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
     def alive(self) -> bool:
         return bool(self.processes())

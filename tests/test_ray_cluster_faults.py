@@ -1,7 +1,8 @@
 """Sweeps on a real two-node Ray cluster (tests/raycluster.py: ``ray start --head`` plus a
 worker node joined with ``ray start --address``, all on 127.0.0.1) tracked on a real ``mlflow
 server``, under the failures users meet: the worker node lost mid-sweep (SIGKILL of its
-raylet), and the driver killed mid-sweep and started again with the same command.
+raylet, then of its other processes, as when its machine goes away), and the driver killed
+mid-sweep and started again with the same command.
 
 Each ends with exactly the requested runs, bit-identical to a local run of the same seeds,
 each logged once under one MLflow parent; runs cut short continue from their last checkpoint
@@ -9,6 +10,7 @@ each logged once under one MLflow parent; runs cut short continue from their las
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -168,20 +170,46 @@ def assert_each_run_logged_once(url: str, out: Path) -> object:
 def test_a_lost_worker_node_loses_no_run_runs_none_twice_and_retries_from_checkpoints(
     cluster, worker, server, reference, tmp_path
 ):
-    """The worker node's raylet SIGKILLed while runs whose checkpoints the driver holds run
-    there (seen in the node's own TMPDIR): they are submitted again and go on on the head,
-    each from its last checkpoint."""
+    """The worker node lost (its raylet SIGKILLed, then its other processes) while runs whose
+    checkpoints the driver holds run there (seen in the node's own TMPDIR, the node paused):
+    they are submitted again and go on on the head, each from its last checkpoint."""
     url, _ = server
     proc = start_driver(cluster, tmp_path, url)
     runs = tmp_path / "out" / "runs"
 
-    def in_flight():  # runs on the worker node whose checkpoints the driver holds, far from done
-        here = {p.name.removesuffix(resume.SUFFIX) for p in worker.temp_files(f"*{resume.SUFFIX}")}
-        held = checkpoints(runs)
-        return {s: c for s, c in held.items() if s in here and c <= CYCLES - 400}
+    def on_worker() -> dict[str, int]:
+        """Run stem -> cycles done, of each run whose checkpoint log is on the worker node
+        (the cycle of its last whole frame)."""
+        done = {}
+        for path in worker.temp_files(f"*{resume.SUFFIX}"):
+            with contextlib.suppress(resume.RunCheckpointError):  # (gone as its task ended)
+                done[path.name.removesuffix(resume.SUFFIX)] = resume.log_end(path).cycle
+        return done
+
+    def in_flight():
+        """Runs in flight on the worker node, far from done, whose checkpoints the driver
+        holds: run stem -> the cycle of the driver's checkpoint. Seen with the node paused,
+        and left paused when some are found. The driver's checkpoints lag behind the runs
+        (it takes their messages one at a time), and a run's checkpoint log stays on the
+        node until its task ends, after the run has sent its result; but a run whose own log
+        on the paused node ends far from its last cycle has not sent it, and cannot."""
+        if not any(0 < c <= CYCLES - 400 for c in on_worker().values()):
+            return None
+        worker.pause()
+        found = {}
+        try:
+            far = {s for s, c in on_worker().items() if 0 < c <= CYCLES - 400}
+            deadline = time.monotonic() + 5.0  # the driver takes what the node sent before
+            while far and not found and time.monotonic() < deadline:
+                found = {s: c for s, c in checkpoints(runs).items() if s in far}
+                time.sleep(0.05)
+        finally:
+            if not found:
+                worker.resume()
+        return found
 
     held = wait_for(in_flight, "a run on the worker node whose checkpoint the driver holds", proc)
-    worker.kill_raylet()
+    worker.kill()
     out, err = finish(proc)
     assert not worker.alive()  # the node is gone, with its workers
     print(err)  # the driver's lines on lost and continued runs
