@@ -1,9 +1,10 @@
 """Regression against the stored targets of the robot experiment (reproduce/reference/).
 
 `reproduce/targets.py` at its full size judges every target on held-out seeds and validation
-worlds. Two stored documents: today's defaults (``targets.json``) and the candidate chosen on
-training runs (``targets_theta_R_negative_10.json``: the defaults with θ_R⁻ = 10,
-docs/history/2026-12-22-negative-threshold-grid.md). Each is checked for its protocol (the
+worlds. Three stored documents: today's defaults (``targets.json``) and the two candidates
+chosen on training runs (docs/history/2026-12-22-negative-threshold-grid.md): the defaults
+with θ_R⁻ = 10 (``targets_theta_R_negative_10.json``) and with ``prune_unfireable``
+(``targets_prune_unfireable.json``). Each is checked for its protocol (the
 script's full size, the configuration it names), for its verdicts (each one follows from its
 stored figures), and the docs must report each target's status from it, so that neither the
 verdicts nor the docs can go stale silently. (The script itself at tiny size:
@@ -25,6 +26,7 @@ from reproduce.config import ExperimentConfig
 STORED = {
     "targets.json": [],
     "targets_theta_R_negative_10.json": ["network.theta_R_negative=10"],
+    "targets_prune_unfireable.json": ["network.prune_unfireable=true"],
 }
 
 #: The size flags of targets.py and their defaults: the size each target is stated for.
@@ -75,8 +77,8 @@ def _status_cells(text: str) -> dict[str, list[str]]:
 
 def test_docs_report_each_target_met_or_not_from_the_stored_documents() -> None:
     """docs/results.md's table of targets has one row per target with the stored status of
-    today's defaults and of the candidate (met / not met, in that order); it and the README
-    quote how many each met."""
+    today's defaults and of each candidate (met / not met, in the order of STORED); it and
+    the README quote how many each met."""
     text = DOCS.read_text(encoding="utf-8")
     readme = README.read_text(encoding="utf-8")
     rows = _status_cells(text)
