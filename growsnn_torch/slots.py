@@ -64,9 +64,14 @@ class Needs:
             dendrites=dendrites,
             inh=inh,
             exc=exc,
-            learned=topo.exc_axons.numel() + topo.learned_inh_axons.numel(),
+            learned=_learned(topo),
             non_input=topo.non_input_neurons.numel(),
         )
+
+
+def _learned(topo: Topology) -> int:
+    """The learned-axon slots a topology takes: its excitatory and learned inhibitory axons."""
+    return topo.exc_axons.numel() + topo.learned_inh_axons.numel()
 
 
 _PER_LAYER = ("neurons", "dendrites", "inh", "exc")
@@ -386,8 +391,7 @@ class PopulationSlots:
         n_layers = counts.shape[1]
         if n_layers > self.n_layers:
             return False
-        learned = topo.exc_axons.numel() + topo.learned_inh_axons.numel()
-        if learned > self.caps["learned"][r]:
+        if _learned(topo) > self.caps["learned"][r]:
             return False
         if topo.non_input_neurons.numel() > self.caps["non_input"][r]:
             return False

@@ -257,8 +257,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     worlds = training_worlds(args.worlds)
     try:
         check_training_runs(seeds, worlds)
-        searched = set(SPACE) - {SUSTAINED_PUNISHMENT} | {"network.theta_R_negative"}
-        fixed = searched & {parse_assignment(text)[0] for text in args.set}
+        searched = config_values(dict.fromkeys(SPACE, 0.0), base)  # (the keys a trial sets)
+        fixed = set(searched) & {parse_assignment(text)[0] for text in args.set}
         if fixed:
             raise ConfigError(f"--set {sorted(fixed)[0]}: that key is searched; leave it out")
     except ConfigError as exc:
