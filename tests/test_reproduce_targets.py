@@ -205,7 +205,12 @@ def test_each_verdict_agrees_with_its_figures_recomputed_from_the_runs(targets_r
     assert set(want) == set(got)
     for name, (figures, met) in want.items():
         values = [c["value"] for c in got[name]["conditions"]]
-        assert values == pytest.approx(figures, rel=1e-9, abs=1e-12), name
+        # (an undefined figure is None on both sides; pytest >= 9.2 refuses None in approx)
+        assert [v is None for v in values] == [f is None for f in figures], name
+        defined = [(v, f) for v, f in zip(values, figures, strict=True) if f is not None]
+        assert [v for v, _ in defined] == pytest.approx(
+            [f for _, f in defined], rel=1e-9, abs=1e-12
+        ), name
         assert got[name]["met"] is met, name
     # the adaptation parts agree with adapt.py's own verdicts of the same documents
     sonar, world = doc["parts"]["sonar"], doc["parts"]["world_change"]
