@@ -8,10 +8,12 @@ Each trial draws the keys of :data:`SPACE` (Optuna's TPE sampler; the first
 :data:`STARTUP_TRIALS` trials draw at random; the negative growth threshold θ_R⁻ is drawn as
 the sustained punishment it needs, :data:`SUSTAINED_PUNISHMENT`) and runs the growing
 controller with them on the training runs: every seed SEED..SEED+SEEDS-1 in the built-in
-office and in the generated training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md).
-Its score is
+office and in the generated training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md),
+and the office seeds SEED..SEED+BROKEN_SEEDS-1 once more with each front sonar
+(:data:`BROKEN_SONARS`) dead from half the run, so that a controller that cannot adapt to a
+failed sensor scores lower. Its score is
 
-    score = mean over runs of the average reward − CRASH_COST × mean crashes per run,
+    score = mean over all these runs of the average reward − CRASH_COST × mean crashes per run,
 
 so that with the default cost 0.01 a run's 10 crashes weigh as much as 0.1 of average
 reward (today's office runs earn ~0.2). The search never sees what the results are judged
@@ -34,7 +36,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +107,13 @@ SPACE: dict[str, Dimension] = {
     "network.reward_baseline_decay": Dimension(choices=(0.0, 0.99, 0.999)),
     "network.baseline_for_growth": Dimension(choices=(False, True)),
     "network.punishment_trace_gain": Dimension(0.5, 4.0),
+    "network.punishment_trace_decay": Dimension(0.8, 0.98),
+    "network.prune_unfireable": Dimension(choices=(False, True)),
+    "network.local_inhibition_radius": Dimension(0.1, 1.0),
 }
+
+#: The front sonars that fail in the broken training runs (as in ``adapt.py sonar``).
+BROKEN_SONARS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -119,6 +127,12 @@ class Args(cli.CommonArgs):
     seeds: int = cli.flag(4, "seeds per training world", cli.positive_int)
     worlds: int = cli.flag(
         2, "generated training worlds gen:0.. besides the office", cli.non_negative_int
+    )
+    broken_seeds: int = cli.flag(
+        2,
+        "office seeds SEED.. whose runs also go with a front sonar (1, then 2) dead from half "
+        "the run, scored with the others (0: none)",
+        cli.non_negative_int,
     )
     crash_cost: float = cli.flag(0.01, "score lost per crash per run", float)
     study: str = cli.flag("robot", "name of the Optuna study in OUT/search.db", cli.name_text)
@@ -229,12 +243,15 @@ def trial_rows(study: Any) -> list[dict[str, Any]]:
 
 def render_markdown(rows: Sequence[dict[str, Any]]) -> str:
     keys = list(SPACE)
-    head = ["trial", "score", "reward", "crashes", "hidden", *[k.split(".")[-1] for k in keys]]
+    head = ["trial", "score", "reward", "crashes", "hidden", "sonar late share"]
+    head += [k.split(".")[-1] for k in keys]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in sorted(rows, key=lambda r: -r["score"]):
         m = row["metrics"]
         cells = [str(row["trial"]), f"{row['score']:.4f}", f"{m['average_reward']:.3f}"]
         cells += [f"{m['crashes']:.1f}", f"{m['hidden_neurons']:.1f}"]
+        share = m.get("sonar_late_share")
+        cells.append("—" if share is None else f"{share:.2f}")
         cells += [_cell(row["keys"].get(k)) for k in keys]
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
@@ -252,6 +269,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.fail("--map/--world: the search runs on its training worlds (--worlds)")
     if not math.isfinite(args.crash_cost) or args.crash_cost < 0:
         parser.fail(f"--crash-cost {args.crash_cost}: expected a finite number >= 0")
+    if args.broken_seeds > args.seeds:
+        parser.fail(
+            f"--broken-seeds {args.broken_seeds}: expected at most --seeds {args.seeds} (each "
+            "broken run is compared with its intact twin, the office run of its seed)"
+        )
     base = cli.experiment_config(parser, args)
     seeds = list(range(args.seed, args.seed + args.seeds))
     worlds = training_worlds(args.worlds)
@@ -277,10 +299,36 @@ def main(argv: Sequence[str] | None = None) -> None:
         best = max(rows, key=lambda r: r["score"])
         doc = {"study": args.study, "space": {k: vars(d) for k, d in SPACE.items()}}
         doc |= {"worlds": worlds, "seeds": seeds, "cycles": args.cycles}
+        doc |= {"broken_sonars": list(BROKEN_SONARS), "broken_seeds": args.broken_seeds}
         doc |= {"crash_cost": args.crash_cost, "base": base.to_dict(), "best": best}
         write_json(args.out / "search.json", doc | {"trials": rows})
         write_text(args.out / "search.md", render_markdown(rows))
         print(f"trial {index}: score {metrics['score']:.4f} (best: trial {best['trial']})")
+
+
+def broken_configs(office: ExperimentConfig, cycles: int) -> dict[str, ExperimentConfig]:
+    """The office trial config with each of :data:`BROKEN_SONARS` dead from half the run, by
+    label (``adapt.py sonar``'s labels)."""
+    from reproduce.adapt import INTACT, sonar_configs
+
+    configs = sonar_configs(office, BROKEN_SONARS, "dead", cycles // 2)
+    del configs[INTACT]
+    return configs
+
+
+def sonar_share(broken: Sequence[RunResult], intact: Sequence[RunResult]) -> float | None:
+    """The broken runs' mean reward over the last quarter of the run, as a share of their
+    intact twins' (the intact run of the same seed): ``adapt.py sonar``'s late share; None
+    when the twins earn nothing there."""
+    twins = {r.seed: r for r in intact}
+
+    def late(r: RunResult) -> float:
+        reward = r.records.cycle["reward"]
+        return float(reward[len(reward) - len(reward) // 4 :].mean())
+
+    mine = sum(late(r) for r in broken)
+    theirs = sum(late(twins[r.seed]) for r in broken)
+    return mine / theirs if theirs > 0 else None
 
 
 def _run_trial(
@@ -290,22 +338,36 @@ def _run_trial(
     seeds: Sequence[int],
     values: Mapping[str, Any],
     number: int,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     configs = {w: trial_config(base.replace(world=w), values) for w in worlds}
+    broken = broken_configs(configs[OFFICE], base.cycles) if args.broken_seeds else {}
+    broken_seeds = range(args.seed, args.seed + args.broken_seeds)
     plan = Plan.of_variants(
         "search",
         "constants search",
         f"search {args.study} trial {number}",
-        configs,
+        configs | broken,
         seeds,
         params={"study": args.study, "trial": number, "set": list(args.set)}
         | {f"trial.{k}": v for k, v in values.items()},
         parent_tags={"study": args.study, "trial": str(number)},
     )
-    found: dict[str, float] = {}
+    hashes = {c.config_hash() for c in broken.values()}
+    plan = replace(
+        plan,
+        jobs=[j for j in plan.jobs if j[0].config_hash() not in hashes]
+        + [(c, s) for c in broken.values() for s in broken_seeds],
+    )
+    found: dict[str, Any] = {}
 
     def build(sweep: Sweep) -> Report:
         found.update(score(sweep.results, args.crash_cost))
+        if broken:
+            office = configs[OFFICE].config_hash()
+            found["sonar_late_share"] = sonar_share(
+                [r for r in sweep.results if r.config.config_hash() in hashes],
+                [r for r in sweep.results if r.config.config_hash() == office],
+            )
         doc = {"trial": number, "keys": dict(values), "metrics": found}
         return Report(found, doc, args.out / "trials" / f"trial_{number:04d}.json")
 

@@ -7,7 +7,9 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import optuna
 import pytest
 from scriptkit import finish, start_script
@@ -16,7 +18,8 @@ from reproduce import search
 from reproduce.config import ConfigError, ExperimentConfig
 from reproduce.runner import RunResult
 
-TINY = ["--cycles", "150", "--worlds", "1", "--seeds", "1", "--workers", "1", "--no-mlflow"]
+TINY = ["--cycles", "150", "--worlds", "1", "--seeds", "1", "--broken-seeds", "1"]
+TINY += ["--workers", "1", "--no-mlflow"]
 TINY += ["--no-progress", "--set", "physics=kinematic"]
 
 
@@ -34,6 +37,7 @@ def test_a_study_is_reproducible_and_continues_where_it_stopped(tmp_path):
     assert [t["trial"] for t in whole] == [0, 1, 2]
     assert len({json.dumps(t["keys"], sort_keys=True) for t in whole}) == 3  # three proposals
     assert set(whole[0]["keys"]) == set(search.SPACE)
+    assert all("sonar_late_share" in t["metrics"] for t in whole)  # the broken runs ran
     first = study(tmp_path, "parts", 2)
     assert first == whole[:2]
     assert study(tmp_path, "parts", 3) == whole  # the same study, one trial more
@@ -62,6 +66,29 @@ def _result(reward: float, crashes: int, hidden: int, learned: int) -> RunResult
     extra |= {"reward_improved": reward > 0.1, "crashes_fell": crashes < 5}
     table1 = {"average_reward": reward, "crashes": crashes, "extra": extra}
     return RunResult(ExperimentConfig(cycles=10), 0, None, table1, None, [])
+
+
+def test_the_broken_runs_are_the_office_runs_with_a_front_sonar_dead_from_half_the_run():
+    office = search.trial_config(ExperimentConfig(cycles=400), {"network.eta_a": 0.1})
+    broken = search.broken_configs(office, office.cycles)
+    assert len(broken) == len(search.BROKEN_SONARS)
+    for config, sonar in zip(broken.values(), search.BROKEN_SONARS, strict=True):
+        (fault,) = config.env.faults
+        assert (fault.sonar, fault.kind, fault.from_cycle) == (sonar, "dead", 200)
+        assert config.network == office.network and config.env.world == office.env.world
+
+
+def _rewards(seed: int, late: float) -> RunResult:
+    reward = np.zeros(40)
+    reward[-10:] = late
+    records = SimpleNamespace(cycle={"reward": reward})
+    return RunResult(ExperimentConfig(cycles=40), seed, records, {}, None, [])  # type: ignore[arg-type]
+
+
+def test_the_sonar_share_is_the_broken_runs_late_reward_over_their_twins():
+    intact = [_rewards(1000, 0.4), _rewards(1001, 0.2)]
+    broken = [_rewards(1000, 0.1), _rewards(1001, 0.2), _rewards(1000, 0.3)]
+    assert search.sonar_share(broken, intact) == pytest.approx(0.6 / 1.0)
 
 
 def test_the_score_is_reward_less_the_crash_cost():
