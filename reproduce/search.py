@@ -4,8 +4,9 @@
     python reproduce/search.py --trials 60 --out out/search        # the same study, 20 more
     python reproduce/search.py --trials 3 --cycles 2000 --worlds 1 --seeds 2 --out tmp
 
-Each trial draws the keys of :data:`SPACE` (Optuna's TPE sampler; the first
-:data:`STARTUP_TRIALS` trials draw at random; the negative growth threshold θ_R⁻ is drawn as
+Each trial draws the keys of :data:`SPACE` (Optuna's TPE sampler; trial 0 is the robot
+experiment's configuration itself, :func:`default_values`, and the trials up to
+:data:`STARTUP_TRIALS` draw at random; the negative growth threshold θ_R⁻ is drawn as
 the sustained punishment it needs, :data:`SUSTAINED_PUNISHMENT`) and runs the growing
 controller with them on the training runs: every seed SEED..SEED+SEEDS-1 in the built-in
 office and in the generated training offices ``gen:0`` .. ``gen:WORLDS-1`` (docs/sim.md),
@@ -41,7 +42,13 @@ from pathlib import Path
 from typing import Any
 
 from reproduce import cli
-from reproduce.config import OFFICE, ConfigError, ExperimentConfig, parse_assignment
+from reproduce.config import (
+    OFFICE,
+    ConfigError,
+    ExperimentConfig,
+    parse_assignment,
+    robot_network,
+)
 from reproduce.experiment import Plan, Report, run_script
 from reproduce.parallel import Sweep
 from reproduce.runner import RunResult
@@ -52,7 +59,8 @@ from reproduce.table1 import growth_summary, learning_summary
 #: the fresh seeds 50..99.
 HELD_OUT_SEEDS = range(0, 100)
 
-#: Trials that draw at random before TPE models the scores.
+#: Trials (the first, the defaults', included) before TPE models the scores; the others draw
+#: at random.
 STARTUP_TRIALS = 10
 
 
@@ -88,6 +96,12 @@ class Dimension:
 #: (:func:`config_values` turns it into ``network.theta_R_negative``).
 SUSTAINED_PUNISHMENT = "sustained_punishment"
 
+#: The robot experiment's own θ_R⁻ (1 − δ_R): 0.2 up to rounding, the edge of reach, and the
+#: top of the range, so that the defaults are a point of the space (:func:`default_values`).
+_DEFAULT_SUSTAINED_PUNISHMENT = robot_network().theta_R_negative * (
+    1.0 - robot_network().reward_potential_decay
+)
+
 #: What the search varies: the learning and growth constants of Sects. 4-5 that the paper
 #: leaves open, and the deviations that are switches (docs/model.md). Ranges bracket the
 #: defaults by about an order of magnitude where the paper gives no scale.
@@ -98,7 +112,7 @@ SPACE: dict[str, Dimension] = {
     "network.activity_pivot": Dimension(0.03, 0.3, log=True),
     "network.phi_i_silent": Dimension(-1.0, -0.05),
     "network.theta_R_positive": Dimension(2.0, 60.0, log=True),
-    SUSTAINED_PUNISHMENT: Dimension(0.02, 0.2, log=True),
+    SUSTAINED_PUNISHMENT: Dimension(0.02, _DEFAULT_SUSTAINED_PUNISHMENT, log=True),
     "network.reward_potential_decay": Dimension(0.9, 0.999),
     "network.young_cycles": Dimension(20, 2000, log=True, integer=True),
     "network.dendrite_active_threshold": Dimension(0.05, 0.6),
@@ -168,6 +182,21 @@ def config_values(values: Mapping[str, Any], base: ExperimentConfig) -> dict[str
     if SUSTAINED_PUNISHMENT in values:
         decay = out.get("network.reward_potential_decay", base.network.reward_potential_decay)
         out["network.theta_R_negative"] = values[SUSTAINED_PUNISHMENT] / (1.0 - decay)
+    return out
+
+
+def default_values(base: ExperimentConfig) -> dict[str, Any]:
+    """``base``'s own values of the :data:`SPACE` keys (the sustained punishment from its
+    θ_R⁻ and δ_R): a study's first trial, so that every study scores the configuration it
+    starts from on its own training runs, and TPE starts from it."""
+    out: dict[str, Any] = {}
+    for key in SPACE:
+        if key == SUSTAINED_PUNISHMENT:
+            net = base.network
+            out[key] = net.theta_R_negative * (1.0 - net.reward_potential_decay)
+        else:
+            section, name = key.split(".", 1)
+            out[key] = getattr(getattr(base, section), name)
     return out
 
 
@@ -289,6 +318,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         _run_trial(args, base, worlds, seeds, {}, number=0)  # prints the plan and exits
     (args.out / "trials").mkdir(parents=True, exist_ok=True)
     study = open_study(args.out / "search.db", args.study)
+    if not study.get_trials(deepcopy=False):
+        study.enqueue_trial(default_values(base))  # trial 0: the configuration searched from
     while len(trial_rows(study)) < args.trials:
         index, trial = next_trial(study, args.seed)
         metrics = _run_trial(args, base, worlds, seeds, trial.params, index)

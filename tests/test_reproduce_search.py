@@ -37,6 +37,8 @@ def test_a_study_is_reproducible_and_continues_where_it_stopped(tmp_path):
     assert [t["trial"] for t in whole] == [0, 1, 2]
     assert len({json.dumps(t["keys"], sort_keys=True) for t in whole}) == 3  # three proposals
     assert set(whole[0]["keys"]) == set(search.SPACE)
+    base = ExperimentConfig().with_overrides(["physics=kinematic"])
+    assert whole[0]["keys"] == pytest.approx(search.default_values(base))  # (JSON's floats)
     assert all("sonar_late_share" in t["metrics"] for t in whole)  # the broken runs ran
     first = study(tmp_path, "parts", 2)
     assert first == whole[:2]
@@ -53,6 +55,16 @@ def test_a_trial_cut_short_is_asked_for_again_with_its_keys(tmp_path):
     assert index2 == 0 and trial2.params == trial.params and trial2.number != trial.number
     states = [t.state for t in again.get_trials(deepcopy=False)]
     assert states[0] == optuna.trial.TrialState.FAIL
+
+
+def test_the_first_trial_is_the_robot_experiments_own_configuration():
+    base = ExperimentConfig()
+    values = search.default_values(base)
+    assert set(values) == set(search.SPACE)
+    for key, value in values.items():
+        dim = search.SPACE[key]
+        assert value in dim.choices if dim.choices else dim.low <= value <= dim.high, key
+    assert search.trial_config(base, values).config_hash() == base.config_hash()
 
 
 def test_check_training_runs():
@@ -105,7 +117,8 @@ def test_the_negative_threshold_is_drawn_within_reach_of_eq_10():
     cycle brings Eq. 10's R down to −0.2 / (1 − δ_R) at most, so every draw is reachable."""
     base = ExperimentConfig()
     dim = search.SPACE[search.SUSTAINED_PUNISHMENT]
-    assert "network.theta_R_negative" not in search.SPACE and dim.high <= 0.2
+    assert "network.theta_R_negative" not in search.SPACE
+    assert dim.high == pytest.approx(0.2, rel=1e-12)  # the defaults' own, at the edge of reach
     got = search.trial_config(
         base, {search.SUSTAINED_PUNISHMENT: 0.05, "network.reward_potential_decay": 0.95}
     )
