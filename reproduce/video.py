@@ -62,6 +62,7 @@ from growsnn_torch import (
 )
 from growsnn_torch.checkpoint import CheckpointError, from_bytes
 from reproduce import cli
+from reproduce.baselines import frozen
 from reproduce.config import ConfigError, ExperimentConfig, check_world
 from reproduce.resume import SUFFIX as RUN_CHECKPOINT_SUFFIX
 from reproduce.resume import RunCheckpointError, read
@@ -212,7 +213,12 @@ def resolve_start(parser: cli.Parser, args: Args) -> Start:
             changes["world"] = str(Path(args.map).expanduser().resolve())
         if network is not None:
             # the stored network is the start (of a run that continued another, too)
-            changes |= {"network": network.config, "continues": None}
+            changes["continues"] = None
+            if network.config != frozen(base.network):
+                changes["network"] = network.config
+            # else a frozen network (a hand-wired run, or one continued with learning off),
+            # which drives on frozen: its θ_R = ∞ has no JSON form, so the configuration
+            # keeps the section it was frozen from (the saved start network holds it whole)
         config = base.replace(**changes).with_overrides(args.set)
         check_world(config.env.world)  # (a stored run's .map too: it may be gone)
     except ConfigError as exc:

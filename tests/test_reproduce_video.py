@@ -101,6 +101,22 @@ def test_a_stored_run_drives_on_into_a_gif(stored_run, tmp_path) -> None:
     assert frame_count(tmp_path / "gif" / "run.gif") == 3
 
 
+def test_a_stored_frozen_network_drives_on_frozen(tmp_path) -> None:
+    """A hand-wired run's network is frozen (θ_R = ∞, which JSON cannot hold): the video's
+    configuration keeps the run's own section, and the network drives on unchanged."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    result = run_one(ExperimentConfig(cycles=40, controller="handwired"), 1)
+    path = save_result(result, runs)
+    proc = run_video(["--from-run", str(path), "--cycles", "20", "--out", "o", *TINY], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    start = growsnn_torch.load(tmp_path / "o" / "start_network.safetensors")
+    end = growsnn_torch.load(tmp_path / "o" / "network.safetensors")
+    assert start.config == end.config == result.network.config
+    assert start.config.theta_R_positive == float("inf")
+    assert to_graph_dict(end)["axons"] == to_graph_dict(start)["axons"]
+
+
 @pytest.mark.parametrize("name", ["network", "run checkpoint"])
 def test_a_checkpoint_drives_on_and_the_video_is_an_mlflow_artifact(
     stored_run, tmp_path, monkeypatch, name
