@@ -84,10 +84,12 @@ BATCHED_CONTROLLERS = ("growsnn", "handwired", "handwired_learning", "random", "
 Task = tuple[ExperimentConfig, list[int]]
 
 #: The most runs of a dynamic-physics config in one batch: each robot of a dynamic world is a
-#: pybullet client of its own that holds the whole world (~36 MB for the office), so a batch
-#: of 8 keeps a worker near 500 MB; kinematic robots share one static world (a batch of 50
-#: adds ~60 MB).
-MAX_DYNAMIC_BATCH = 8
+#: pybullet client of its own that holds the whole world (~34 MB for the office, 28 MB of it
+#: the bare client's). A worker's peak over 20000 cycles: 456 MB with 5, 494 MB with 6, ~570 MB
+#: with 8, at the same CPU time per robot-cycle (the physics' ~400 µs outweighs what a larger
+#: batch saves of the network's); 5 keeps a margin under 500 MB. Kinematic robots share one
+#: static world (a batch of 50 adds ~60 MB).
+MAX_DYNAMIC_BATCH = 5
 
 
 #: Rough CPU µs of one cycle of a batch of n runs, as (fixed, per run): the world's, by
