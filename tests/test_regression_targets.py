@@ -1,10 +1,11 @@
 """Regression against the stored targets of the robot experiment (reproduce/reference/).
 
 `reproduce/targets.py` at its full size judges every target on held-out seeds and validation
-worlds. Three stored documents: today's defaults (``targets.json``) and the two candidates
-chosen on training runs (docs/history/2026-12-22-negative-threshold-grid.md): the defaults
-with θ_R⁻ = 10 (``targets_theta_R_negative_10.json``) and with ``prune_unfireable``
-(``targets_prune_unfireable.json``). Each is checked for its protocol (the
+worlds. Four stored documents: today's defaults (``targets.json``), the two candidates a
+grid on training runs chose: the defaults with θ_R⁻ = 10
+(``targets_theta_R_negative_10.json``) and with ``prune_unfireable``
+(``targets_prune_unfireable.json``), and the best trial of the constants search
+(``targets_search_trial_37.json``, reproduce/search.py). Each is checked for its protocol (the
 script's full size, the configuration it names), for its verdicts (each one follows from its
 stored figures), and the docs must report each target's status from it, so that neither the
 verdicts nor the docs can go stale silently. (The script itself at tiny size:
@@ -27,6 +28,24 @@ STORED = {
     "targets.json": [],
     "targets_theta_R_negative_10.json": ["network.theta_R_negative=10"],
     "targets_prune_unfireable.json": ["network.prune_unfireable=true"],
+    # the best trial of a reproduce/search.py study on training runs
+    "targets_search_trial_37.json": [
+        "network.activity_pivot=0.20392111047341488",
+        "network.class_axon_rate=0.0076232066026479415",
+        "network.dendrite_active_threshold=0.08068112362072405",
+        "network.eta_a=0.10162247146774248",
+        "network.eta_d=0.00992010089854038",
+        "network.local_inhibition_radius=0.610026375485142",
+        "network.phi_i_silent=-0.23252400096741022",
+        "network.prune_threshold=0.13427436685842753",
+        "network.prune_unfireable=true",
+        "network.punishment_trace_decay=0.8099658258726739",
+        "network.punishment_trace_gain=2.863057258158924",
+        "network.reward_potential_decay=0.9757731390028551",
+        "network.theta_R_negative=3.485610399442353",
+        "network.theta_R_positive=15.964255929546741",
+        "network.young_cycles=299",
+    ],
 }
 
 #: The size flags of targets.py and their defaults: the size each target is stated for.
