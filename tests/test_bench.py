@@ -29,6 +29,7 @@ from scaling import build_network, measure_scaling, synapse_count  # noqa: E402
 
 from growsnn_torch import NetworkConfig  # noqa: E402
 from growsnn_torch.invariants import check_invariants  # noqa: E402
+from reproduce.batch import MAX_DYNAMIC_BATCH  # noqa: E402
 
 EXPECTED = {
     "network_cycle_us",
@@ -78,7 +79,7 @@ EXPECTED = {
         for q in ("p50", "p99.9", "max")
     ),
     "worker_kinematic_50_peak_rss_mb",
-    "worker_dynamic_8_peak_rss_mb",
+    f"worker_dynamic_{MAX_DYNAMIC_BATCH}_peak_rss_mb",  # (the largest dynamic batch)
     *(f"collector_50_cycle_latency_{q}_ms" for q in ("p50", "p99.9", "max")),
     "collector_50_full_gc_max_ms",
     "collector_50_robot_cycles_per_s",
