@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from growsnn_torch import NetworkConfig
 from reproduce import cli
 from reproduce.config import (
     OFFICE,
@@ -96,11 +97,16 @@ class Dimension:
 #: (:func:`config_values` turns it into ``network.theta_R_negative``).
 SUSTAINED_PUNISHMENT = "sustained_punishment"
 
+
+def sustained_punishment(network: NetworkConfig) -> float:
+    """The sustained punishment per cycle that ``network``'s negative growth needs:
+    θ_R⁻ (1 − δ_R) (:func:`config_values` is its inverse)."""
+    return network.theta_R_negative * (1.0 - network.reward_potential_decay)
+
+
 #: The robot experiment's own θ_R⁻ (1 − δ_R): 0.2 up to rounding, the edge of reach, and the
 #: top of the range, so that the defaults are a point of the space (:func:`default_values`).
-_DEFAULT_SUSTAINED_PUNISHMENT = robot_network().theta_R_negative * (
-    1.0 - robot_network().reward_potential_decay
-)
+_DEFAULT_SUSTAINED_PUNISHMENT = sustained_punishment(robot_network())
 
 #: What the search varies: the learning and growth constants of Sects. 4-5 that the paper
 #: leaves open, and the deviations that are switches (docs/model.md). Ranges bracket the
@@ -192,8 +198,7 @@ def default_values(base: ExperimentConfig) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key in SPACE:
         if key == SUSTAINED_PUNISHMENT:
-            net = base.network
-            out[key] = net.theta_R_negative * (1.0 - net.reward_potential_decay)
+            out[key] = sustained_punishment(base.network)
         else:
             section, name = key.split(".", 1)
             out[key] = getattr(getattr(base, section), name)
@@ -351,11 +356,13 @@ def sonar_share(broken: Sequence[RunResult], intact: Sequence[RunResult]) -> flo
     """The broken runs' mean reward over the last quarter of the run, as a share of their
     intact twins' (the intact run of the same seed): ``adapt.py sonar``'s late share; None
     when the twins earn nothing there."""
+    from reproduce.adapt import window_mean
+
     twins = {r.seed: r for r in intact}
 
     def late(r: RunResult) -> float:
         reward = r.records.cycle["reward"]
-        return float(reward[len(reward) - len(reward) // 4 :].mean())
+        return window_mean(reward, len(reward) - max(1, len(reward) // 4), len(reward))
 
     mine = sum(late(r) for r in broken)
     theirs = sum(late(twins[r.seed]) for r in broken)
@@ -383,21 +390,20 @@ def _run_trial(
         | {f"trial.{k}": v for k, v in values.items()},
         parent_tags={"study": args.study, "trial": str(number)},
     )
-    hashes = {c.config_hash() for c in broken.values()}
-    plan = replace(
-        plan,
-        jobs=[j for j in plan.jobs if j[0].config_hash() not in hashes]
-        + [(c, s) for c in broken.values() for s in broken_seeds],
-    )
+    jobs = [(c, s) for c in configs.values() for s in seeds]
+    plan = replace(plan, jobs=jobs + [(c, s) for c in broken.values() for s in broken_seeds])
     found: dict[str, Any] = {}
 
     def build(sweep: Sweep) -> Report:
         found.update(score(sweep.results, args.crash_cost))
         if broken:
-            office = configs[OFFICE].config_hash()
             found["sonar_late_share"] = sonar_share(
-                [r for r in sweep.results if r.config.config_hash() in hashes],
-                [r for r in sweep.results if r.config.config_hash() == office],
+                [r for r in sweep.results if r.config.env.faults],
+                [
+                    r
+                    for r in sweep.results
+                    if r.config.env.world == OFFICE and not r.config.env.faults
+                ],
             )
         doc = {"trial": number, "keys": dict(values), "metrics": found}
         return Report(found, doc, args.out / "trials" / f"trial_{number:04d}.json")
