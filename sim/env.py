@@ -28,7 +28,7 @@ from .config import SensorFault, WanderConfig
 from .fleet import KinematicFleet
 from .geometry import sonar_rays, wrap_angle, yaw_of_quaternion
 from .resolve import resolve_world
-from .rewards import RewardFunction, RewardInput, make_reward
+from .rewards import RewardFunction, make_reward
 from .worlds import World
 
 p = import_pybullet_quietly()
@@ -314,26 +314,24 @@ class PeoplebotWanderEnv(gym.Env[np.ndarray, np.ndarray]):
         obs = self._sonar()
         self._last_obs = obs
         lim = self.config.drive
-        out = self.reward_fn(
-            RewardInput(
-                crash=crash,
-                bumper_front=front,
-                bumper_rear=rear,
-                v_norm=min(max(v / lim.max_lin_m_s, -1.0), 1.0),
-                w_norm=min(max(w / lim.max_rot_rad_s, -1.0), 1.0),
-                distance_step_m=step_m,
-                distance_total_m=self.distance_m,
-                cycle=self.cycle,
-                dt=dt,
-                x_m=self._pose[0],
-                y_m=self._pose[1],
-            )
+        value, terms = self.reward_fn.step(
+            crash,
+            front,
+            rear,
+            min(max(v / lim.max_lin_m_s, -1.0), 1.0),
+            min(max(w / lim.max_rot_rad_s, -1.0), 1.0),
+            step_m,
+            self.distance_m,
+            self.cycle,
+            dt,
+            self._pose[0],
+            self._pose[1],
         )
-        info = self._info(front, rear, crash, v * 1000.0, wheels, out.terms)
+        info = self._info(front, rear, crash, v * 1000.0, wheels, terms)
         truncated = self.cycle >= self.config.max_cycles
         if self.render_mode == "human":
             self.render()
-        return obs, float(out.value), False, truncated, info
+        return obs, float(value), False, truncated, info
 
     def _stall_reset(self, wl: float, wr: float) -> None:
         """Restart the speed profile from the measured wheel speeds if a wheel is blocked."""

@@ -25,7 +25,7 @@ from .config import WanderConfig
 from .geometry import sonar_rays, wrap_angle
 from .kinematics import ContactModel, DriveArrays, cos_sin, drive_cycle
 from .resolve import resolve_world
-from .rewards import RewardFunction, RewardInput, make_reward
+from .rewards import RewardFunction, make_reward
 
 p = import_pybullet_quietly()
 
@@ -307,23 +307,11 @@ class KinematicFleet:
         for fn, (crashed, front_on, rear_on, v_n, w_n, step, total, cyc, x_m, y_m) in zip(
             fns, measured, strict=True
         ):
-            out = fn(
-                RewardInput(
-                    crash=crashed,
-                    bumper_front=front_on,
-                    bumper_rear=rear_on,
-                    v_norm=v_n,
-                    w_norm=w_n,
-                    distance_step_m=step,
-                    distance_total_m=total,
-                    cycle=cyc,
-                    dt=dt,
-                    x_m=x_m,
-                    y_m=y_m,
-                )
+            value, terms_of_robot = fn.step(
+                crashed, front_on, rear_on, v_n, w_n, step, total, cyc, dt, x_m, y_m
             )
-            values.append(out.value)
-            terms.append(out.terms)
+            values.append(value)
+            terms.append(terms_of_robot)
         pose = np.empty((len(idx), 3))
         pose[:, 0], pose[:, 1], pose[:, 2] = x, y, _wrap(yaw)
         return CycleBatch(

@@ -121,6 +121,30 @@ class RewardFunction(ABC):
     @abstractmethod
     def __call__(self, inp: RewardInput) -> RewardOutput: ...
 
+    def step(
+        self,
+        crash: bool,
+        bumper_front: bool,
+        bumper_rear: bool,
+        v_norm: float,
+        w_norm: float,
+        distance_step_m: float,
+        distance_total_m: float,
+        cycle: int,
+        dt: float,
+        x_m: float,
+        y_m: float,
+    ) -> tuple[float, dict[str, float]]:
+        """:meth:`__call__` of the :class:`RewardInput` with these fields, as (value, terms):
+        what an environment of many robots calls for each, without building the input."""
+        out = self(
+            RewardInput(
+                crash, bumper_front, bumper_rear, v_norm, w_norm, distance_step_m,
+                distance_total_m, cycle, dt, x_m, y_m,
+            )
+        )  # fmt: skip
+        return out.value, out.terms
+
     def get_state(self) -> dict[str, Any]:
         """Internal state, for exact resume (see ``PeoplebotWanderEnv.get_state``)."""
         return {}
@@ -178,15 +202,37 @@ class Run1Reward(RewardFunction):
         )
 
     def __call__(self, inp: RewardInput) -> RewardOutput:
+        return RewardOutput(
+            *self.step(
+                inp.crash, inp.bumper_front, inp.bumper_rear, inp.v_norm, inp.w_norm,
+                inp.distance_step_m, inp.distance_total_m, inp.cycle, inp.dt, inp.x_m, inp.y_m,
+            )
+        )  # fmt: skip
+
+    def step(
+        self,
+        crash: bool,
+        bumper_front: bool,
+        bumper_rear: bool,
+        v_norm: float,
+        w_norm: float,
+        distance_step_m: float,
+        distance_total_m: float,
+        cycle: int,
+        dt: float,
+        x_m: float,
+        y_m: float,
+    ) -> tuple[float, dict[str, float]]:
+        """The formulas of the module docstring, on one cycle's measurements."""
         c = self.config
-        pressed = inp.bumper_front or inp.bumper_rear
-        if inp.crash:
+        pressed = bumper_front or bumper_rear
+        if crash:
             self.recovering = True
             self.since_crash_cycles = 0
             self.since_crash_m = 0.0
         else:
             self.since_crash_cycles += 1
-            self.since_crash_m += inp.distance_step_m
+            self.since_crash_m += distance_step_m
             if (
                 self.recovering
                 and not pressed
@@ -196,21 +242,21 @@ class Run1Reward(RewardFunction):
                 )
             ):
                 self.recovering = False
-        v, w = inp.v_norm, inp.w_norm
+        v, w = v_norm, w_norm
         gain = c.distance_gain0 + (1.0 - c.distance_gain0) * min(
             1.0, self.since_crash_m / c.distance_saturation_m
         )
-        k = c.circling_k_max * min(1.0, inp.cycle / c.circling_ramp_cycles)
+        k = c.circling_k_max * min(1.0, cycle / c.circling_ramp_cycles)
         forward = max(v, 0.0) * gain * max(0.0, 1.0 - k * abs(w))
         backward = 0.0
         if v < 0:
             backward = c.backward_recover_gain * -v if self.recovering else -c.backward_penalty * -v
         # moving away from the pressed side counts as recovery, otherwise a held bumper is bad
-        away = (inp.bumper_front and not inp.bumper_rear and v <= -c.away_speed) or (
-            inp.bumper_rear and not inp.bumper_front and v >= c.away_speed
+        away = (bumper_front and not bumper_rear and v <= -c.away_speed) or (
+            bumper_rear and not bumper_front and v >= c.away_speed
         )
-        held = pressed and not inp.crash and not away
-        if inp.crash:
+        held = pressed and not crash and not away
+        if crash:
             base = c.crash_value
         elif held:
             base = c.pressed_value
@@ -233,11 +279,11 @@ class Run1Reward(RewardFunction):
         activity_on = self.activity_left > 0
         value = base
         activity = slow = 0.0
-        if not inp.crash and not held and not self.recovering:
+        if not crash and not held and not self.recovering:
             if activity_on and v < 0:
                 activity = c.activity_gain * -v
                 value = activity  # replaces the backward punishment
-            if self.punish_slow and (0.0 <= v < c.slow_speed or self._no_progress(inp)):
+            if self.punish_slow and (0.0 <= v < c.slow_speed or self._no_progress(x_m, y_m)):
                 slow = -c.slow_penalty
                 value = slow
         value = _clip(value)
@@ -247,13 +293,13 @@ class Run1Reward(RewardFunction):
                 self.cooldown_left = c.activity_cooldown
         elif self.cooldown_left > 0:
             self.cooldown_left -= 1
-        self.positions.append((inp.x_m, inp.y_m))
+        self.positions.append((x_m, y_m))
         if full:
             self.history_sum -= self.history[0]
         self.history.append(value)
         self.history_sum += value
         terms = {
-            "crash": c.crash_value if inp.crash else 0.0,
+            "crash": c.crash_value if crash else 0.0,
             "held": c.pressed_value if held else 0.0,
             "forward": forward,
             "backward": backward,
@@ -265,16 +311,16 @@ class Run1Reward(RewardFunction):
             "activity_on": float(activity_on),
             "mean_reward": mean,
         }
-        return RewardOutput(value, terms)
+        return value, terms
 
-    def _no_progress(self, inp: RewardInput) -> bool:
+    def _no_progress(self, x_m: float, y_m: float) -> bool:
         """Run 3's "no or only small forward movement" also over a window: the robot moved
         less than ``progress_min_m`` (net displacement) in the last ``progress_window`` cycles
         — circling on the spot is small forward movement however fast the wheels turn."""
         if len(self.positions) < self.positions.maxlen:
             return False
         x0, y0 = self.positions[0]
-        return math.hypot(inp.x_m - x0, inp.y_m - y0) < self.config.progress_min_m
+        return math.hypot(x_m - x0, y_m - y0) < self.config.progress_min_m
 
 
 class Run2Reward(Run1Reward):

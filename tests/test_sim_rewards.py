@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.rewards import RewardConfig, RewardInput, Run1Reward, Run2Reward, Run3Reward, make_reward
+from sim.rewards import (
+    RewardConfig,
+    RewardFunction,
+    RewardInput,
+    RewardOutput,
+    Run1Reward,
+    Run2Reward,
+    Run3Reward,
+    make_reward,
+)
 
 
 def inp(
@@ -172,6 +182,27 @@ def test_state_round_trip_continues_identically() -> None:
     b.set_state(a.get_state())
     for x in seq[20:]:
         assert a(x) == b(x)
+
+
+def test_step_gives_what_call_gives_for_every_reward_function() -> None:
+    """``step`` (the fields one by one, as the fleet calls it) and ``__call__`` (a
+    RewardInput) are one rule: the built-in rewards in twin instances, and a function that
+    only defines ``__call__`` (the ABC's ``step`` builds the input for it)."""
+
+    class Forward(RewardFunction):
+        def reset(self) -> None: ...
+
+        def __call__(self, x: RewardInput) -> RewardOutput:
+            return RewardOutput(x.v_norm * x.dt, {"forward": x.v_norm})
+
+    seq = [inp(v=0.3), inp(v=0.6, crash=True), inp(v=-0.2, front=True), inp(v=-0.3)]
+    seq += [inp(v=0.0, xy=(0.01 * k, 0.0)) for k in range(40)] + [inp(v=0.7, w=0.3)] * 10
+    fields = [f.name for f in dataclasses.fields(RewardInput)]
+    for make in (Run1Reward, Run2Reward, Run3Reward, Forward):
+        by_call, by_step = make(), make()
+        for x in seq:
+            out = by_call(x)
+            assert by_step.step(*(getattr(x, f) for f in fields)) == (out.value, out.terms)
 
 
 def test_config_validation() -> None:
