@@ -128,6 +128,7 @@ class KinematicFleet:
         self._noise = np.array([c.sonar_noise_std_m for c in configs])
         self._noisy = self._noise > 0
         self._faulty = np.array([bool(f) for f in self._faults])
+        self._any_noisy, self._any_faulty = bool(self._noisy.any()), bool(self._faulty.any())
         self._max_cycles = np.array([c.max_cycles for c in configs])
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.x, self.y, self.yaw = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -204,29 +205,25 @@ class KinematicFleet:
         points[..., 0] = self.x[sel, None] + c * lx - s * ly
         points[..., 1] = self.y[sel, None] + s * lx + c * ly
         rays = lx.shape[2]
-        frac = np.ones((n, rays))
-        for k, client in enumerate(self.clients):
-            rows = slice(None) if len(self.clients) == 1 else self.world_of[idx] == k
-            starts = points[0, rows].reshape(-1, 3)
-            ends = points[1, rows].reshape(-1, 3)
-            got: list[float] = []
-            for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
-                hits = p.rayTestBatch(  # takes the float64 arrays as they are
-                    starts[j : j + MAX_RAYS_PER_BATCH],
-                    ends[j : j + MAX_RAYS_PER_BATCH],
-                    physicsClientId=client,
-                )
-                got += [h[2] if h[0] >= 0 else 1.0 for h in hits]
-            if got:
-                frac[rows] = np.array(got).reshape(-1, rays)
+        if len(self.clients) == 1:  # one world: its rays' fractions are every robot's
+            frac = np.array(self._ray_fractions(self.clients[0], points)).reshape(n, rays)
+        else:
+            frac = np.ones((n, rays))
+            for k, client in enumerate(self.clients):
+                rows = self.world_of[idx] == k
+                got = self._ray_fractions(client, points[:, rows])
+                if got:
+                    frac[rows] = np.array(got).reshape(-1, rays)
         n_sonars = rays // self.rays_per_sonar
         out = frac.reshape(n, n_sonars, self.rays_per_sonar).min(axis=2) * rb.SONAR_MAX_M
-        for j in np.flatnonzero(self._noisy[sel]).tolist():
+        noisy = np.flatnonzero(self._noisy[sel]).tolist() if self._any_noisy else []
+        for j in noisy:
             i = int(idx[j])
             noise = self.rngs[i].normal(0.0, self._noise[i], n_sonars)
             out[j] = np.where(out[j] < rb.SONAR_MAX_M, out[j] + noise, out[j])
         out = np.minimum(np.maximum(out, rb.SONAR_MIN_M), rb.SONAR_MAX_M)
-        for j in np.flatnonzero(self._faulty[sel]).tolist():
+        faulty = np.flatnonzero(self._faulty[sel]).tolist() if self._any_faulty else []
+        for j in faulty:
             i = int(idx[j])
             for f in self._faults[i]:
                 if self.cycle[i] < f.from_cycle:
@@ -240,6 +237,21 @@ class KinematicFleet:
                         )
                     out[j, f.sonar] = self.stuck[i][f.sonar]
         return out.astype(np.float32)
+
+    @staticmethod
+    def _ray_fractions(client: int, points: np.ndarray) -> list[float]:
+        """The hit fraction (1: nothing hit) of each ray of ``points`` (2, ..., 3): starts,
+        ends), in one ``rayTestBatch`` per :data:`MAX_RAYS_PER_BATCH` rays."""
+        starts, ends = points[0].reshape(-1, 3), points[1].reshape(-1, 3)
+        got: list[float] = []
+        for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
+            hits = p.rayTestBatch(  # takes the float64 arrays as they are
+                starts[j : j + MAX_RAYS_PER_BATCH],
+                ends[j : j + MAX_RAYS_PER_BATCH],
+                physicsClientId=client,
+            )
+            got += [h[2] if h[0] >= 0 else 1.0 for h in hits]
+        return got
 
     def _rows(self, idx: np.ndarray) -> slice | np.ndarray:
         """``idx`` as an index: every robot's as a slice (views, not copies)."""

@@ -113,9 +113,10 @@ class DriveArrays:
         """(2, N): (v m/s, ω rad/s) wanted for wheel commands in [-1, 1], as
         ``VelocityRamp.targets``."""
         vl, vr = left * self.max_wheel, right * self.max_wheel
-        v = np.minimum(np.maximum((vl + vr) / 2, -self.max_lin), self.max_lin)
-        w = np.minimum(np.maximum((vr - vl) / self.track, -self.max_rot), self.max_rot)
-        return np.stack([v, w])
+        out = np.empty((2, len(vl)))
+        np.minimum(np.maximum((vl + vr) / 2, -self.max_lin), self.max_lin, out=out[0])
+        np.minimum(np.maximum((vr - vl) / self.track, -self.max_rot), self.max_rot, out=out[1])
+        return out
 
 
 def cos_sin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -164,10 +165,15 @@ def arc_sequence(
     turn = w * dt
     h = turn * 0.5
     chord = v * dt * _sinc(h.reshape(-1)).reshape(h.shape)
-    yaws = np.cumsum(np.concatenate([yaw[:, None], turn], axis=1), axis=1)
+    xs, ys, yaws = np.empty((3, len(x), h.shape[1] + 1))
+    yaws[:, 0], yaws[:, 1:] = yaw, turn
+    np.cumsum(yaws, axis=1, out=yaws)
     c, s = cos_sin((yaws[:, :-1] + h).reshape(-1))
-    xs = np.cumsum(np.concatenate([x[:, None], chord * c.reshape(h.shape)], axis=1), axis=1)
-    ys = np.cumsum(np.concatenate([y[:, None], chord * s.reshape(h.shape)], axis=1), axis=1)
+    xs[:, 0], ys[:, 0] = x, y
+    np.multiply(chord, c.reshape(h.shape), out=xs[:, 1:])
+    np.multiply(chord, s.reshape(h.shape), out=ys[:, 1:])
+    np.cumsum(xs, axis=1, out=xs)
+    np.cumsum(ys, axis=1, out=ys)
     return xs, ys, yaws
 
 

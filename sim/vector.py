@@ -158,52 +158,48 @@ class PeoplebotWanderVectorEnv(VectorEnv):
         """The infos of a fleet cycle as arrays, built over robots at once: what
         :meth:`_stack` makes of the per-robot dicts (robots in ``reset`` were reset)."""
         n = self.num_envs
-        infos: dict[str, Any] = {
-            "bumper_front": np.zeros(n, bool),
-            "bumper_rear": np.zeros(n, bool),
-            "crash": np.zeros(n, bool),
-            "crashes": np.zeros(n, np.int64),
-            "speed_mm_s": np.zeros(n),
-            "wheel_speeds_mm_s": np.zeros((n, 2)),
-            "pose": np.zeros((n, 3)),
-            "distance_m": np.zeros(n),
-            "cycle": np.zeros(n, np.int64),
-        }
-        for i, info in enumerate(reset):
-            if info is not None:
-                infos["pose"][i] = info["pose"]
-        terms: dict[str, Any] = {}
-        if out is not None:
-            idx = out.idx
-            infos["bumper_front"][idx] = out.front
-            infos["bumper_rear"][idx] = out.rear
-            infos["crash"][idx] = out.crash
-            infos["crashes"][idx] = out.crashes
-            infos["speed_mm_s"][idx] = out.speed_mm_s
-            infos["wheel_speeds_mm_s"][idx] = out.wheels_mm_s
-            infos["pose"][idx] = out.pose
-            infos["distance_m"][idx] = out.distance_m
-            infos["cycle"][idx] = out.cycle
-            keys = tuple(out.terms[0]) if out.terms else ()
-            if all(tuple(t) == keys for t in out.terms):  # one reward's terms: a table
-                table = np.array([list(t.values()) for t in out.terms], np.float64)
-                for col, key in enumerate(keys):
-                    have = np.zeros(n, bool)
-                    have[idx] = True
-                    values = np.zeros(n)
-                    values[idx] = table[:, col]
-                    terms[key], terms[f"_{key}"] = values, have
-            else:
-                for key in dict.fromkeys(k for t in out.terms for k in t):
-                    have = np.zeros(n, bool)
-                    have[idx] = [key in t for t in out.terms]
-                    values = np.zeros(n)
-                    values[idx] = [t.get(key, 0.0) for t in out.terms]
-                    terms[key], terms[f"_{key}"] = values, have
-        infos["reward_terms"] = terms
-        everyone = np.ones(n, bool)
-        for key in list(infos):
-            infos[f"_{key}"] = everyone.copy()
+        if out is not None and len(out.idx) == n:  # every robot stepped: the batch's arrays
+            infos: dict[str, Any] = {
+                "bumper_front": out.front,
+                "bumper_rear": out.rear,
+                "crash": out.crash,
+                "crashes": out.crashes,
+                "speed_mm_s": out.speed_mm_s,
+                "wheel_speeds_mm_s": out.wheels_mm_s,
+                "pose": out.pose,
+                "distance_m": out.distance_m,
+                "cycle": out.cycle,
+            }
+        else:
+            infos = {
+                "bumper_front": np.zeros(n, bool),
+                "bumper_rear": np.zeros(n, bool),
+                "crash": np.zeros(n, bool),
+                "crashes": np.zeros(n, np.int64),
+                "speed_mm_s": np.zeros(n),
+                "wheel_speeds_mm_s": np.zeros((n, 2)),
+                "pose": np.zeros((n, 3)),
+                "distance_m": np.zeros(n),
+                "cycle": np.zeros(n, np.int64),
+            }
+            for i, info in enumerate(reset):
+                if info is not None:
+                    infos["pose"][i] = info["pose"]
+            if out is not None:
+                idx = out.idx
+                infos["bumper_front"][idx] = out.front
+                infos["bumper_rear"][idx] = out.rear
+                infos["crash"][idx] = out.crash
+                infos["crashes"][idx] = out.crashes
+                infos["speed_mm_s"][idx] = out.speed_mm_s
+                infos["wheel_speeds_mm_s"][idx] = out.wheels_mm_s
+                infos["pose"][idx] = out.pose
+                infos["distance_m"][idx] = out.distance_m
+                infos["cycle"][idx] = out.cycle
+        infos["reward_terms"] = _terms(out, n)
+        masks = np.ones((len(infos), n), bool)  # one block, a row per key
+        for row, key in enumerate(list(infos)):
+            infos[f"_{key}"] = masks[row]
         return infos
 
     def _stack(self, infos: list[dict[str, Any] | None]) -> dict[str, Any]:
@@ -236,6 +232,32 @@ class PeoplebotWanderVectorEnv(VectorEnv):
             self._fleet.close()
         for env in self._envs:
             env.close()
+
+
+def _terms(out: CycleBatch | None, n: int) -> dict[str, np.ndarray]:
+    """The reward terms of a fleet cycle over all ``n`` robots, each with its ``_key`` mask
+    (the robots that stepped)."""
+    terms: dict[str, np.ndarray] = {}
+    if out is None:
+        return terms
+    idx = out.idx
+    keys = tuple(out.terms[0]) if out.terms else ()
+    if all(tuple(t) == keys for t in out.terms):  # one reward's terms: a table
+        table = np.array([list(t.values()) for t in out.terms], np.float64).reshape(-1, len(keys))
+        values = np.zeros((len(keys), n))
+        values[:, idx] = table.T
+        have = np.zeros((len(keys), n), bool)
+        have[:, idx] = True
+        for col, key in enumerate(keys):
+            terms[key], terms[f"_{key}"] = values[col], have[col]
+        return terms
+    for key in dict.fromkeys(k for t in out.terms for k in t):
+        have = np.zeros(n, bool)
+        have[idx] = [key in t for t in out.terms]
+        column = np.zeros(n)
+        column[idx] = [t.get(key, 0.0) for t in out.terms]
+        terms[key], terms[f"_{key}"] = column, have
+    return terms
 
 
 def _as_arrays(info: dict[str, Any]) -> dict[str, Any]:
