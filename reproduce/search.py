@@ -17,9 +17,12 @@ failed sensor scores lower. Its score is
     score = mean over all these runs of the average reward − CRASH_COST × mean crashes per run,
 
 so that with the default cost 0.01 a run's 10 crashes weigh as much as 0.1 of average
-reward (today's office runs earn ~0.2). The search never sees what the results are judged
-on: seeds 0..99 (Table 1 and its fresh seeds) and validation worlds are refused
-(:data:`HELD_OUT_SEEDS`, :func:`sim.require_training_world`).
+reward (today's office runs earn ~0.2); with ``--crash-cap C`` a run's crashes count at most
+C, so that one robot stuck at a wall (hundreds of crashes) cannot decide a trial. A study
+keeps what its score was made of (training runs, cycles, crash cost and cap): continuing it
+with other values is refused, since its trials would not be comparable. The search never
+sees what the results are judged on: seeds 0..99 (Table 1 and its fresh seeds) and
+validation worlds are refused (:data:`HELD_OUT_SEEDS`, :func:`sim.require_training_world`).
 
 Reproducible and resumable: the study lives in OUT/search.db (Optuna's SQLite storage), the
 sampler is seeded per trial (seed = SEED × 1000 + the number of finished trials) and sees
@@ -155,6 +158,9 @@ class Args(cli.CommonArgs):
         cli.non_negative_int,
     )
     crash_cost: float = cli.flag(0.01, "score lost per crash per run", float)
+    crash_cap: int = cli.flag(
+        0, "crashes of one run counted in the score at most (0: all)", cli.non_negative_int
+    )
     study: str = cli.flag("robot", "name of the Optuna study in OUT/search.db", cli.name_text)
 
 
@@ -211,14 +217,19 @@ def trial_config(base: ExperimentConfig, values: Mapping[str, Any]) -> Experimen
     return base.with_overrides([f"{k}={json.dumps(v)}" for k, v in sorted(keys.items())])
 
 
-def score(results: Sequence[RunResult], crash_cost: float) -> dict[str, float]:
-    """The trial's score (see the module doc) and what it is made of, over all its runs."""
+def score(results: Sequence[RunResult], crash_cost: float, crash_cap: int = 0) -> dict[str, float]:
+    """The trial's score (see the module doc) and what it is made of, over all its runs;
+    ``crash_cap`` > 0: a run's crashes count at most that many in the score (``crashes``
+    stays the true mean)."""
     n = len(results)
     reward = sum(r.table1["average_reward"] for r in results) / n
     crashes = sum(r.table1["crashes"] for r in results) / n
+    scored = crashes
+    if crash_cap > 0:
+        scored = sum(min(r.table1["crashes"], crash_cap) for r in results) / n
     growth, learning = growth_summary(results), learning_summary(results)
     return {
-        "score": reward - crash_cost * crashes,
+        "score": reward - crash_cost * scored,
         "average_reward": reward,
         "crashes": crashes,
         "hidden_neurons": growth["hidden_neurons_mean"],
@@ -245,6 +256,23 @@ def open_study(path: Path, name: str) -> Any:
     return optuna.create_study(
         study_name=name, storage=storage, direction="maximize", load_if_exists=True
     )
+
+
+def check_objective(study: Any, objective: Mapping[str, Any]) -> None:
+    """Keep ``objective`` (what a trial's score is made of) with a new study; refuse
+    (``ConfigError``) one that was scored otherwise."""
+    held = study.user_attrs.get("objective")
+    if held is None:
+        if study.get_trials(deepcopy=False):  # (a study from before objectives were kept)
+            return
+        study.set_user_attr("objective", dict(objective))
+        return
+    for key, value in objective.items():
+        if held.get(key) != value:
+            raise ConfigError(
+                f"{key}={json.dumps(value)}: study {study.study_name!r} was scored with "
+                f"{json.dumps(held.get(key))}; use the same value or another --study"
+            )
 
 
 def finished(study: Any) -> list[Any]:
@@ -323,6 +351,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         _run_trial(args, base, worlds, seeds, {}, number=0)  # prints the plan and exits
     (args.out / "trials").mkdir(parents=True, exist_ok=True)
     study = open_study(args.out / "search.db", args.study)
+    objective = {"worlds": worlds, "seeds": seeds, "cycles": base.cycles}
+    objective |= {"broken_seeds": args.broken_seeds, "crash_cost": args.crash_cost}
+    objective |= {"crash_cap": args.crash_cap, "set": sorted(args.set)}
+    try:
+        check_objective(study, objective)
+    except ConfigError as exc:
+        parser.fail(str(exc))
     if not study.get_trials(deepcopy=False):
         study.enqueue_trial(default_values(base))  # trial 0: the configuration searched from
     while len(trial_rows(study)) < args.trials:
@@ -336,7 +371,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         doc = {"study": args.study, "space": {k: vars(d) for k, d in SPACE.items()}}
         doc |= {"worlds": worlds, "seeds": seeds, "cycles": args.cycles}
         doc |= {"broken_sonars": list(BROKEN_SONARS), "broken_seeds": args.broken_seeds}
-        doc |= {"crash_cost": args.crash_cost, "base": base.to_dict(), "best": best}
+        doc |= {"crash_cost": args.crash_cost, "crash_cap": args.crash_cap}
+        doc |= {"base": base.to_dict(), "best": best}
         write_json(args.out / "search.json", doc | {"trials": rows})
         write_text(args.out / "search.md", render_markdown(rows))
         print(f"trial {index}: score {metrics['score']:.4f} (best: trial {best['trial']})")
@@ -395,7 +431,7 @@ def _run_trial(
     found: dict[str, Any] = {}
 
     def build(sweep: Sweep) -> Report:
-        found.update(score(sweep.results, args.crash_cost))
+        found.update(score(sweep.results, args.crash_cost, args.crash_cap))
         if broken:
             found["sonar_late_share"] = sonar_share(
                 [r for r in sweep.results if r.config.env.faults],

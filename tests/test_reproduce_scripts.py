@@ -197,6 +197,7 @@ BAD = [
     (search, ["--set", "network.theta_R_negative=9"], "network.theta_R_negative: that key is"),
     (search, ["--world", "gen:3"], "--map/--world: the search runs on its training worlds"),
     (search, ["--crash-cost", "-1"], "--crash-cost -1.0: expected a finite number >= 0"),
+    (search, ["--crash-cap", "-3"], "--crash-cap"),
     (search, ["--seeds", "1"], "--broken-seeds 2: expected at most --seeds 1"),
     (targets, ["--parts", "office,offfice"], "unknown part 'offfice'; expected some of office,"),
     (targets, ["--parts", "fig5,fig5"], "--parts 'fig5,fig5': expected each part once"),

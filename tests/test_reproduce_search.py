@@ -45,6 +45,17 @@ def test_a_study_is_reproducible_and_continues_where_it_stopped(tmp_path):
     assert study(tmp_path, "parts", 3) == whole  # the same study, one trial more
 
 
+def test_continuing_a_study_with_another_score_is_refused_with_one_line(tmp_path, capsys):
+    out = tmp_path / "capped"
+    study(tmp_path, "capped", 1)
+    with pytest.raises(SystemExit) as stop:
+        search.main([*TINY, "--trials", "2", "--crash-cap", "5", "--out", str(out)])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "crash_cap=5: study 'robot' was scored with 0" in err
+    assert len(json.loads((out / "search.json").read_text())["trials"]) == 1  # untouched
+
+
 def test_a_trial_cut_short_is_asked_for_again_with_its_keys(tmp_path):
     db = tmp_path / "search.db"
     s = search.open_study(db, "robot")
@@ -110,6 +121,36 @@ def test_the_score_is_reward_less_the_crash_cost():
     assert got["crashes"] == 6 and got["hidden_neurons"] == 2
     assert got["learned_inhibition_fraction"] == 0.5 and got["reward_improved_fraction"] == 1.0
     assert got["crash_rate_fell_fraction"] == 0.5
+
+
+def test_a_crash_cap_keeps_one_stuck_robot_from_deciding_the_score():
+    """One robot stuck at a wall (hundreds of crashes) outweighed a whole trial's reward; with
+    a cap its crashes count as the cap in the score, while ``crashes`` stays the true mean."""
+    stuck = [_result(0.2, 3, 1, 0), _result(0.2, 5, 1, 0), _result(0.0, 790, 1, 0)]
+    assert search.score(stuck, crash_cost=0.01)["score"] == pytest.approx(0.4 / 3 - 2.66)
+    capped = search.score(stuck, crash_cost=0.01, crash_cap=50)
+    assert capped["score"] == pytest.approx(0.4 / 3 - 0.01 * (3 + 5 + 50) / 3)
+    assert capped["crashes"] == pytest.approx(798 / 3)
+    # under the cap nothing changes
+    calm = [_result(0.2, 10, 1, 0), _result(0.4, 2, 3, 2)]
+    assert search.score(calm, 0.01, crash_cap=50) == search.score(calm, 0.01)
+
+
+def test_a_study_is_refused_with_another_objective(tmp_path):
+    """A study's trials compare only if each was scored on the same runs and terms: the
+    first command keeps its objective with the study, a later one with other values stops
+    with one line naming the value and the study's."""
+    objective = {"seeds": [1000, 1001], "crash_cost": 0.01, "crash_cap": 0}
+    s = search.open_study(tmp_path / "search.db", "robot")
+    search.check_objective(s, objective)
+    again = search.open_study(tmp_path / "search.db", "robot")
+    search.check_objective(again, objective)  # the same: accepted
+    with pytest.raises(ConfigError, match=r"crash_cap=50: study 'robot' was scored with 0"):
+        search.check_objective(again, objective | {"crash_cap": 50})
+    with pytest.raises(ConfigError, match=r"seeds=\[1000\]: study 'robot' was scored with"):
+        search.check_objective(again, objective | {"seeds": [1000]})
+    other = search.open_study(tmp_path / "search.db", "capped")  # another --study: its own
+    search.check_objective(other, objective | {"crash_cap": 50})
 
 
 def test_the_negative_threshold_is_drawn_within_reach_of_eq_10():
