@@ -15,12 +15,17 @@ same order.
 
 from __future__ import annotations
 
+from typing import TypeVar
+
+import numpy as np
 import torch
 from torch import Tensor
 
 Scalar = float | Tensor
 """A constant: a Python float or a 0-dim float32 tensor holding the same value (cheaper to
 pass to a torch op; the op rounds a Python float to float32 first, so the results agree)."""
+
+ArrayT = TypeVar("ArrayT", Tensor, np.ndarray)
 
 
 def axon_output(
@@ -180,9 +185,12 @@ def integrate_and_fire_input(
     return p, spike_out.copy_(fired)
 
 
-def input_remainder_cap(threshold: Tensor) -> Tensor:
+def input_remainder_cap(threshold: ArrayT) -> ArrayT:
     """The largest potential an input neuron keeps after firing, just below its θ
-    (:func:`integrate_and_fire_input`); θ is fixed, so the network computes it once."""
+    (:func:`integrate_and_fire_input`); θ is fixed, so the network computes it once.
+
+    A float32 tensor or numpy array, and the same bits for either (the factor rounds to
+    float32, and one float32 product rounds alike in both)."""
     return threshold * 0.999999
 
 

@@ -122,12 +122,17 @@ def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.repeat(starts - (counts.cumsum() - counts), counts) + np.arange(total)
 
 
-def _spread(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For entries laid out ``counts[k]`` per layer k in turn: each entry's layer and its
-    index within its layer (the positions of :func:`_ranges` are then
-    ``starts[layer] + index``)."""
-    layer = np.arange(counts.size).repeat(counts)
-    return layer, np.arange(layer.size) - (counts.cumsum() - counts)[layer]
+def _spread(counts: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each kind ``i`` of entries laid out ``counts[i, k]`` per layer k in turn
+    (``counts``: ``[kinds, L]``): each entry's layer and its index within its layer (the
+    positions of :func:`_ranges` are then ``starts[layer] + index``). All kinds in one pass
+    (a slot write's share of numpy calls is its cost)."""
+    flat = counts.ravel()
+    group = np.arange(flat.size).repeat(flat)  # (kind i, layer k) as i · L + k
+    index = np.arange(group.size) - (flat.cumsum() - flat)[group]
+    layer = group % counts.shape[1]
+    ends = counts.sum(axis=1).cumsum().tolist()
+    return [(layer[a:b], index[a:b]) for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 @dataclass
@@ -456,7 +461,6 @@ class PopulationSlots:
         n_layers = a.counts.shape[1]
         held = np.zeros((4, self.n_layers), dtype=np.int64)
         held[:, :n_layers] = a.counts
-        cn, cd, ch, ce = held
         decay, threshold = neurons.view("decay"), neurons.view("threshold")
         # storage rows of the run: Eq. 6's gain and the run of each row
         n_rows = topo.owner_count
@@ -480,13 +484,11 @@ class PopulationSlots:
         self.rows_neurons_np[ins] = np.arange(bn, bn + n_in)
         self.decay_np[ins] = decay[bn : bn + n_in]
         self.threshold_np[ins] = threshold[bn : bn + n_in]
-        self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold[ins]).numpy()
+        self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold_np[ins])
         packed_of_row[:n_in] = np.arange(i0, i0 + n_in)
         # neurons, layer by layer in their slots (the axons' sources may lie in any layer)
-        n_layer, n_index = _spread(cn)
-        d_layer, d_index = _spread(cd)
-        h_layer, h_index = _spread(ch)
-        e_layer, e_index = _spread(ce)
+        spread = _spread(held)
+        (n_layer, n_index), (d_layer, d_index), (h_layer, h_index), (e_layer, e_index) = spread
         n_slot, d_slot = self.n_slot[:, r], self.d_slot[:, r]
         at = (self.n_block + n_slot)[n_layer] + n_index
         rows = a.neurons

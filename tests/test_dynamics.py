@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from netkit import axons_between, combination_neuron, dendrites_of, run, small_net, wire
@@ -182,6 +183,17 @@ def test_input_neuron_potential_stays_bounded_for_currents_above_threshold() -> 
         p, s = eq.integrate_and_fire_input(p, T([3.0]), T([1.0]), T([1.0]))
         assert float(s) == 1.0
     assert float(p) < 1.0
+
+
+def test_input_remainder_cap_is_the_same_bits_from_numpy_and_torch() -> None:
+    """The slots compute the cap with numpy, the reference with torch."""
+    bits = torch.randint(0, 2**31 - 1, (200_000,), generator=torch.Generator().manual_seed(5))
+    theta = bits.view(torch.float32)
+    theta = torch.cat([theta[torch.isfinite(theta)], T([0.0, 1.0, 0.5, 2.0, 1e-30])])
+    from_torch = eq.input_remainder_cap(theta)
+    from_numpy = eq.input_remainder_cap(theta.numpy())
+    assert from_numpy.dtype == np.float32
+    assert np.array_equal(from_numpy.view(np.int32), from_torch.numpy().view(np.int32))
 
 
 def test_input_neurons_in_the_network_fire_at_the_rate_of_their_current() -> None:
