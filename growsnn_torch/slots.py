@@ -77,9 +77,9 @@ def _learned(topo: Topology) -> int:
 _PER_LAYER = ("neurons", "dendrites", "inh", "exc")
 
 
-def _headroom(need: int) -> int:
-    """Slot capacity for a need: half as much again, and at least 2 more."""
-    return need + max(2, math.ceil(need / 2))
+def _headroom(need: np.ndarray) -> np.ndarray:
+    """Slot capacities for needs (ints ≥ 0): half as much again, and at least 2 more."""
+    return need + np.maximum(2, (need + 1) // 2)  # ((need + 1) // 2: ⌈need / 2⌉)
 
 
 def capacities(
@@ -95,20 +95,23 @@ def capacities(
     n_layers = max(len(n.neurons) for n in needs) + 1
     if previous is not None:
         n_layers = max(n_layers, previous["neurons"].shape[0])
+    # per kind, layer (shifted by one, a zero on either side) and run: the need
+    padded = np.zeros((len(_PER_LAYER), n_layers + 2, len(needs)), dtype=np.int64)
+    for r, need in enumerate(needs):
+        if need.neurons:
+            padded[:, 1 : 1 + len(need.neurons), r] = [getattr(need, k) for k in _PER_LAYER]
+    # layer k's capacity covers the needs of layers k − 1, k and k + 1 (needs are ≥ 0)
+    near = np.maximum(np.maximum(padded[:, :-2], padded[:, 1:-1]), padded[:, 2:])
+    per_layer = _headroom(near)
     out: dict[str, np.ndarray] = {}
-    for name in _PER_LAYER:
-        cap = np.zeros((n_layers, len(needs)), dtype=np.int64)
-        for r, need in enumerate(needs):
-            per_layer = getattr(need, name) + [0] * (n_layers + 1)
-            for k in range(n_layers):
-                near = per_layer[max(k - 1, 0) : k + 2]
-                cap[k, r] = _headroom(max(near))
+    for i, name in enumerate(_PER_LAYER):
+        cap = per_layer[i]
         if previous is not None:
             before = previous[name]
             np.maximum(cap[: before.shape[0]], before, out=cap[: before.shape[0]])
         out[name] = cap
     for name in ("learned", "non_input"):
-        out[name] = np.array([_headroom(getattr(n, name)) for n in needs], dtype=np.int64)
+        out[name] = _headroom(np.array([getattr(n, name) for n in needs], dtype=np.int64))
         if previous is not None:
             np.maximum(out[name], previous[name], out=out[name])
     return out
