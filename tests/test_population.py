@@ -5,6 +5,8 @@ through its checkpoint."""
 
 from __future__ import annotations
 
+import math
+import random
 import sys
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from growsnn_torch import Network, NetworkConfig, Population, check_invariants, 
 from growsnn_torch import checkpoint as ck
 from growsnn_torch import dynamics as eq
 from growsnn_torch import population as population_module
+from growsnn_torch.slots import Needs, capacities
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from reproduce.config import robot_network  # noqa: E402
@@ -423,3 +426,40 @@ def test_class_axons_on_probation_keep_a_run_the_same_in_a_population():
         failed += want.events.count("axon_removed", "probation_failed")
         kept += _class_axons_kept(want)
     assert failed >= 3 and kept >= 3, (failed, kept)
+
+
+def test_slot_capacities_cover_each_layer_and_its_neighbours_with_headroom() -> None:
+    """capacities against its rule written out per run and layer: ``need + max(2, ⌈need/2⌉)``
+    of the largest need of the layer and its two neighbours, at least the previous ones."""
+
+    def headroom(need: int) -> int:
+        return need + max(2, math.ceil(need / 2))
+
+    rng = random.Random(3)
+    for _ in range(300):
+        layers = rng.randint(0, 5)
+        needs = []
+        for _ in range(rng.randint(1, 6)):
+            count = rng.randint(0, layers)
+            lists = [[rng.randint(0, 40) for _ in range(count)] for _ in range(4)]
+            needs.append(Needs(*lists, learned=rng.randint(0, 300), non_input=rng.randint(0, 50)))
+        previous = None
+        if rng.random() < 0.5:
+            previous = {k: v + rng.randint(0, 3) for k, v in capacities(needs).items()}
+        caps = capacities(needs, previous)
+        n_layers = max(len(n.neurons) for n in needs) + 1
+        assert caps["neurons"].shape == (n_layers, len(needs))
+        for name in ("neurons", "dendrites", "inh", "exc"):
+            for r, need in enumerate(needs):
+                per_layer = getattr(need, name) + [0] * (n_layers + 1)
+                for k in range(n_layers):
+                    want = headroom(max(per_layer[max(k - 1, 0) : k + 2]))
+                    if previous is not None:
+                        want = max(want, int(previous[name][k, r]))
+                    assert caps[name][k, r] == want
+        for name in ("learned", "non_input"):
+            for r, need in enumerate(needs):
+                want = headroom(getattr(need, name))
+                if previous is not None:
+                    want = max(want, int(previous[name][r]))
+                assert caps[name][r] == want
