@@ -144,17 +144,23 @@ def test_scaling_measure_at_tiny_size():
     assert math.isfinite(fit["slope"])
 
 
-@pytest.mark.slow
-def test_bench_run_quick_writes_json(tmp_path):
-    out = tmp_path / "bench"
+def _run_bench(script: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``bench/<script>`` with ``args`` from the repository root; it must succeed."""
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "run.py"), "--quick", "--out", str(out)],
+        [sys.executable, str(ROOT / "bench" / script), *args],
         capture_output=True,
         text=True,
         cwd=str(ROOT),
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.mark.slow
+def test_bench_run_quick_writes_json(tmp_path):
+    out = tmp_path / "bench"
+    _run_bench("run.py", "--quick", "--out", str(out))
     data = json.loads((out / "bench.json").read_text())
     figures = {e["name"]: e for e in data["figures"]}
     compiler = shutil.which("cc") or shutil.which("gcc")
@@ -219,14 +225,7 @@ def test_op_count_counts_every_kernel_call_of_a_network_cycle():
 
 def test_bench_batch_loop_quick_prints_every_loop(tmp_path):
     """bench/batch_loop.py --quick: one line per loop, alone and batched, in both modes."""
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "batch_loop.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        cwd=str(ROOT),
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
+    proc = _run_bench("batch_loop.py", "--quick")
     rows = {}
     for line in proc.stdout.splitlines()[2:]:
         words = line.split()
@@ -306,3 +305,11 @@ def _check_c_floor(so, s, world_name: str) -> tuple[int, int, int, int]:
     finally:
         p.disconnect(physicsClientId=client)
     return rays_off, rays, hits, near
+
+
+def test_bench_slots_quick_prints_a_repack_and_a_write():
+    """bench/slots.py --quick: the re-pack's ms and the slot write's µs, both positive."""
+    proc = _run_bench("slots.py", "--quick")
+    words = proc.stdout.splitlines()[-1].split()
+    assert words[0] == "re-pack" and words[3] == "slot", words
+    assert float(words[1]) > 0 and float(words[5]) > 0
