@@ -77,9 +77,9 @@ def _learned(topo: Topology) -> int:
 _PER_LAYER = ("neurons", "dendrites", "inh", "exc")
 
 
-def _headroom(need: int) -> int:
-    """Slot capacity for a need: half as much again, and at least 2 more."""
-    return need + max(2, math.ceil(need / 2))
+def _headroom(need: np.ndarray) -> np.ndarray:
+    """Slot capacities for needs (ints ≥ 0): half as much again, and at least 2 more."""
+    return need + np.maximum(2, (need + 1) // 2)  # ((need + 1) // 2: ⌈need / 2⌉)
 
 
 def capacities(
@@ -95,20 +95,23 @@ def capacities(
     n_layers = max(len(n.neurons) for n in needs) + 1
     if previous is not None:
         n_layers = max(n_layers, previous["neurons"].shape[0])
+    # per kind, layer (shifted by one, a zero on either side) and run: the need
+    padded = np.zeros((len(_PER_LAYER), n_layers + 2, len(needs)), dtype=np.int64)
+    for r, need in enumerate(needs):
+        if need.neurons:
+            padded[:, 1 : 1 + len(need.neurons), r] = [getattr(need, k) for k in _PER_LAYER]
+    # layer k's capacity covers the needs of layers k − 1, k and k + 1 (needs are ≥ 0)
+    near = np.maximum(np.maximum(padded[:, :-2], padded[:, 1:-1]), padded[:, 2:])
+    per_layer = _headroom(near)
     out: dict[str, np.ndarray] = {}
-    for name in _PER_LAYER:
-        cap = np.zeros((n_layers, len(needs)), dtype=np.int64)
-        for r, need in enumerate(needs):
-            per_layer = getattr(need, name) + [0] * (n_layers + 1)
-            for k in range(n_layers):
-                near = per_layer[max(k - 1, 0) : k + 2]
-                cap[k, r] = _headroom(max(near))
+    for i, name in enumerate(_PER_LAYER):
+        cap = per_layer[i]
         if previous is not None:
             before = previous[name]
             np.maximum(cap[: before.shape[0]], before, out=cap[: before.shape[0]])
         out[name] = cap
     for name in ("learned", "non_input"):
-        out[name] = np.array([_headroom(getattr(n, name)) for n in needs], dtype=np.int64)
+        out[name] = _headroom(np.array([getattr(n, name) for n in needs], dtype=np.int64))
         if previous is not None:
             np.maximum(out[name], previous[name], out=out[name])
     return out
@@ -122,12 +125,17 @@ def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.repeat(starts - (counts.cumsum() - counts), counts) + np.arange(total)
 
 
-def _spread(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For entries laid out ``counts[k]`` per layer k in turn: each entry's layer and its
-    index within its layer (the positions of :func:`_ranges` are then
-    ``starts[layer] + index``)."""
-    layer = np.arange(counts.size).repeat(counts)
-    return layer, np.arange(layer.size) - (counts.cumsum() - counts)[layer]
+def _spread(counts: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each kind ``i`` of entries laid out ``counts[i, k]`` per layer k in turn
+    (``counts``: ``[kinds, L]``): each entry's layer and its index within its layer (the
+    positions of :func:`_ranges` are then ``starts[layer] + index``). All kinds in one pass
+    (a slot write's share of numpy calls is its cost)."""
+    flat = counts.ravel()
+    group = np.arange(flat.size).repeat(flat)  # (kind i, layer k) as i · L + k
+    index = np.arange(group.size) - (flat.cumsum() - flat)[group]
+    layer = group % counts.shape[1]
+    ends = counts.sum(axis=1).cumsum().tolist()
+    return [(layer[a:b], index[a:b]) for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 @dataclass
@@ -456,7 +464,6 @@ class PopulationSlots:
         n_layers = a.counts.shape[1]
         held = np.zeros((4, self.n_layers), dtype=np.int64)
         held[:, :n_layers] = a.counts
-        cn, cd, ch, ce = held
         decay, threshold = neurons.view("decay"), neurons.view("threshold")
         # storage rows of the run: Eq. 6's gain and the run of each row
         n_rows = topo.owner_count
@@ -480,13 +487,11 @@ class PopulationSlots:
         self.rows_neurons_np[ins] = np.arange(bn, bn + n_in)
         self.decay_np[ins] = decay[bn : bn + n_in]
         self.threshold_np[ins] = threshold[bn : bn + n_in]
-        self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold[ins]).numpy()
+        self.input_cap_np[ins] = eq.input_remainder_cap(self.threshold_np[ins])
         packed_of_row[:n_in] = np.arange(i0, i0 + n_in)
         # neurons, layer by layer in their slots (the axons' sources may lie in any layer)
-        n_layer, n_index = _spread(cn)
-        d_layer, d_index = _spread(cd)
-        h_layer, h_index = _spread(ch)
-        e_layer, e_index = _spread(ce)
+        spread = _spread(held)
+        (n_layer, n_index), (d_layer, d_index), (h_layer, h_index), (e_layer, e_index) = spread
         n_slot, d_slot = self.n_slot[:, r], self.d_slot[:, r]
         at = (self.n_block + n_slot)[n_layer] + n_index
         rows = a.neurons
