@@ -19,10 +19,10 @@ one nested run per (config, seed). How to read them in the UI: docs/mlflow.md.
 * Nested run (tag ``mlflow.parentRunId``): params = its full config and seed; tags = seed,
   config hash, controller, git commit, paper reference; metrics, logged in batches
   (``MlflowClient.log_batch``, full batches of 1000) every ``stride`` cycles:
-  ``reward_smoothed``, ``crashes`` (cumulative), ``speed_mm_s`` (mean |v| over the stride);
-  network size (``neurons``, ``excitatory_axons``, ``excitatory_dendrites``,
-  ``inhibitory_axons_local``, ``inhibitory_axons_learned``) on the same stride but only where it
-  changes (see :class:`_StepSeries`); the run's Table 1 values (``table1.*``) at the last cycle;
+  ``reward_smoothed``, ``speed_mm_s`` (mean |v| over the stride); ``crashes`` (cumulative) and
+  the network size (``neurons``, ``excitatory_axons``, ``excitatory_dendrites``,
+  ``inhibitory_axons_local``, ``inhibitory_axons_learned``) on the same stride but only where
+  they change (see :class:`_StepSeries`); the run's Table 1 values (``table1.*``) at the last cycle;
   artifacts = ``network.safetensors``, ``network.png``, ``events.jsonl``, ``trajectory.png``,
   ``run.json``.
 * A nested run of something else than a closed-loop run (one NEAT seed: reproduce/evolution.py)
@@ -341,7 +341,8 @@ def _finite(v: Any) -> bool:
 
 
 class _StepSeries:
-    """A piecewise-constant metric (a network-size count), sampled on the stride: of each flat
+    """A piecewise-constant metric (a network-size count, the cumulative crashes), sampled on
+    the stride: of each flat
     stretch only the first and the last point are sent. Joined by straight lines, as MLflow's
     charts do, the sent points draw the same line as all of them; the value at a step not
     sent is the one of the sent step before it. Sizes stay flat for hundreds of strides, so
@@ -390,6 +391,7 @@ class MlflowReporter(Reporter, _Logger):
         self.run_id: str | None = None
         self._buffer: list[tuple[str, float, int]] = []
         self._sizes: dict[str, _StepSeries] = {}
+        self._crashes = _StepSeries()
         self._every = 1
         self._step = 1
         self._network = False
@@ -415,6 +417,7 @@ class MlflowReporter(Reporter, _Logger):
         self._step = self.stride or max(1, math.ceil(config.cycles / METRIC_POINTS))
         self._buffer = []
         self._sizes = {m: _StepSeries() for m in _SIZE_METRICS}
+        self._crashes = _StepSeries()
 
     def on_cycle_block(self, records: RunRecords, start: int, end: int) -> None:
         step = self._step
@@ -435,8 +438,8 @@ class MlflowReporter(Reporter, _Logger):
             self._buffer += [
                 ("reward_smoothed", (cum_r[i] - cum_r[i - w]) / w, cyc),
                 ("speed_mm_s", (cum_v[i] - cum_v[i - s]) / s, cyc),
-                ("crashes", cum_c[i], cyc),
             ]
+            self._buffer += [("crashes", v, at) for v, at in self._crashes.add(cum_c[i], cyc)]
             k = cyc // self._every - 1
             if self._network and 0 <= k < len(records.size["size_cycle"]):
                 for m, series in self._sizes.items():
@@ -458,7 +461,7 @@ class MlflowReporter(Reporter, _Logger):
         cycles = result.config.cycles
         t1 = {f"table1.{k}": result.table1[k] for k in TABLE1_ROWS}
         t1 |= {f"table1.{k}": v for k, v in result.table1["extra"].items()}
-        for m, series in self._sizes.items():
+        for m, series in [*self._sizes.items(), ("crashes", self._crashes)]:
             self._buffer += [(m, v, at) for v, at in series.held()]
         self._buffer += [(k, float(v), cycles) for k, v in t1.items() if _finite(v)]
         self._buffer.append(("wall_s", result.wall_s, cycles))

@@ -118,13 +118,14 @@ class _RecordingClient:
 
 
 def test_network_size_is_logged_where_it_changes_and_draws_the_same_line(monkeypatch):
-    """The size metrics keep, of each flat stretch of the per-stride series, its first and
-    last point: filled forward from the kept points, they give every stride's value back.
-    The other metrics keep every stride; batches are full (1000) except the last."""
+    """The size metrics and the cumulative crashes keep, of each flat stretch of the
+    per-stride series, its first and last point: filled forward from the kept points, they
+    give every stride's value back. The other metrics keep every stride; batches are full
+    (1000) except the last."""
     monkeypatch.setattr(tracking, "stage_run_artifacts", lambda result, folder: [])
     client = _RecordingClient()
     config = ExperimentConfig(cycles=1500, record_every=3)
-    result = run_one(config, 1)
+    result = run_one(config, 6)  # (a seed that crashes within these cycles)
     replay(result, [tracking.MlflowReporter(client, "0", stride=3)])
     assert len(client.batches) >= 2
     assert [len(b) for b in client.batches[:-1]] == [1000] * (len(client.batches) - 1)
@@ -132,12 +133,17 @@ def test_network_size_is_logged_where_it_changes_and_draws_the_same_line(monkeyp
     for m in (m for b in client.batches for m in b):
         points.setdefault(m.key, []).append((m.step, m.value))
     strides = np.arange(3, config.cycles + 1, 3)
-    for key in ("reward_smoothed", "crashes", "speed_mm_s"):
+    for key in ("reward_smoothed", "speed_mm_s"):
         assert [s for s, _ in points[key]] == strides.tolist(), key
     changes = 0
-    for key in ("neurons", "excitatory_axons", "excitatory_dendrites",
+    crashes = np.cumsum(result.records.cycle["crash"])[strides - 1]
+    assert crashes[-1] > 0  # (the robot crashed: the crash series is not flat)
+    for key in ("crashes", "neurons", "excitatory_axons", "excitatory_dendrites",
                 "inhibitory_axons_local", "inhibitory_axons_learned"):  # fmt: skip
-        every = result.records.size[key][strides // config.record_every - 1]
+        every = (
+            crashes if key == "crashes"
+            else result.records.size[key][strides // config.record_every - 1]
+        )  # fmt: skip
         steps, values = (np.array(v) for v in zip(*points[key], strict=True))
         assert steps[0] == strides[0] and steps[-1] == config.cycles, key
         assert np.all(np.diff(steps) > 0) and np.isin(steps, strides).all(), key
