@@ -277,7 +277,8 @@ def test_a_second_invocation_reuses_every_run_and_its_mlflow_parent(targets_run)
     children = [r for r in found if "mlflow.parentRunId" in r.data.tags]
     assert len(parents) == 1 and len(children) == runs
     (parent,) = parents
-    assert parent.data.tags["parts"] == ",".join(targets.PARTS)
+    ran = [p for p in targets.PARTS if p != "amroffice" or shared_map().is_file()]
+    assert parent.data.tags["parts"] == ",".join(ran)  # (AMROffice runs only with its map)
     assert parent.data.metrics["targets.met"] == doc["summary"]["met"]
     for t in doc["targets"]:
         if t["met"] is not None:
