@@ -240,8 +240,8 @@ class KinematicFleet:
 
     @staticmethod
     def _ray_fractions(client: int, points: np.ndarray) -> list[float]:
-        """The hit fraction (1: nothing hit) of each ray of ``points`` (2, ..., 3): starts,
-        ends), in one ``rayTestBatch`` per :data:`MAX_RAYS_PER_BATCH` rays."""
+        """The hit fraction (1: nothing hit) of each ray of ``points``, shape (2, ..., 3):
+        the starts, then the ends; one ``rayTestBatch`` per :data:`MAX_RAYS_PER_BATCH` rays."""
         starts, ends = points[0].reshape(-1, 3), points[1].reshape(-1, 3)
         got: list[float] = []
         for j in range(0, len(starts), MAX_RAYS_PER_BATCH):
