@@ -29,6 +29,21 @@ from .fleet import CycleBatch, KinematicFleet
 __all__ = ["PeoplebotWanderVectorEnv"]
 
 
+#: Each info key of a fleet cycle: the :class:`~sim.fleet.CycleBatch` field it comes from,
+#: its dtype and its shape per robot.
+_INFO_COLUMNS: dict[str, tuple[str, type, tuple[int, ...]]] = {
+    "bumper_front": ("front", bool, ()),
+    "bumper_rear": ("rear", bool, ()),
+    "crash": ("crash", bool, ()),
+    "crashes": ("crashes", np.int64, ()),
+    "speed_mm_s": ("speed_mm_s", np.float64, ()),
+    "wheel_speeds_mm_s": ("wheels_mm_s", np.float64, (2,)),
+    "pose": ("pose", np.float64, (3,)),
+    "distance_m": ("distance_m", np.float64, ()),
+    "cycle": ("cycle", np.int64, ()),
+}
+
+
 class PeoplebotWanderVectorEnv(VectorEnv):
     """N robots, robot i configured by ``configs[i]`` (all of one ``physics`` mode; worlds,
     seeds, start poses, rewards, noise and faults may differ).
@@ -159,43 +174,15 @@ class PeoplebotWanderVectorEnv(VectorEnv):
         :meth:`_stack` makes of the per-robot dicts (robots in ``reset`` were reset)."""
         n = self.num_envs
         if out is not None and len(out.idx) == n:  # every robot stepped: the batch's arrays
-            infos: dict[str, Any] = {
-                "bumper_front": out.front,
-                "bumper_rear": out.rear,
-                "crash": out.crash,
-                "crashes": out.crashes,
-                "speed_mm_s": out.speed_mm_s,
-                "wheel_speeds_mm_s": out.wheels_mm_s,
-                "pose": out.pose,
-                "distance_m": out.distance_m,
-                "cycle": out.cycle,
-            }
+            infos: dict[str, Any] = {k: getattr(out, c[0]) for k, c in _INFO_COLUMNS.items()}
         else:
-            infos = {
-                "bumper_front": np.zeros(n, bool),
-                "bumper_rear": np.zeros(n, bool),
-                "crash": np.zeros(n, bool),
-                "crashes": np.zeros(n, np.int64),
-                "speed_mm_s": np.zeros(n),
-                "wheel_speeds_mm_s": np.zeros((n, 2)),
-                "pose": np.zeros((n, 3)),
-                "distance_m": np.zeros(n),
-                "cycle": np.zeros(n, np.int64),
-            }
+            infos = {k: np.zeros((n, *c[2]), c[1]) for k, c in _INFO_COLUMNS.items()}
             for i, info in enumerate(reset):
                 if info is not None:
                     infos["pose"][i] = info["pose"]
             if out is not None:
-                idx = out.idx
-                infos["bumper_front"][idx] = out.front
-                infos["bumper_rear"][idx] = out.rear
-                infos["crash"][idx] = out.crash
-                infos["crashes"][idx] = out.crashes
-                infos["speed_mm_s"][idx] = out.speed_mm_s
-                infos["wheel_speeds_mm_s"][idx] = out.wheels_mm_s
-                infos["pose"][idx] = out.pose
-                infos["distance_m"][idx] = out.distance_m
-                infos["cycle"][idx] = out.cycle
+                for key, (field, _, _) in _INFO_COLUMNS.items():
+                    infos[key][out.idx] = getattr(out, field)
         infos["reward_terms"] = _terms(out, n)
         masks = np.ones((len(infos), n), bool)  # one block, a row per key
         for row, key in enumerate(list(infos)):
