@@ -369,9 +369,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         rows = trial_rows(study)
         best = max(rows, key=lambda r: r["score"])
         doc = {"study": args.study, "space": {k: vars(d) for k, d in SPACE.items()}}
-        doc |= {"worlds": worlds, "seeds": seeds, "cycles": args.cycles}
-        doc |= {"broken_sonars": list(BROKEN_SONARS), "broken_seeds": args.broken_seeds}
-        doc |= {"crash_cost": args.crash_cost, "crash_cap": args.crash_cap}
+        doc |= objective | {"broken_sonars": list(BROKEN_SONARS)}
         doc |= {"base": base.to_dict(), "best": best}
         write_json(args.out / "search.json", doc | {"trials": rows})
         write_text(args.out / "search.md", render_markdown(rows))
